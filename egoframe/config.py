@@ -1,0 +1,306 @@
+"""Structured configuration: attrs config classes, structured from plain data with cattrs.
+
+Plugins declare their configuration as a frozen attrs class whose fields use :func:`field`
+(a default, a help text and optional range/choices checks)::
+
+    @attrs.frozen
+    class RugConfig:
+        size: int = field(2048, "texture side in texels", ge=64, le=8192)
+        texel_size: float = field(0.0025, "metres per texel", gt=0)
+
+:func:`structure` turns a mapping into such a class and reports *every* problem at once as
+``(path, message)`` pairs: unknown keys, wrong types, out-of-range values, missing fields.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import enum
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import attrs
+import cattrs
+from cattrs.gen import make_dict_structure_fn
+
+from .errors import ConfigError
+
+_MISSING = attrs.NOTHING
+
+
+def field(
+    default: Any = _MISSING,
+    help: str = "",
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: Sequence[Any] | None = None,
+    factory: Any = None,
+):
+    """An attrs field with a help text and optional range/choice validation."""
+    meta = {"help": help}
+    if choices is not None:
+        meta["choices"] = tuple(choices)
+    for key, bound in (("ge", ge), ("gt", gt), ("le", le), ("lt", lt)):
+        if bound is not None:
+            meta[key] = bound
+    bounds = {"ge": ge, "gt": gt, "le": le, "lt": lt}
+    validator = _checker(bounds, choices) if any(v is not None for v in bounds.values()) or choices else None
+    if factory is not None:
+        return attrs.field(factory=factory, validator=validator, metadata=meta)
+    return attrs.field(default=default, validator=validator, metadata=meta)
+
+
+_OPS = {"ge": (">=", lambda v, b: v >= b), "gt": (">", lambda v, b: v > b), "le": ("<=", lambda v, b: v <= b), "lt": ("<", lambda v, b: v < b)}
+
+
+def _checker(bounds: dict, choices: Sequence[Any] | None):
+    """A validator for range bounds and choices; lets ``None`` through (Optional fields)
+    and checks each element of a tuple."""
+
+    def check(inst, attribute, value):
+        if value is None:
+            return
+        for v in value if isinstance(value, tuple | list) else (value,):
+            if choices is not None and v not in choices:
+                msg = f"'{attribute.name}' must be one of {', '.join(map(str, choices))}: {v!r}"
+                close = difflib.get_close_matches(str(v), [str(c) for c in choices], n=1)
+                if close:
+                    msg += f"; did you mean '{close[0]}'?"
+                raise ValueError(msg)
+            for key, bound in bounds.items():
+                if bound is None or not isinstance(v, int | float):
+                    continue
+                sym, ok = _OPS[key]
+                if not ok(v, bound):
+                    raise ValueError(f"'{attribute.name}' must be {sym} {bound}: {v!r}")
+
+    return check
+
+
+def _make_converter() -> cattrs.Converter:
+    conv = cattrs.Converter(forbid_extra_keys=True, detailed_validation=True)
+
+    def strict_float(value, _type):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TypeError(f"expected a number, got {_describe(value)}")
+        return float(value)
+
+    def strict_int(value, _type):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise TypeError(f"expected an integer, got {_describe(value)}")
+        return value
+
+    def strict_bool(value, _type):
+        if not isinstance(value, bool):
+            raise TypeError(f"expected true or false, got {_describe(value)}")
+        return value
+
+    def strict_str(value, _type):
+        if not isinstance(value, str):
+            raise TypeError(f"expected a string, got {_describe(value)}")
+        return value
+
+    conv.register_structure_hook(float, strict_float)
+    conv.register_structure_hook(int, strict_int)
+    conv.register_structure_hook(bool, strict_bool)
+    conv.register_structure_hook(str, strict_str)
+
+    def any_hook(value, _type):
+        return value
+
+    conv.register_structure_hook(Any, any_hook)
+
+    def mapping_guard(cls):
+        inner = make_dict_structure_fn(cls, conv, _cattrs_forbid_extra_keys=True)
+
+        def structure(value, _type):
+            if not isinstance(value, Mapping):
+                raise TypeError(f"expected a mapping of keys, got {_describe(value)}")
+            return inner(value, _type)
+
+        return structure
+
+    conv.register_structure_hook_factory(attrs.has, mapping_guard)
+    return conv
+
+
+_CONVERTER = _make_converter()
+
+
+def _describe(value: Any) -> str:
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, list | tuple):
+        return "a list"
+    text = repr(value)
+    if len(text) > 40:
+        text = text[:37] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+def structure(data: Any, cls: type, path: tuple = ()) -> tuple[Any, list[tuple[tuple, str]]]:
+    """Structure ``data`` into ``cls``. Returns (instance or None, [(key path, message)])."""
+    try:
+        return _CONVERTER.structure(data, cls), []
+    except Exception as exc:  # noqa: BLE001 - translated into user-facing problems
+        problems = []
+        _collect(exc, cls, path, problems, data)
+        if not problems:
+            problems.append((path, str(exc)))
+        return None, problems
+
+
+def _fields_of(cls) -> dict[str, attrs.Attribute]:
+    try:
+        return {f.name: f for f in attrs.fields(cls)}
+    except Exception:  # noqa: BLE001
+        return {}
+
+
+def _collect(exc: BaseException, cls: Any, path: tuple, out: list, data: Any) -> None:
+    if isinstance(exc, cattrs.ForbiddenExtraKeysError):
+        known = sorted(_fields_of(exc.cl)) if exc.cl is not None else []
+        for key in sorted(exc.extra_fields):
+            msg = f"unknown key '{key}'"
+            if known:
+                msg += f"; valid keys: {', '.join(known)}"
+                close = difflib.get_close_matches(str(key), known, n=1)
+                if close:
+                    msg += f"; did you mean '{close[0]}'?"
+            out.append((path + (key,), msg))
+        return
+    if isinstance(exc, cattrs.BaseValidationError):
+        for sub in exc.exceptions:
+            note = _note_of(sub)
+            sub_path, sub_cls = path, None
+            if note is not None:
+                name = note.name
+                sub_path = path + (name,)
+                fields = _fields_of(cls)
+                if name in fields:
+                    sub_cls = fields[name].type
+            _collect(sub, sub_cls, sub_path, out, data)
+        return
+    if isinstance(exc, KeyError):
+        out.append((path + (exc.args[0],) if exc.args else path, "required key is missing"))
+        return
+    if isinstance(exc, ValueError) and "must be" in str(exc):
+        text = str(exc)
+        m = re.match(r"'([A-Za-z_][A-Za-z0-9_]*)' must be", text)
+        out.append((path + (m.group(1),) if m else path, _validator_message(text)))
+        return
+    if isinstance(exc, TypeError) and str(exc).startswith("__init__() missing"):
+        out.append((path, "required key is missing: " + str(exc).split(":", 1)[-1].strip()))
+        return
+    out.append((path, _validator_message(str(exc))))
+
+
+def _note_of(exc: BaseException):
+    for note in getattr(exc, "__notes__", []) or []:
+        if isinstance(note, cattrs.AttributeValidationNote | cattrs.IterableValidationNote):
+            if isinstance(note, cattrs.AttributeValidationNote):
+                return note
+            return _IndexNote(note.index)
+    return None
+
+
+@attrs.frozen
+class _IndexNote:
+    name: Any
+
+
+def _validator_message(text: str) -> str:
+    # attrs: "'size' must be >= 64: 12" → "must be >= 64, got 12"
+    if text.startswith("'") and " must be " in text:
+        rest = text.split(" must be ", 1)[1]
+        if ": " in rest:
+            cond, got = rest.split(": ", 1)
+            return f"must be {cond}, got {got}"
+        if rest.startswith("in "):
+            return "must be one of " + rest[3:]
+        return "must be " + rest
+    return text
+
+
+def unstructure(obj: Any) -> Any:
+    """Plain data (dicts, lists, numbers, strings) of a config instance."""
+    return _CONVERTER.unstructure(obj)
+
+
+def describe_fields(cls: type) -> list[dict[str, Any]]:
+    """Field descriptions of a config class for ``egoframe describe``."""
+    rows = []
+    for f in attrs.fields(cls):
+        if f.default is attrs.NOTHING:
+            default = "(required)"
+        elif isinstance(f.default, attrs.Factory):  # type: ignore[arg-type]
+            default = repr(f.default.factory())
+        else:
+            default = repr(unstructure(f.default))
+        rows.append(
+            {
+                "name": f.name,
+                "type": _type_name(f.type),
+                "default": default,
+                "help": f.metadata.get("help", ""),
+                "constraints": _constraints(f.metadata),
+            }
+        )
+    return rows
+
+
+def _constraints(meta: Mapping) -> str:
+    parts = []
+    for key, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
+        if key in meta:
+            parts.append(f"{sym} {meta[key]}")
+    if "choices" in meta:
+        parts.append("one of " + ", ".join(map(str, meta["choices"])))
+    return "; ".join(parts)
+
+
+def _type_name(tp: Any) -> str:
+    if tp is None:
+        return "any"
+    if isinstance(tp, type) and not typing.get_args(tp):
+        if issubclass(tp, enum.Enum):
+            return "one of " + ", ".join(m.value for m in tp)
+        return tp.__name__
+    text = str(tp).replace("typing.", "")
+    return text
+
+
+def format_problems(problems: list[tuple[tuple, str]], source: str = "", lines: Mapping | None = None) -> list[str]:
+    """Render (path, message) pairs as ``file:line: key.path: message``."""
+    rendered = []
+    for path, msg in problems:
+        dotted = ".".join(str(p) for p in path) or "(top level)"
+        line = None
+        if lines:
+            probe = tuple(path)
+            while probe and probe not in lines:
+                probe = probe[:-1]
+            line = lines.get(probe)
+        where = source
+        if line is not None:
+            where = f"{source}:{line}" if source else f"line {line}"
+        rendered.append(f"{where}: {dotted}: {msg}" if where else f"{dotted}: {msg}")
+    return rendered
+
+
+def structure_or_raise(data: Any, cls: type, what: str = "configuration") -> Any:
+    """Structure or raise :class:`ConfigError` listing every problem."""
+    inst, problems = structure(data, cls)
+    if problems:
+        msgs = format_problems(problems)
+        raise ConfigError(f"invalid {what}:\n  " + "\n  ".join(msgs), msgs)
+    return inst

@@ -1,0 +1,307 @@
+"""The dataset format: compact, memory-mappable arrays of observations and transitions.
+
+A dataset is a folder::
+
+    meta.json           format version, shapes, textures, episode records, provenance
+    frames.npy          (n_obs, F, H, W) uint8   camera frames captured during each step
+    imu.npy             (n_obs, S, 6)   float32  IMU samples taken during each step
+    joints.npy          (n_obs, J)      float32  joint positions at each step's end
+    pose.npy            (n_obs, 7)      float64  PRIVILEGED torso pose at each step's end
+    obs_episode.npy     (n_obs,)        int32    episode of each observation
+    row_obs.npy         (n_rows,)       int64    context observation of each transition
+    action.npy          (n_rows, J)     float32  action executed (normalised)
+    prev_action.npy     (n_rows, J)     float32  action that produced the context (zeros after reset)
+    motion.npy          (n_rows, 6)     float32  PRIVILEGED motion target of the step (label)
+    prev_motion.npy     (n_rows, 6)     float32  PRIVILEGED motion of the context step (aux label)
+    prev_valid.npy      (n_rows,)       bool     False when the context is a reset observation
+    episode.npy         (n_rows,)       int32    episode index
+    step.npy            (n_rows,)       int32    step index within the episode
+    texture_id.npy      (n_rows,)       int16    index into meta["textures"]
+
+Transition ``r`` goes from observation ``row_obs[r]`` (its frames and IMU are the model's
+context) with ``action[r]`` to observation ``row_obs[r] + 1``. Every episode stores its
+reset observation first, so ``row_obs`` of an episode's first transition is that reset.
+
+Writers stream episodes to disk (:class:`DatasetWriter`); :func:`merge` concatenates shard
+folders into one dataset in bounded memory. Folders are written under a temporary name and
+renamed when complete, so a crash never leaves a dataset that looks complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from .errors import ArtifactError
+from .records import EpisodeRecord, Observation
+
+FORMAT_VERSION = 1
+
+OBS_ARRAYS = ("frames", "imu", "joints", "pose", "obs_episode")
+ROW_ARRAYS = ("row_obs", "action", "prev_action", "motion", "prev_motion", "prev_valid", "episode", "step", "texture_id")
+
+
+def episode_record_to_json(rec: EpisodeRecord) -> dict[str, Any]:
+    return attrs.asdict(rec, recurse=True)
+
+
+class DatasetWriter:
+    """Streams episodes into a dataset folder (grown chunk by chunk, never all in memory)."""
+
+    def __init__(self, path: Path, *, textures: Sequence[str], provenance: dict[str, Any] | None = None, chunk: int = 256):
+        self.final = Path(path)
+        self.tmp = self.final.with_name(self.final.name + f".tmp-{os.getpid()}")
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        self.tmp.mkdir(parents=True)
+        self.textures = list(textures)
+        self.provenance = dict(provenance or {})
+        self.episodes: list[dict[str, Any]] = []
+        self._files: dict[str, Any] = {}
+        self._chunk = chunk
+        self.n_obs = 0
+        self.n_rows = 0
+        self._shapes: dict[str, tuple] = {}
+
+    def _append(self, name: str, arr: np.ndarray) -> None:
+        f = self._files.get(name)
+        if f is None:
+            f = open(self.tmp / f"{name}.raw", "wb")  # noqa: SIM115 - closed in close()
+            self._files[name] = f
+            self._shapes[name] = (arr.shape[1:], arr.dtype)
+        elif arr.shape[1:] != self._shapes[name][0]:
+            raise ValueError(f"{name}: shape {arr.shape[1:]} differs from earlier {self._shapes[name][0]}")
+        f.write(np.ascontiguousarray(arr, dtype=self._shapes[name][1]).tobytes())
+
+    def add_episode(self, observations: Sequence[Observation], actions: Sequence[np.ndarray], record: EpisodeRecord) -> None:
+        """``observations[0]`` is the reset; ``actions[k]`` produced ``observations[k+1]``."""
+        n = len(actions)
+        if len(observations) != n + 1:
+            raise ValueError("an episode needs one more observation than actions")
+        if n == 0:
+            return
+        base = self.n_obs
+        self._append("frames", np.stack([o.frames for o in observations]))
+        self._append("imu", np.stack([o.imu for o in observations]).astype(np.float32))
+        self._append("joints", np.stack([o.joint_positions for o in observations]).astype(np.float32))
+        self._append("pose", np.stack([o.base_pose for o in observations]).astype(np.float64))
+        self._append("obs_episode", np.full(n + 1, record.episode, np.int32))
+        acts = np.stack(actions).astype(np.float32)
+        prev = np.vstack([np.zeros((1, acts.shape[1]), np.float32), acts[:-1]])
+        motion = np.stack([o.motion for o in observations[1:]]).astype(np.float32)
+        prev_motion = np.vstack([np.zeros((1, 6), np.float32), motion[:-1]])
+        tex = self.textures.index(record.texture) if record.texture in self.textures else -1
+        self._append("row_obs", base + np.arange(n, dtype=np.int64))
+        self._append("action", acts)
+        self._append("prev_action", prev)
+        self._append("motion", motion)
+        self._append("prev_motion", prev_motion)
+        self._append("prev_valid", np.arange(n) > 0)
+        self._append("episode", np.full(n, record.episode, np.int32))
+        self._append("step", np.arange(n, dtype=np.int32))
+        self._append("texture_id", np.full(n, tex, np.int16))
+        self.n_obs += n + 1
+        self.n_rows += n
+        self.episodes.append(episode_record_to_json(record))
+
+    def close(self) -> Path:
+        """Finish: convert raw streams to .npy (header prepended), write meta, rename."""
+        for f in self._files.values():
+            f.close()
+        counts = {name: (self.n_obs if name in OBS_ARRAYS else self.n_rows) for name in OBS_ARRAYS + ROW_ARRAYS}
+        for name in OBS_ARRAYS + ROW_ARRAYS:
+            raw = self.tmp / f"{name}.raw"
+            shape_tail, dtype = self._shapes.get(name, ((), np.float32))
+            _raw_to_npy(raw, self.tmp / f"{name}.npy", (counts[name], *shape_tail), dtype)
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "n_obs": self.n_obs,
+            "n_rows": self.n_rows,
+            "textures": self.textures,
+            "episodes": self.episodes,
+            "provenance": self.provenance,
+        }
+        (self.tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+        if self.final.exists():
+            shutil.rmtree(self.final)
+        os.replace(self.tmp, self.final)
+        return self.final
+
+    def abort(self) -> None:
+        for f in self._files.values():
+            f.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _raw_to_npy(raw: Path, out: Path, shape: tuple, dtype: Any) -> None:
+    """Write a .npy header followed by the raw bytes, streaming (no full copy in memory)."""
+    header_arr = np.lib.format.open_memmap(out, mode="w+", dtype=dtype, shape=shape)
+    offset = header_arr.offset
+    del header_arr
+    if raw.exists():
+        with open(out, "r+b") as dst, open(raw, "rb") as src:
+            dst.seek(offset)
+            shutil.copyfileobj(src, dst, length=16 << 20)
+        raw.unlink()
+
+
+class Dataset:
+    """A dataset folder opened read-only with memory-mapped arrays."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        meta_path = self.path / "meta.json"
+        if not meta_path.is_file():
+            raise ArtifactError(f"{self.path} is not an egoframe dataset (no meta.json)")
+        try:
+            self.meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ArtifactError(f"{meta_path}: unreadable dataset metadata ({exc})") from exc
+        if self.meta.get("format_version") != FORMAT_VERSION:
+            raise ArtifactError(
+                f"{self.path}: dataset format {self.meta.get('format_version')} is not supported "
+                f"(this egoframe reads format {FORMAT_VERSION}); collect the data again"
+            )
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name in OBS_ARRAYS or name in ROW_ARRAYS:
+            arr = self._arrays.get(name)
+            if arr is None:
+                try:
+                    arr = np.load(self.path / f"{name}.npy", mmap_mode="r")
+                except (OSError, ValueError) as exc:
+                    raise ArtifactError(f"{self.path}: array '{name}' is missing or corrupt ({exc})") from exc
+                self._arrays[name] = arr
+            return arr
+        raise AttributeError(name)
+
+    def __len__(self) -> int:
+        return int(self.meta["n_rows"])
+
+    @property
+    def textures(self) -> list[str]:
+        return list(self.meta["textures"])
+
+    @property
+    def episodes(self) -> list[dict[str, Any]]:
+        return list(self.meta["episodes"])
+
+    def context_frames(self, rows: np.ndarray) -> np.ndarray:
+        """Frames (n, F, H, W) uint8 that precede each row's action (the model's visual input)."""
+        idx = np.asarray(self.row_obs[np.asarray(rows)])
+        order = np.argsort(idx)
+        out = np.empty((len(idx), *self.frames.shape[1:]), np.uint8)
+        out[order] = self.frames[idx[order]]
+        return out
+
+    def context_imu(self, rows: np.ndarray) -> np.ndarray:
+        """IMU samples (n, S, 6) of the step that precedes each row's action."""
+        return np.asarray(self.imu[np.asarray(self.row_obs[np.asarray(rows)])])
+
+    def rows_of_episodes(self, episodes: Sequence[int]) -> np.ndarray:
+        return np.flatnonzero(np.isin(np.asarray(self.episode), np.asarray(list(episodes))))
+
+
+def merge(shards: Sequence[Path], out: Path, *, provenance: dict[str, Any] | None = None) -> Dataset:
+    """Concatenate shard datasets (in the given order) into ``out``, streaming from disk."""
+    shards = [Dataset(p) for p in shards]
+    textures: list[str] = []
+    for s in shards:
+        for t in s.textures:
+            if t not in textures:
+                textures.append(t)
+    out = Path(out)
+    tmp = out.with_name(out.name + f".tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    n_obs = sum(int(s.meta["n_obs"]) for s in shards)
+    n_rows = sum(len(s) for s in shards)
+    for name in OBS_ARRAYS + ROW_ARRAYS:
+        first = getattr(shards[0], name)
+        total = n_obs if name in OBS_ARRAYS else n_rows
+        dst = np.lib.format.open_memmap(tmp / f"{name}.npy", mode="w+", dtype=first.dtype, shape=(total, *first.shape[1:]))
+        pos = 0
+        obs_base = 0
+        for s in shards:
+            src = getattr(s, name)
+            for lo in range(0, len(src), 1024):
+                block = np.asarray(src[lo : lo + 1024])
+                if name == "row_obs":
+                    block = block + obs_base
+                elif name == "texture_id":
+                    remap = np.array([textures.index(t) for t in s.textures] or [0], np.int16)
+                    block = np.where(block >= 0, remap[np.maximum(block, 0)], -1).astype(np.int16)
+                dst[pos + lo : pos + lo + len(block)] = block
+            pos += len(src)
+            obs_base += int(s.meta["n_obs"])
+        dst.flush()
+        del dst
+    episodes = [e for s in shards for e in s.episodes]
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "n_obs": n_obs,
+        "n_rows": n_rows,
+        "textures": textures,
+        "episodes": episodes,
+        "provenance": dict(provenance or {}),
+    }
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(tmp, out)
+    return Dataset(out)
+
+
+@attrs.frozen
+class Split:
+    """Row indices of the train, validation and test parts, split by episode."""
+
+    train: np.ndarray
+    val: np.ndarray
+    test: np.ndarray
+    #: rows whose texture seed was held out of training entirely (may be empty)
+    heldout_texture: np.ndarray = attrs.field(factory=lambda: np.zeros(0, np.int64))
+
+
+def split_by_episode(
+    ds: Dataset, *, val_fraction: float, test_fraction: float, seed: int, holdout_texture_seeds: Sequence[int] = ()
+) -> Split:
+    """Split whole episodes into train/val/test with a seeded permutation.
+
+    Episodes whose ``texture_seed`` is in ``holdout_texture_seeds`` go to ``heldout_texture``
+    only, never to train/val/test.
+    """
+    eps = ds.episodes
+    held = {int(s) for s in holdout_texture_seeds}
+    held_eps = [e["episode"] for e in eps if int(e["texture_seed"]) in held]
+    rest = np.array([e["episode"] for e in eps if int(e["texture_seed"]) not in held], np.int64)
+    rng = np.random.default_rng(seed)
+    rest = rest[rng.permutation(len(rest))]
+    n_test = int(round(test_fraction * len(rest)))
+    n_val = int(round(val_fraction * len(rest)))
+    if len(rest) >= 3:
+        n_test, n_val = max(n_test, 1), max(n_val, 1)
+    test_eps, val_eps, train_eps = rest[:n_test], rest[n_test : n_test + n_val], rest[n_test + n_val :]
+    return Split(
+        train=ds.rows_of_episodes(train_eps),
+        val=ds.rows_of_episodes(val_eps),
+        test=ds.rows_of_episodes(test_eps),
+        heldout_texture=ds.rows_of_episodes(held_eps),
+    )

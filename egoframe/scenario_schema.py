@@ -1,0 +1,69 @@
+"""The structure of a scenario (a frozen attrs tree). Loading and validation: :mod:`egoframe.scenario`.
+
+A scenario names one plugin per component slot and gives it configuration::
+
+    simulator: {plugin: dart, kv: 3.0}
+    textures:  [{plugin: rug}, {plugin: grass, size: 1024}]
+    models:    {cnn: {plugin: cnn, preset: small}, action_only: {plugin: action_only}}
+
+Inside a component section, ``plugin`` picks the plugin and every other key belongs to that
+plugin's own config class (validated by it).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import attrs
+
+from .config import field
+from .stages.configs import StagesConfig
+
+
+@attrs.frozen
+class ComponentSpec:
+    """A plugin choice and its validated configuration (an instance of the plugin's config class)."""
+
+    kind: str
+    plugin: str
+    config: Any = None
+
+    def build(self, registry) -> Any:
+        return registry.build(self.kind, self.plugin, self.config)
+
+
+@attrs.frozen
+class Scenario:
+    name: str
+    seed: int
+    simulator: ComponentSpec
+    textures: tuple[ComponentSpec, ...]
+    randomizers: tuple[ComponentSpec, ...]
+    gait: ComponentSpec
+    models: dict[str, ComponentSpec]
+    planner: ComponentSpec
+    tasks: tuple[ComponentSpec, ...]
+    executor: ComponentSpec
+    stages: StagesConfig = field(factory=StagesConfig)
+    description: str = ""
+    #: the plain data the scenario was built from (after extends and --set), for hashing
+    raw: dict = attrs.field(factory=dict, eq=False, repr=False)
+    source: str = ""
+
+
+#: top-level keys: name → (component kind or None, required, help)
+TOP_LEVEL: dict[str, tuple[str | None, str, str]] = {
+    "name": (None, "required", "scenario name (runs go to runs/<name>/)"),
+    "description": (None, "optional", "one line describing the scenario"),
+    "extends": (None, "optional", "path of a scenario this one starts from (relative to this file)"),
+    "seed": (None, "optional", "the one seed; every component's seed is split from it"),
+    "simulator": ("simulator", "required", "the physics world: {plugin: NAME, ...config}"),
+    "textures": ("texture", "required", "list of ground textures"),
+    "randomizers": ("randomizer", "optional", "list of randomizers"),
+    "gait": ("gait", "required", "the gait generator"),
+    "models": ("self_model", "required", "mapping: report name → self-model"),
+    "planner": ("planner", "required", "the planner used by MPC controllers"),
+    "tasks": ("task", "required", "list of tasks evaluated in the control stage"),
+    "executor": ("executor", "optional", "where independent jobs run (default: local)"),
+    "stages": (None, "optional", "per-stage settings"),
+}

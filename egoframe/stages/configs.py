@@ -1,0 +1,88 @@
+"""Configuration of each pipeline stage (the ``stages:`` section of a scenario)."""
+
+from __future__ import annotations
+
+import attrs
+
+from ..config import field
+
+OBJECTIVES = ("forward", "backward", "turn_left", "turn_right")
+
+
+@attrs.frozen
+class GaitStageConfig:
+    generations: int = field(10, "hill-climbing generations (each evaluates a population)", ge=0)
+    population: int = field(20, "population per generation (supplement §3: 20)", ge=2)
+    rollout_steps: int = field(200, "control steps per candidate rollout (supplement §3: 200)", ge=1)
+    rollout_episodes: int = field(1, "rollouts (seeds) averaged per candidate", ge=1)
+    wall_time_s: float | None = field(None, "stop after this many seconds (None: no limit)", gt=0)
+    objective: str = field("forward", "what the gait should do", choices=OBJECTIVES)
+    fall_penalty: float = field(1000.0, "reward subtracted for a fall", ge=0)
+    verify_episodes: int = field(20, "seeded episodes measuring the final gait", ge=1)
+    verify_steps: int = field(56, "steps per verification episode (56 = 14 s)", ge=1)
+    initial: tuple[float, ...] | None = field(None, "start from these parameters instead of the plugin's default")
+
+
+@attrs.frozen
+class CollectStageConfig:
+    episodes: int = field(200, "episodes to collect (over all textures)", ge=1)
+    max_steps: int = field(100, "steps per episode at most (episodes end early on a fall)", ge=1)
+    sigma: float = field(0.2, "std of the Gaussian action noise around the gait (eq. 3)", ge=0)
+    shards: int | None = field(None, "collection shards (default: 2 per worker)", ge=1)
+    texture_seeds: int = field(4, "texture variants (seeds) per texture used for training", ge=1)
+    holdout_texture_seeds: int = field(1, "extra texture seeds per texture kept out of training, for held-out evaluation", ge=0)
+    holdout_episodes: int = field(8, "episodes collected on the held-out texture seeds", ge=0)
+    val_fraction: float = field(0.1, "share of episodes for validation", ge=0, lt=1)
+    test_fraction: float = field(0.2, "share of episodes for the test split", ge=0, lt=1)
+
+
+@attrs.frozen
+class TrainStageConfig:
+    models: tuple[str, ...] | None = field(None, "names (keys of `models:`) to train; None: all")
+    threads: int | None = field(None, "torch threads (None: all cores)", ge=1)
+
+
+@attrs.frozen
+class EvaluateStageConfig:
+    trajectory_steps: int = field(56, "steps of the test trajectory drawn in the Fig. 2 plot", ge=2)
+
+
+@attrs.frozen
+class ControlStageConfig:
+    episodes: int = field(5, "episodes per task and controller", ge=1)
+    steps: int = field(56, "control steps per episode (56 = 14 s)", ge=1)
+    controllers: tuple[str, ...] | None = field(
+        None, "controllers to compare: 'open_loop' and 'mpc+<model>'; None: open_loop and MPC with every model"
+    )
+    video: bool = field(True, "write an egocentric video of one episode")
+
+
+@attrs.frozen
+class AdaptStageConfig:
+    enabled: bool = field(False, "run damage detection and adaptation")
+    damage: dict = field(factory=dict, help="simulator configuration keys that describe the damage (merged into `simulator:`)")
+    model: str = field("cnn", "the self-model that is monitored and fine-tuned (a key of `models:`)")
+    episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1)
+    steps: int = field(56, "steps per control episode", ge=1)
+    detect_window: int = field(5, "steps in the running discrepancy statistic", ge=1)
+    calibration_quantile: float = field(0.999, "quantile of the intact statistic used as the threshold", gt=0, le=1)
+    adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1)
+    labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
+    finetune: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
+    finetune_seconds: float = field(120.0, "training budget for fine-tuning", gt=0)
+
+
+@attrs.frozen
+class ReportStageConfig:
+    video_steps: int = field(56, "steps of the egocentric video", ge=1)
+
+
+@attrs.frozen
+class StagesConfig:
+    gait: GaitStageConfig = field(factory=GaitStageConfig, help="gait optimisation")
+    collect: CollectStageConfig = field(factory=CollectStageConfig, help="data collection")
+    train: TrainStageConfig = field(factory=TrainStageConfig, help="self-model training")
+    evaluate: EvaluateStageConfig = field(factory=EvaluateStageConfig, help="prediction accuracy")
+    control: ControlStageConfig = field(factory=ControlStageConfig, help="MPC task control")
+    adapt: AdaptStageConfig = field(factory=AdaptStageConfig, help="damage detection and adaptation")
+    report: ReportStageConfig = field(factory=ReportStageConfig, help="report")
