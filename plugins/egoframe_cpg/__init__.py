@@ -1,0 +1,1 @@
+"""The ``cpg`` gait generator: sinusoidal central pattern generator + hill climbing."""

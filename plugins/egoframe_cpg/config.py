@@ -1,0 +1,33 @@
+"""Configuration of the ``cpg`` gait generator."""
+
+from __future__ import annotations
+
+import attrs
+
+from egoframe.config import field
+
+LAYOUTS = ("shared", "free", "trot")
+
+
+@attrs.frozen
+class CPGConfig:
+    layout: str = field(
+        "shared",
+        "parameter layout: 'shared' (the reference's 16: one phase per leg, front/hind amplitudes and offsets, "
+        "mirrored inner offsets), 'free' (36: a, b, c per joint) or 'trot' (10: a diagonal trot with a knee phase lag)",
+        choices=LAYOUTS,
+    )
+    period: float = field(8.0, "gait period T in control steps (reference: 8 = 2 s)", gt=0)
+    initial: tuple[float, ...] | None = field(
+        None, "initial parameters (None: the layout's built-in hand-tuned gait)"
+    )
+    population: int = field(20, "individuals per hill-climbing generation (supplement §3: 20)", ge=2)
+    from_scratch: int = field(4, "individuals drawn entirely from scratch each generation (supplement §3: 4)", ge=0)
+    mutation: str = field(
+        "redraw",
+        "how a copy changes its one coefficient: 'redraw' uniformly from its range (supplement §3) or "
+        "'gaussian' (add N(0, mutation_std × range))",
+        choices=("redraw", "gaussian"),
+    )
+    mutation_std: float = field(0.1, "relative std of a 'gaussian' mutation", gt=0)
+    mutate_coefficients: int = field(1, "coefficients re-drawn per copy (supplement §3: 1)", ge=1)

@@ -1,0 +1,1 @@
+"""The ``local`` executor: a spawn-context process pool on this machine."""

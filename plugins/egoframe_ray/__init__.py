@@ -1,0 +1,1 @@
+"""The ``ray`` executor: jobs as Ray tasks on an existing cluster or a local one."""
