@@ -291,7 +291,9 @@ def format_problems(problems: list[tuple[tuple, str]], source: str = "", lines: 
                 probe = probe[:-1]
             line = lines.get(probe)
         where = source
-        if line is not None:
+        if isinstance(line, str):
+            where = line
+        elif line is not None:
             where = f"{source}:{line}" if source else f"line {line}"
         rendered.append(f"{where}: {dotted}: {msg}" if where else f"{dotted}: {msg}")
     return rendered

@@ -49,6 +49,7 @@ class EvaluateStageConfig:
 
 @attrs.frozen
 class ControlStageConfig:
+    terrain: str | None = field(None, "texture plugin the robot is controlled on (None: the first of `textures:`)")
     episodes: int = field(5, "episodes per task and controller", ge=1)
     steps: int = field(56, "control steps per episode (56 = 14 s)", ge=1)
     controllers: tuple[str, ...] | None = field(

@@ -1,0 +1,203 @@
+"""The ``egoframe`` command line.
+
+Every user mistake (bad scenario, unknown plugin, missing file) exits with status 2 and one
+clear message; no traceback. Start-up imports neither torch nor dartpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import textwrap
+from pathlib import Path
+
+from . import __version__
+from .errors import EgoframeError
+
+EPILOG = """\
+examples:
+  egoframe run scenarios/forward_grass.yaml          the main job (about 30 min on 2 cores)
+  egoframe run scenarios/smoke.yaml --set stages.collect.episodes=4
+  egoframe validate scenarios/*.yaml                 check scenarios without running them
+  egoframe plugins --kind texture                    what is installed
+  egoframe describe simulator dart                   a plugin's configuration fields
+  egoframe render scenarios/forward_grass.yaml --steps 40 --out /tmp/view
+
+environment:
+  EGOFRAME_STRICT_PLUGINS=1           a plugin that fails to load is an error
+  EGOFRAME_DISABLE_PLUGIN_AUTOLOAD=1  load only the built-in plugins
+  EGOFRAME_PROGRESS=1|0               force progress bars on or off
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="egoframe",
+        description="egoframe: a legged robot learns a model of its own motion from an egocentric camera "
+        "and uses it to walk, turn and adapt to damage. Runs are assembled from YAML scenarios.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"egoframe {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    r = sub.add_parser(
+        "run",
+        help="run a scenario's pipeline (gait → collect → train → evaluate → control → adapt → report)",
+        description="Run every stage of a scenario. Artifacts are cached by a hash of the configuration "
+        "that made them: a second run reuses them, an interrupted run resumes at the first missing stage.",
+    )
+    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scenario key (repeatable)")
+    r.add_argument("--out", default="runs", metavar="DIR", help="runs root folder (default: ./runs)")
+    r.add_argument("--run-id", default=None, help="name of the run folder (default: a timestamp)")
+    r.add_argument("--force", action="append", default=[], metavar="STAGE", help="recompute STAGE and every stage after it (repeatable)")
+    r.add_argument("--until", default=None, metavar="STAGE", help="stop after STAGE")
+
+    v = sub.add_parser("validate", help="check scenario files without running them", description="Load and validate scenarios; print every problem found.")
+    v.add_argument("scenarios", nargs="+", help="scenario YAML files")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+
+    pl = sub.add_parser("plugins", help="list installed plugins and components", description="List every component with its kind, plugin, distribution, version and status.")
+    pl.add_argument("--kind", default=None, help="only this kind (simulator, texture, randomizer, gait, self_model, planner, task, executor)")
+
+    d = sub.add_parser("describe", help="show a plugin's configuration fields", description="Show a component's configuration fields with types, defaults and help.")
+    d.add_argument("kind", help="component kind, e.g. texture")
+    d.add_argument("name", help="component name, e.g. grass")
+
+    rd = sub.add_parser("render", help="write an egocentric video and a frame strip of a scenario's world", description="Walk the scenario's robot with its gait (default parameters, or --gait FILE) and write what its camera sees: view.mp4 and strip.png per texture.")
+    rd.add_argument("scenario")
+    rd.add_argument("--steps", type=int, default=40, help="control steps (default 40)")
+    rd.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    rd.add_argument("--gait", default=None, metavar="FILE", help="gait.json from a run (default: the gait plugin's initial parameters)")
+    rd.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return _dispatch(args)
+    except EgoframeError as exc:
+        print(f"egoframe: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\negoframe: interrupted; completed stages are cached — run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "plugins":
+        return _cmd_plugins(args)
+    if args.command == "describe":
+        return _cmd_describe(args)
+    if args.command == "validate":
+        return _cmd_validate(args)
+    if args.command == "run":
+        return _cmd_run(args)
+    if args.command == "render":
+        return _cmd_render(args)
+    raise AssertionError(args.command)
+
+
+def _cmd_plugins(args) -> int:
+    from .interfaces import KINDS
+    from .registry import default_registry, unknown_message
+
+    reg = default_registry()
+    if args.kind is not None and args.kind not in KINDS:
+        raise EgoframeError(unknown_message("kind", args.kind, KINDS))
+    rows = [("KIND", "NAME", "PLUGIN", "DISTRIBUTION", "VERSION", "STATUS")]
+    for c in reg.components(args.kind):
+        rows.append((c.kind, c.name, c.plugin, c.distribution, c.version, "ok"))
+    for (kind, name), comps in sorted(reg.conflicts().items()):
+        if args.kind in (None, kind):
+            who = " / ".join(c.distribution for c in comps)
+            rows.append((kind, name, ",".join(c.plugin for c in comps), who, "-", "conflict: claimed by " + who))
+    widths = [max(len(str(r[i])) for r in rows) for i in range(5)]
+    for r in rows:
+        print("  ".join(str(x).ljust(w) for x, w in zip(r[:5], widths, strict=True)) + "  " + r[5])
+    broken = [p for p in reg.plugins if p.status != "ok"]
+    if broken:
+        print("\nbroken plugins (not loaded; the others work):")
+        for p in broken:
+            print(f"  {p.plugin} ({p.distribution} {p.version}): broken: {p.error}")
+    return 0
+
+
+def _cmd_describe(args) -> int:
+    from .config import describe_fields
+    from .registry import default_registry
+
+    reg = default_registry()
+    comp = reg.get(args.kind, args.name)
+    print(f"{comp.kind} '{comp.name}' — from plugin '{comp.plugin}' ({comp.distribution} {comp.version})")
+    if comp.description:
+        print(textwrap.fill(comp.description, width=96, initial_indent="  ", subsequent_indent="  "))
+    try:
+        cls = comp.config_class()
+    except Exception as exc:  # noqa: BLE001
+        raise EgoframeError(f"{args.kind} '{args.name}': its configuration class cannot be imported: {exc}") from None
+    if cls is None:
+        print("\n  (no configuration)")
+        return 0
+    print(f"\nconfiguration ({cls.__module__}.{cls.__qualname__}); use in a scenario as {{plugin: {comp.name}, KEY: VALUE, ...}}\n")
+    for f in describe_fields(cls):
+        cons = f"  [{f['constraints']}]" if f["constraints"] else ""
+        print(f"  {f['name']}: {f['type']} = {f['default']}{cons}")
+        if f["help"]:
+            print(textwrap.fill(f["help"], width=96, initial_indent="      ", subsequent_indent="      "))
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    from .errors import ConfigError
+    from .scenario import load_scenario
+
+    failures = 0
+    for path in args.scenarios:
+        try:
+            scn = load_scenario(path, args.overrides)
+        except ConfigError as exc:
+            failures += 1
+            print(f"egoframe: error: {exc}", file=sys.stderr)
+            continue
+        print(f"{path}: ok (scenario '{scn.name}': {len(scn.textures)} textures, {len(scn.models)} models, {len(scn.tasks)} tasks)")
+    return 2 if failures else 0
+
+
+def _cmd_run(args) -> int:
+    from .pipeline import Pipeline
+    from .scenario import load_scenario
+
+    scn = load_scenario(args.scenario, args.overrides)
+    pipe = Pipeline(scn, runs_root=Path(args.out), run_id=args.run_id, force=args.force, until=args.until, echo=lambda m: print(m, flush=True))
+    run_dir = pipe.run()
+    print(f"run folder: {run_dir}")
+    for name in ("report.md", "metrics.json"):
+        if (run_dir / name).exists():
+            print(f"  {run_dir / name}")
+    return 0
+
+
+def _cmd_render(args) -> int:
+    from .render import render_scenario
+    from .scenario import load_scenario
+
+    if args.steps < 1:
+        raise EgoframeError("--steps must be at least 1")
+    scn = load_scenario(args.scenario, args.overrides)
+    written = render_scenario(scn, steps=args.steps, out=Path(args.out), gait_file=Path(args.gait) if args.gait else None)
+    for path in written:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main())

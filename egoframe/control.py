@@ -1,0 +1,303 @@
+"""Closing the loop: controllers, the score function handed to a planner, and one control episode.
+
+What a controller may read (DESIGN.md §5): only what the robot senses — camera frames, IMU
+samples, joint positions and the fall flags — and its own predictions. The loop hands
+controllers a :class:`SensedObservation`, which raises :class:`PrivilegedAccessError` when
+``base_pose`` or ``motion`` is touched, so a controller (or a model inside it) that tries to
+read the simulator's true pose fails loudly instead of silently cheating.
+
+The heading a task needs ("how far have I turned so far") is a :class:`TaskState` integrated
+from the model's *own predicted* motion of every executed action. Only the episode's final
+score, computed by :func:`run_control_episode` after the episode, uses the true torso poses.
+
+Multi-step scoring (horizon H > 1, :func:`make_score_fn`): the model is asked about every step
+of a sequence with the *current* context (the last observation's frames/IMU and the last
+executed action as "previous action"); only the TaskState is rolled forward, by integrating
+the predicted motions. The self-model interface predicts one step ahead from a real
+observation, so this is an approximation: it assumes the next H steps look like the present
+one. With H = 1 (the reference's greedy MPC) it is exact.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from collections.abc import Callable
+from typing import Any
+
+import attrs
+import numpy as np
+
+from .interfaces import Planner, ScoreFn, SelfModel, Simulator, Task, TaskState
+from .records import Observation, heading_of, motion_target, quat_to_matrix
+from .seeding import rng_for
+
+
+class PrivilegedAccessError(RuntimeError):
+    """A controller tried to read a privileged field (true pose or motion) of an observation."""
+
+
+class SensedObservation:
+    """A read-only view of an :class:`Observation` with only what the robot senses.
+
+    ``frames``, ``imu``, ``joint_positions``, ``fallen``, ``unstable`` and ``done`` read through;
+    ``base_pose`` and ``motion`` raise :class:`PrivilegedAccessError`; ``info`` is empty (a
+    simulator's diagnostics may carry ground truth).
+    """
+
+    __slots__ = ("_obs",)
+
+    def __init__(self, obs: Observation):
+        object.__setattr__(self, "_obs", obs)
+
+    frames = property(lambda self: self._obs.frames)
+    imu = property(lambda self: self._obs.imu)
+    joint_positions = property(lambda self: self._obs.joint_positions)
+    fallen = property(lambda self: self._obs.fallen)
+    unstable = property(lambda self: self._obs.unstable)
+    done = property(lambda self: self._obs.done)
+    info = property(lambda self: {})
+
+    @property
+    def base_pose(self):
+        raise PrivilegedAccessError("a controller read Observation.base_pose (the true torso pose); controllers may use only sensed data")
+
+    @property
+    def motion(self):
+        raise PrivilegedAccessError("a controller read Observation.motion (the true step motion); controllers may use only sensed data")
+
+    def __setattr__(self, name, value):
+        raise AttributeError("SensedObservation is read-only")
+
+    def __repr__(self) -> str:
+        return f"SensedObservation(frames={self._obs.frames.shape}, imu={self._obs.imu.shape})"
+
+
+# ------------------------------------------------------------------------ scoring
+def integrate_states(state: TaskState, motions: np.ndarray, x=None, y=None, yaw=None):
+    """Vectorised :meth:`TaskState.advance`: arrays (x, y, yaw) after one step of each motion row."""
+    n = motions.shape[0]
+    x = np.full(n, state.x) if x is None else x
+    y = np.full(n, state.y) if y is None else y
+    yaw = np.full(n, state.yaw) if yaw is None else yaw
+    c, s = np.cos(yaw), np.sin(yaw)
+    dx, dy = motions[:, 0], motions[:, 1]
+    return x + c * dx - s * dy, y + s * dx + c * dy, yaw + motions[:, 5]
+
+
+def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0) -> ScoreFn:
+    """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
+    task reward of the model's predicted motion, starting from ``state`` (the heading integrated
+    from the model's own predictions). See the module docstring for the H > 1 approximation."""
+
+    def score(seqs: np.ndarray) -> np.ndarray:
+        seqs = np.asarray(seqs, dtype=np.float64)
+        if seqs.ndim != 3:
+            raise ValueError(f"score function expects sequences of shape (N, H, n_joints), got {seqs.shape}")
+        n, horizon = seqs.shape[:2]
+        total = np.zeros(n)
+        x = y = yaw = None
+        for h in range(horizon):
+            motion = np.asarray(model.predict(seqs[:, h]), dtype=np.float64)
+            if motion.shape != (n, 6):
+                raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motion.shape}, expected ({n}, 6)")
+            if h == 0:
+                r = np.asarray(task.reward(motion, state), dtype=np.float64)
+            else:
+                r = np.concatenate(
+                    [np.asarray(task.reward(motion[i : i + 1], TaskState(x[i], y[i], yaw[i])), dtype=np.float64) for i in range(n)]
+                )
+            total += (discount**h) * r
+            if h + 1 < horizon:
+                x, y, yaw = integrate_states(state, motion, x, y, yaw)
+        return total
+
+    return score
+
+
+# ---------------------------------------------------------------------- controllers
+class Controller(abc.ABC):
+    """Chooses the action of every step. Sees only :class:`SensedObservation` objects."""
+
+    name: str = ""
+    horizon: int = 1
+
+    def start_episode(self) -> None:  # noqa: B027
+        """Forget the previous episode."""
+
+    def observe(self, obs: SensedObservation, action: np.ndarray) -> None:  # noqa: B027
+        """Take in an observation and the action that produced it (zeros after a reset)."""
+
+    @abc.abstractmethod
+    def act(self, t: int, nominal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The action (n_joints,) for step ``t``; ``nominal`` (H, n_joints) is the gait's."""
+
+    #: the controller's own estimate of its pose (x, y, yaw); NaN when it keeps none
+    estimate: tuple[float, float, float] = (float("nan"),) * 3
+    #: planning seconds of the last :meth:`act` (NaN when it did not plan)
+    last_plan_seconds: float = float("nan")
+
+
+class OpenLoopController(Controller):
+    """The gait alone: no model, no planning."""
+
+    name = "open_loop"
+
+    def act(self, t, nominal, rng):
+        return np.clip(np.asarray(nominal, dtype=np.float64)[0], -1.0, 1.0)
+
+
+class MPCController(Controller):
+    """A planner choosing among candidates scored by a self-model under a task.
+
+    The heading used by the task's reward is integrated from the model's prediction of every
+    executed action (made with the context the action was chosen in), never from the truth.
+    """
+
+    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc"):
+        self.model, self.planner, self.task, self.name = model, planner, task, name
+        self.horizon = int(getattr(planner, "horizon", 1))
+        self.state = TaskState()
+
+    @property
+    def estimate(self):
+        return (self.state.x, self.state.y, self.state.yaw)
+
+    def start_episode(self) -> None:
+        self.model.start_episode()
+        self.planner.reset()
+        self.state = TaskState()
+
+    def observe(self, obs, action):
+        self.model.observe(obs, np.asarray(action, dtype=np.float64))
+
+    def act(self, t, nominal, rng):
+        score = make_score_fn(self.model, self.task, self.state)
+        t0 = time.perf_counter()
+        action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
+        self.last_plan_seconds = time.perf_counter() - t0
+        predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]
+        self.state = self.state.advance(predicted)
+        return action
+
+
+def parse_controller(name: str) -> tuple[str, str | None]:
+    """``"open_loop"`` → ("open_loop", None); ``"mpc+cnn"`` → ("mpc", "cnn")."""
+    if name == "open_loop":
+        return "open_loop", None
+    kind, plus, model = name.partition("+")
+    if kind == "mpc" and plus and model:
+        return "mpc", model
+    raise ValueError(f"unknown controller {name!r}: use 'open_loop' or 'mpc+<model key>'")
+
+
+# ---------------------------------------------------------------------- episodes
+@attrs.frozen(eq=False)
+class EpisodeResult:
+    """One control episode. ``x, y, yaw`` (true, start heading frame) and ``score`` are privileged
+    measurements taken after the episode; ``estimates`` is what the controller believed."""
+
+    controller: str
+    task: str
+    episode: int
+    seed: int
+    steps: int
+    fell: bool
+    unstable: bool
+    x: float
+    y: float
+    yaw: float
+    score: float
+    poses: np.ndarray  # (steps + 1, 7) true torso poses, start included
+    actions: np.ndarray  # (steps, n_joints) executed actions
+    estimates: np.ndarray  # (steps + 1, 3) controller's own (x, y, yaw) estimate; NaN for open loop
+    plan_seconds: np.ndarray  # (steps,) planning time per step; NaN when not planned
+    frames: np.ndarray | None = None  # (steps + 1, F, H, W) uint8 when recorded
+
+
+def net_motion(poses: np.ndarray) -> tuple[float, float, float]:
+    """Net (x lateral, y forward) displacement in the start heading frame, and the heading
+    change — the sum of per-step heading changes (each wrapped to (−π, π]) so that turning
+    more than half a circle is counted in full."""
+    poses = np.asarray(poses, dtype=np.float64)
+    d = motion_target(poses[0], poses[-1])
+    heads = np.array([heading_of(quat_to_matrix(p[3:7])) for p in poses])
+    steps = np.angle(np.exp(1j * np.diff(heads)))
+    return float(d[0]), float(d[1]), float(np.sum(steps))
+
+
+def run_control_episode(
+    sim: Simulator,
+    schedule: Any,
+    controller: Controller,
+    gait: Any,
+    *,
+    seed: int,
+    steps: int,
+    task: Task,
+    texture: Any = None,
+    episode: int = 0,
+    record_frames: bool = False,
+    on_step: Callable[[int], None] | None = None,
+) -> EpisodeResult:
+    """Run one episode of ``controller`` and score it with ``task`` on the true net motion.
+
+    Everything random comes from ``seed`` only (randomizations via ``schedule.begin_episode``,
+    the simulator's reset, the planner's generator), so every controller given the same seed
+    meets the same start state, world and perturbations. ``schedule`` may be None.
+    """
+    if texture is not None:
+        sim.set_texture(texture)
+    if schedule is not None:
+        schedule.begin_episode(seed)
+    obs = sim.reset(seed)
+    n_joints = int(getattr(sim, "n_joints", 12))
+    poses = [np.array(obs.base_pose, dtype=np.float64)]
+    frames = [np.array(obs.frames)] if record_frames else None
+    controller.start_episode()
+    controller.observe(SensedObservation(obs), np.zeros(n_joints))
+    estimates = [controller.estimate]
+    rng = rng_for(seed, "control", "planner")
+    H = max(int(controller.horizon), 1)
+    actions, plan_s = [], []
+    fell = unstable = False
+    for t in range(steps):
+        nominal = np.stack([np.asarray(gait.action(t + h), dtype=np.float64) for h in range(H)])
+        controller.last_plan_seconds = float("nan")
+        action = np.asarray(controller.act(t, nominal, rng), dtype=np.float64)
+        if action.shape != (n_joints,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"controller {controller.name} returned an invalid action of shape {action.shape}")
+        action = np.clip(action, -1.0, 1.0)
+        obs = sim.step(action)
+        actions.append(action)
+        plan_s.append(controller.last_plan_seconds)
+        poses.append(np.array(obs.base_pose, dtype=np.float64))
+        if record_frames:
+            frames.append(np.array(obs.frames))
+        estimates.append(controller.estimate)
+        if on_step is not None:
+            on_step(t)
+        if obs.done:
+            fell, unstable = bool(obs.fallen), bool(obs.unstable)
+            break
+        controller.observe(SensedObservation(obs), action)
+    poses_a = np.stack(poses)
+    x, y, yaw = net_motion(poses_a)
+    return EpisodeResult(
+        controller=controller.name,
+        task=getattr(task, "name", ""),
+        episode=episode,
+        seed=int(seed),
+        steps=len(actions),
+        fell=fell,
+        unstable=unstable,
+        x=x,
+        y=y,
+        yaw=yaw,
+        score=float(task.score(x, y, yaw)),
+        poses=poses_a,
+        actions=np.stack(actions) if actions else np.zeros((0, n_joints)),
+        estimates=np.asarray(estimates, dtype=np.float64),
+        plan_seconds=np.asarray(plan_s, dtype=np.float64),
+        frames=np.stack(frames) if record_frames else None,
+    )

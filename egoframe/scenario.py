@@ -1,0 +1,387 @@
+"""Loading scenarios: YAML → validated, frozen :class:`~egoframe.scenario_schema.Scenario`.
+
+* ``yaml.safe_load`` semantics only (no tags that construct objects); files over
+  :data:`MAX_BYTES` are refused; the text must be UTF-8.
+* ``extends: other.yaml`` starts from another scenario (path relative to the file) and
+  overrides its keys: mappings merge recursively, everything else (lists too) replaces.
+* ``--set key.path=value`` overrides (value parsed as YAML; list items by index:
+  ``textures.0.size=256``).
+* Every problem of a file is reported at once, each as ``file:line: key.path: message``.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .config import format_problems, structure, unstructure
+from .errors import ConfigError, PluginError
+from .registry import Registry, default_registry, unknown_message
+from .scenario_schema import TOP_LEVEL, ComponentSpec, Scenario
+from .stages.configs import StagesConfig
+
+MAX_BYTES = 1 << 20  # 1 MiB
+
+#: (file, line) of every key path, for messages
+LineMap = dict[tuple, tuple[str, int]]
+
+
+class _Problems:
+    def __init__(self) -> None:
+        self.items: list[tuple[tuple, str]] = []
+
+    def add(self, path: tuple, msg: str) -> None:
+        self.items.append((tuple(path), msg))
+
+
+def _read_yaml(path: Path, chain: tuple[Path, ...]) -> tuple[Any, LineMap]:
+    shown = str(path)
+    if not path.exists():
+        where = f" (extended by {chain[-1]})" if chain else ""
+        raise ConfigError(f"{shown}: scenario file not found{where}")
+    if not path.is_file():
+        raise ConfigError(f"{shown}: not a file")
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise ConfigError(f"{shown}: file is {size / 1e6:.1f} MB; a scenario may be at most {MAX_BYTES // 1024} KiB")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{shown}:{line}: the file is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506 - SafeLoader
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = f":{mark.line + 1}" if mark is not None else ""
+        col = f" (column {mark.column + 1})" if mark is not None else ""
+        what = exc.problem or exc.context or "invalid YAML"
+        if isinstance(exc, yaml.constructor.ConstructorError):
+            raise ConfigError(f"{shown}{line}: unsupported YAML tag{col}: {what} (scenarios are plain data; tags that build objects are refused)") from None
+        raise ConfigError(f"{shown}{line}: YAML syntax error{col}: {what}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{shown}: YAML error: {exc}") from None
+    if data is None:
+        raise ConfigError(f"{shown}: the scenario is empty; it needs at least `name:` (see scenarios/smoke.yaml)")
+    if not isinstance(data, dict):
+        kind = "a list" if isinstance(data, list) else type(data).__name__
+        raise ConfigError(f"{shown}:1: a scenario must be a mapping of keys (name:, simulator:, ...), not {kind}")
+    lines: LineMap = {}
+    _index_lines(node, (), shown, lines)
+    return data, lines
+
+
+def _index_lines(node: Any, path: tuple, source: str, out: LineMap) -> None:
+    if node is None:
+        return
+    out.setdefault(path, (source, node.start_mark.line + 1))
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:
+            key = key_node.value
+            out[path + (key,)] = (source, key_node.start_mark.line + 1)
+            _index_lines_children(value_node, path + (key,), source, out)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            out[path + (i,)] = (source, item.start_mark.line + 1)
+            _index_lines_children(item, path + (i,), source, out)
+
+
+def _index_lines_children(node: Any, path: tuple, source: str, out: LineMap) -> None:
+    if isinstance(node, yaml.MappingNode | yaml.SequenceNode):
+        saved = out.get(path)
+        _index_lines(node, path, source, out)
+        if saved is not None:
+            out[path] = saved
+
+
+def _merge(base: Any, over: Any) -> Any:
+    if isinstance(base, dict) and isinstance(over, dict):
+        out = dict(base)
+        for k, v in over.items():
+            out[k] = _merge(base[k], v) if k in base else copy.deepcopy(v)
+        return out
+    return copy.deepcopy(over)
+
+
+def _load_tree(path: Path, chain: tuple[Path, ...] = ()) -> tuple[dict, LineMap]:
+    path = path.resolve() if path.exists() else path
+    if path in chain:
+        cycle = " → ".join(str(p) for p in (*chain, path))
+        raise ConfigError(f"{chain[-1]}: `extends` makes a cycle: {cycle}")
+    data, lines = _read_yaml(path, chain)
+    parent_ref = data.pop("extends", None)
+    if parent_ref is None:
+        return data, lines
+    if not isinstance(parent_ref, str):
+        src, line = lines.get(("extends",), (str(path), 1))
+        raise ConfigError(f"{src}:{line}: extends: expected a file path, got {type(parent_ref).__name__}")
+    parent_path = (path.parent / parent_ref).resolve()
+    if not parent_path.exists():
+        src, line = lines.get(("extends",), (str(path), 1))
+        raise ConfigError(f"{src}:{line}: extends: file not found: {parent_ref} (looked for {parent_path})")
+    parent, parent_lines = _load_tree(parent_path, (*chain, path))
+    merged = _merge(parent, data)
+    merged_lines = dict(parent_lines)
+    merged_lines.update(lines)
+    return merged, merged_lines
+
+
+def parse_override(text: str) -> tuple[list[Any], Any]:
+    """``a.b.0.c=value`` → (["a", "b", 0, "c"], parsed value)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY.PATH=VALUE, e.g. --set stages.collect.episodes=20")
+    key, _, value = text.partition("=")
+    parts: list[Any] = []
+    for part in key.strip().split("."):
+        if not part:
+            raise ConfigError(f"--set {text!r}: empty key in path '{key}'")
+        parts.append(int(part) if part.isdigit() else part)
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        parsed = value
+    return parts, parsed
+
+
+def apply_overrides(data: dict, overrides: Sequence[str], lines: LineMap) -> dict:
+    data = copy.deepcopy(data)
+    for text in overrides:
+        parts, value = parse_override(text)
+        node: Any = data
+        for i, part in enumerate(parts[:-1]):
+            nxt = parts[i + 1]
+            if isinstance(node, list):
+                if not isinstance(part, int) or part >= len(node):
+                    raise ConfigError(f"--set {text}: index {part} is out of range (the list has {len(node)} items)")
+                node = node[part]
+                continue
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {text}: '{'.'.join(map(str, parts[:i]))}' is not a mapping")
+            if part not in node or node[part] is None:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+        last = parts[-1]
+        if isinstance(node, list):
+            if not isinstance(last, int) or last >= len(node):
+                raise ConfigError(f"--set {text}: index {last} is out of range (the list has {len(node)} items)")
+            node[last] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ConfigError(f"--set {text}: cannot set a key inside a {type(node).__name__}")
+        lines[tuple(parts)] = ("--set", 0)
+    return data
+
+
+def load_scenario(path: str | Path, overrides: Sequence[str] = (), registry: Registry | None = None) -> Scenario:
+    """Load, merge, override and validate a scenario; raises :class:`ConfigError` listing
+    every problem."""
+    path = Path(path)
+    data, lines = _load_tree(path)
+    data = apply_overrides(data, overrides, lines)
+    return build_scenario(data, lines, source=str(path), registry=registry)
+
+
+def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = "", registry: Registry | None = None) -> Scenario:
+    registry = registry or default_registry()
+    lines = lines or {}
+    problems = _Problems()
+    for key in data:
+        if key not in TOP_LEVEL:
+            msg = f"unknown key '{key}'; valid keys: {', '.join(TOP_LEVEL)}"
+            close = difflib.get_close_matches(str(key), list(TOP_LEVEL), n=1)
+            if close:
+                msg += f"; did you mean '{close[0]}'?"
+            problems.add((key,), msg)
+    for key, (_kind, need, _help) in TOP_LEVEL.items():
+        if need == "required" and key not in data:
+            problems.add((), f"required key '{key}' is missing")
+
+    def scalar(key: str, types: tuple, default: Any) -> Any:
+        value = data.get(key, default)
+        if not isinstance(value, types) or isinstance(value, bool):
+            if key in data:
+                problems.add((key,), f"expected {'a string' if str in types else 'an integer'}, got {type(value).__name__} {value!r}")
+            return default
+        return value
+
+    name = scalar("name", (str,), "")
+    if "name" in data and isinstance(data["name"], str) and not _safe_name(data["name"]):
+        problems.add(("name",), "use letters, digits, '-', '_' and '.' only (it names a folder)")
+    seed = scalar("seed", (int,), 0)
+    description = scalar("description", (str,), "")
+
+    def component(value: Any, kind: str, path: tuple) -> ComponentSpec | None:
+        if isinstance(value, str):
+            value = {"plugin": value}
+        if not isinstance(value, Mapping):
+            problems.add(path, f"expected a mapping with `plugin: NAME` (a {kind.replace('_', ' ')}), got {_kind_of(value)}")
+            return None
+        if "plugin" not in value:
+            problems.add(path, f"required key 'plugin' is missing (known {kind.replace('_', ' ')} plugins: {', '.join(registry.names(kind)) or 'none'})")
+            return None
+        plugin = value["plugin"]
+        if not isinstance(plugin, str):
+            problems.add(path + ("plugin",), f"expected a plugin name, got {_kind_of(plugin)}")
+            return None
+        try:
+            cfg_cls = registry.config_class(kind, plugin)
+        except PluginError as exc:
+            problems.add(path + ("plugin",), str(exc))
+            return None
+        except Exception as exc:  # noqa: BLE001 - a plugin's config module failed to import
+            problems.add(path + ("plugin",), f"plugin '{plugin}' is broken: {type(exc).__name__}: {exc}")
+            return None
+        rest = {k: v for k, v in value.items() if k != "plugin"}
+        if cfg_cls is None:
+            if rest:
+                problems.add(path, f"{kind} '{plugin}' takes no configuration, got keys: {', '.join(map(str, rest))}")
+            return ComponentSpec(kind, plugin, None)
+        cfg, probs = structure(rest, cfg_cls, path)
+        for p, m in probs:
+            problems.add(p, m)
+        return ComponentSpec(kind, plugin, cfg) if cfg is not None else None
+
+    def component_list(key: str, kind: str, required: bool) -> tuple[ComponentSpec, ...]:
+        value = data.get(key, [] if not required else None)
+        if value is None:
+            return ()
+        if not isinstance(value, list):
+            problems.add((key,), f"expected a list of {kind.replace('_', ' ')} sections, got {_kind_of(value)}")
+            return ()
+        if required and not value:
+            problems.add((key,), f"needs at least one {kind.replace('_', ' ')}")
+        specs = [component(v, kind, (key, i)) for i, v in enumerate(value)]
+        return tuple(s for s in specs if s is not None)
+
+    simulator = component(data["simulator"], "simulator", ("simulator",)) if "simulator" in data else None
+    gait = component(data["gait"], "gait", ("gait",)) if "gait" in data else None
+    planner = component(data["planner"], "planner", ("planner",)) if "planner" in data else None
+    executor = component(data.get("executor", {"plugin": "local"}), "executor", ("executor",))
+    textures = component_list("textures", "texture", True)
+    randomizers = component_list("randomizers", "randomizer", False)
+    tasks = component_list("tasks", "task", True)
+    models: dict[str, ComponentSpec] = {}
+    if "models" in data:
+        raw_models = data["models"]
+        if not isinstance(raw_models, Mapping):
+            problems.add(("models",), f"expected a mapping of model name → section (e.g. cnn: {{plugin: cnn}}), got {_kind_of(raw_models)}")
+        else:
+            if not raw_models:
+                problems.add(("models",), "needs at least one self-model")
+            for key, value in raw_models.items():
+                if not isinstance(key, str) or not _safe_name(key):
+                    problems.add(("models", key), "model names use letters, digits, '-', '_' only")
+                    continue
+                spec = component(value, "self_model", ("models", key))
+                if spec is not None:
+                    models[key] = spec
+    stages_raw = data.get("stages", {}) or {}
+    stages, probs = structure(stages_raw, StagesConfig, ("stages",))
+    for p, m in probs:
+        problems.add(p, m)
+    if stages is not None:
+        _check_cross_references(stages, models, textures, registry, problems)
+
+    if problems.items:
+        msgs = format_problems(problems.items, "", _flat_lines(lines, source))
+        head = f"{source}: " if source else ""
+        n = len(msgs)
+        raise ConfigError(f"{head}{n} problem{'s' if n > 1 else ''} in the scenario:\n  " + "\n  ".join(msgs), msgs)
+    return Scenario(
+        name=name,
+        seed=seed,
+        simulator=simulator,
+        textures=textures,
+        randomizers=randomizers,
+        gait=gait,
+        models=models,
+        planner=planner,
+        tasks=tasks,
+        executor=executor,
+        stages=stages,
+        description=description,
+        raw=canonical_data(data),
+        source=source,
+    )
+
+
+def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple, registry: Registry, problems: _Problems) -> None:
+    names = list(models)
+    for i, m in enumerate(stages.train.models or ()):
+        if m not in models:
+            problems.add(("stages", "train", "models", i), unknown_message("model", m, names).replace("unknown model", "no model named"))
+    for i, c in enumerate(stages.control.controllers or ()):
+        if c == "open_loop":
+            continue
+        if not c.startswith("mpc+") or c[4:] not in models:
+            valid = ["open_loop", *(f"mpc+{n}" for n in names)]
+            problems.add(("stages", "control", "controllers", i), unknown_message("controller", c, valid))
+    terrain = stages.control.terrain
+    if terrain is not None and terrain not in [t.plugin for t in textures]:
+        problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")
+    if stages.adapt.enabled and stages.adapt.model not in models:
+        problems.add(("stages", "adapt", "model"), unknown_message("model", stages.adapt.model, names))
+
+
+def _flat_lines(lines: LineMap, source: str) -> dict[tuple, str]:
+    """Path → "file:line" labels for format_problems (which prefixes nothing itself)."""
+    return {k: (f"{src}:{ln}" if ln else src) for k, (src, ln) in lines.items()}
+
+
+def _safe_name(text: str) -> bool:
+    return bool(text) and all(c.isalnum() or c in "-_." for c in text) and not text.startswith(".")
+
+
+def _kind_of(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    if value is None:
+        return "nothing (null)"
+    return f"{type(value).__name__} {value!r}"
+
+
+def canonical_data(data: Any) -> Any:
+    """Plain data with sorted keys (stable for hashing and writing)."""
+    return json.loads(json.dumps(data, sort_keys=True, default=str))
+
+
+def scenario_to_data(scn: Scenario) -> dict:
+    """The fully resolved scenario (every default filled in) as plain data."""
+
+    def comp(spec: ComponentSpec) -> dict:
+        out = {"plugin": spec.plugin}
+        if spec.config is not None:
+            out.update(unstructure(spec.config))
+        return out
+
+    return {
+        "name": scn.name,
+        "description": scn.description,
+        "seed": scn.seed,
+        "simulator": comp(scn.simulator),
+        "textures": [comp(t) for t in scn.textures],
+        "randomizers": [comp(r) for r in scn.randomizers],
+        "gait": comp(scn.gait),
+        "models": {k: comp(v) for k, v in scn.models.items()},
+        "planner": comp(scn.planner),
+        "tasks": [comp(t) for t in scn.tasks],
+        "executor": comp(scn.executor),
+        "stages": unstructure(scn.stages),
+    }
+
+
+def config_hash(*parts: Any) -> str:
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()

@@ -1,0 +1,33 @@
+"""Deterministic seeds: one scenario seed, split per component, episode and worker.
+
+``derive_seed(root, "collect", "shard", 3)`` always gives the same 63-bit integer for the same
+arguments, via :class:`numpy.random.SeedSequence` keyed by the (hashed) labels. No global RNG
+is ever used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+
+def _label_words(label: object) -> list[int]:
+    digest = hashlib.blake2b(repr(label).encode(), digest_size=8).digest()
+    return [int.from_bytes(digest[:4], "little"), int.from_bytes(digest[4:], "little")]
+
+
+def seed_sequence(root: int, *labels: object) -> np.random.SeedSequence:
+    entropy = [int(root) & 0xFFFFFFFF, (int(root) >> 32) & 0xFFFFFFFF]
+    for label in labels:
+        entropy.extend(_label_words(label))
+    return np.random.SeedSequence(entropy)
+
+
+def derive_seed(root: int, *labels: object) -> int:
+    """A child seed (0 ≤ seed < 2**63) for the component named by ``labels``."""
+    return int(seed_sequence(root, *labels).generate_state(2, np.uint32).view(np.uint64)[0] >> np.uint64(1))
+
+
+def rng_for(root: int, *labels: object) -> np.random.Generator:
+    return np.random.default_rng(seed_sequence(root, *labels))

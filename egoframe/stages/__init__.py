@@ -1,0 +1,1 @@
+"""Pipeline stages; each module has ``run(ctx)`` (see :class:`egoframe.pipeline_context.StageContext`)."""

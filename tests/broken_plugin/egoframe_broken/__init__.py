@@ -1,0 +1,1 @@
+"""A broken plugin for the tests."""

@@ -1,0 +1,59 @@
+"""Shared fixtures: third-party plugin distributions really installed with pip."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+REPO = HERE.parent
+
+
+def pip_install_target(src: Path, target: Path) -> None:
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(target), str(src)],
+        check=True,
+        capture_output=True,
+    )
+
+
+@pytest.fixture(scope="session")
+def plugin_site(tmp_path_factory) -> Path:
+    """A folder where the example (and the broken) plugin distributions are pip-installed."""
+    target = tmp_path_factory.mktemp("site")
+    pip_install_target(HERE / "example_plugin", target / "good")
+    pip_install_target(HERE / "broken_plugin", target / "broken")
+    return target
+
+
+def cli_env(*paths: Path, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([*(str(p) for p in paths), env.get("PYTHONPATH", "")]).strip(os.pathsep)
+    env.update(extra)
+    return env
+
+
+def run_cli(*args: str, env: dict[str, str] | None = None, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "egoframe.cli", *args],
+        env=env or dict(os.environ),
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture
+def example_path(plugin_site, monkeypatch) -> Path:
+    """Make the example plugin importable and discoverable in this process."""
+    good = plugin_site / "good"
+    monkeypatch.syspath_prepend(str(good))
+    import importlib
+
+    importlib.invalidate_caches()
+    return good

@@ -1,0 +1,1 @@
+"""An example third-party egoframe plugin (see CONTRIBUTING.md)."""
