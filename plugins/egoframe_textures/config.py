@@ -1,0 +1,77 @@
+"""Configuration classes of the built-in textures. Lengths are metres; sizes are texels.
+
+The tile side in metres is ``size * texel_size`` (default 2048 × 2.5 mm = 5.12 m); the world
+repeats the tile seamlessly. Feature sizes are metric, so changing ``texel_size`` changes the
+resolution, not the look at a given distance.
+"""
+
+from __future__ import annotations
+
+import attrs
+
+from egoframe.config import field
+
+
+@attrs.frozen
+class ProceduralConfig:
+    """Fields shared by every procedural texture."""
+
+    size: int = field(2048, "tile side in texels (the tile is square and repeats seamlessly)", ge=64, le=8192)
+    texel_size: float = field(0.0025, "metres per texel (default tile: 2048 × 2.5 mm = 5.12 m)", gt=0)
+    cache_dir: str | None = field(
+        None, "folder for an on-disk cache of generated tiles (default: $EGOFRAME_TEXTURE_CACHE, else none)"
+    )
+
+
+@attrs.frozen
+class RugConfig(ProceduralConfig):
+    palette: int = field(3, "number of base colours of the carpet", ge=1, le=8)
+    fibre_contrast: float = field(0.45, "relative contrast of the high-frequency fibre noise", ge=0, le=1)
+    fibre_wavelength: float = field(0.006, "shortest wavelength of the fibre noise, m (≥ 2 texels)", gt=0)
+    blotch_wavelength: float = field(0.4, "longest wavelength of the colour blotches, m", gt=0)
+    fleck_density: float = field(400.0, "small coloured flecks per square metre", ge=0)
+    fleck_length: tuple[float, float] = field((0.004, 0.016), "fleck length range, m", gt=0)
+
+
+@attrs.frozen
+class GridsConfig(ProceduralConfig):
+    cell_size: float = field(
+        0.128, "checker cell side, m (rounded so that a whole number of cells fits the tile)", gt=0
+    )
+    line_width: float = field(0.008, "width of the dark lines on cell borders, m", ge=0)
+    half_lines: bool = field(True, "also draw thin lines through the cell middles")
+    half_line_width: float = field(0.003, "width of the half-cell lines, m", ge=0)
+    checker_contrast: float = field(0.35, "brightness difference of the two checker tones (0..1)", ge=0, le=1)
+    wear: float = field(0.05, "amplitude of low-contrast wear/dirt noise (0 = perfectly clean)", ge=0, le=1)
+
+
+@attrs.frozen
+class ColorDotsConfig(ProceduralConfig):
+    density: float = field(40.0, "dots per square metre", ge=0)
+    radius: tuple[float, float] = field((0.015, 0.06), "dot radius range, m", gt=0)
+    saturation: tuple[float, float] = field((0.65, 1.0), "HSV saturation range of the dot colours", ge=0, le=1)
+    value: tuple[float, float] = field((0.45, 1.0), "HSV value (brightness) range of the dot colours", ge=0, le=1)
+
+
+@attrs.frozen
+class GrassConfig(ProceduralConfig):
+    blade_density: float = field(2500.0, "grass blade strokes per square metre", ge=0)
+    blade_length: tuple[float, float] = field((0.01, 0.04), "blade length range, m", gt=0)
+    dry_fraction: float = field(0.3, "share of the ground that is dry (yellow-brown) rather than green", ge=0, le=1)
+    patch_wavelength: float = field(0.8, "longest wavelength of the green/dry patches, m", gt=0)
+
+
+@attrs.frozen
+class ImageConfig:
+    path: str = field(help="picture file (PNG, JPEG, … anything OpenCV reads)")
+    texel_size: float = field(0.0025, "metres per pixel of the picture", gt=0)
+    grayscale: bool = field(False, "load as grayscale instead of RGB")
+    tile: str = field(
+        "repeat",
+        "how the picture repeats: 'repeat' as is (seams show if the picture is not tileable) "
+        "or 'mirror' (2×2 mirrored copies: seamless)",
+        choices=("repeat", "mirror"),
+    )
+    max_size: int = field(
+        4096, "pictures with a longer side are downscaled to it (texel_size grows to keep the metric size)", ge=16
+    )

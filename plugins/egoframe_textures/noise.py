@@ -1,0 +1,140 @@
+"""Vectorised building blocks of seamless tiles: periodic FFT noise and wrap-around drawing."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+
+@functools.lru_cache(maxsize=32)
+def _amplitude(n: int, texel: float, lo: float, hi: float, beta: float) -> np.ndarray:
+    fy = np.fft.fftfreq(n, d=texel).astype(np.float32)[:, None]
+    fx = np.fft.rfftfreq(n, d=texel).astype(np.float32)[None, :]
+    f = np.sqrt(fx * fx + fy * fy)
+    amp = np.where((f >= lo) & (f <= hi), np.maximum(f, 1e-12) ** (-beta), 0.0).astype(np.float32)
+    if not amp.any():  # band narrower than the grid: keep the lowest non-zero frequency
+        amp.flat[1] = 1.0
+    amp.setflags(write=False)
+    return amp
+
+
+def periodic_noise(
+    rng: np.random.Generator,
+    n: int,
+    texel: float,
+    *,
+    min_wavelength: float,
+    max_wavelength: float,
+    beta: float = 1.0,
+    count: int = 1,
+) -> np.ndarray:
+    """``count`` fields of band-limited fractal noise on an n×n torus, float32, zero mean, unit std.
+
+    Built in the frequency domain (random complex coefficients times an amplitude spectrum
+    ``f^-beta`` between the two wavelengths, in metres) and inverted with one real FFT: the
+    result is exactly periodic, so the tile has no seam. Low-frequency noise is synthesised
+    on a coarser periodic grid and upsampled with wrap-around cubic interpolation (it is
+    band-limited, so nothing is lost), which keeps large tiles fast.
+    """
+    import cv2
+
+    lo, hi = 1.0 / max_wavelength, 1.0 / max(min_wavelength, 2 * texel)
+    # coarsest power-of-two grid with ≥ 4 samples per shortest wavelength
+    kmax = hi * n * texel  # highest frequency index on the full grid
+    m = n
+    while m % 2 == 0 and m // 2 >= 4 * kmax and m // 2 >= 16:
+        m //= 2
+    tex_m = texel * n / m
+    amp = _amplitude(m, tex_m, lo, hi, float(beta))
+    shape = (count, m, m // 2 + 1)
+    coef = np.empty(shape, np.complex64)
+    coef.real = rng.standard_normal(shape, dtype=np.float32)
+    coef.imag = rng.standard_normal(shape, dtype=np.float32)
+    coef *= amp
+    out = np.fft.irfft2(coef, s=(m, m), axes=(-2, -1)).astype(np.float32, copy=False)
+    for i in range(count):  # normalise on the coarse grid (cheaper; same statistics)
+        mu, sd = cv2.meanStdDev(out[i])
+        out[i] -= np.float32(mu[0, 0])
+        out[i] *= np.float32(1.0 / (sd[0, 0] + 1e-12))
+    if m != n:
+        pad = 3
+        up = np.empty((count, n, n), np.float32)
+        k = n // m
+        for i in range(count):
+            padded = np.pad(out[i], pad, mode="wrap")
+            big = cv2.resize(padded, None, fx=k, fy=k, interpolation=cv2.INTER_CUBIC)
+            # pixel-centre alignment: coarse sample c sits at fine coordinate (c + 0.5) * k - 0.5
+            up[i] = big[pad * k : pad * k + n, pad * k : pad * k + n]
+        out = up
+    return out
+
+
+def wrap_copies(points: np.ndarray, extent: np.ndarray, n: int) -> np.ndarray:
+    """Shifted copies of primitives that cross the tile border, so drawing them wraps around.
+
+    ``points`` is (N, K, 2) pixel coordinates (x, y) of N primitives, ``extent`` (N,) their
+    extra radius in pixels (line thickness, circle radius). Returns (M, K, 2) with M ≥ N: the
+    originals followed by the copies shifted by ±n in x and/or y that touch the tile.
+    """
+    lo = points.min(axis=1) - extent[:, None]
+    hi = points.max(axis=1) + extent[:, None]
+    out = [points]
+    for dx in (-n, 0, n):
+        for dy in (-n, 0, n):
+            if dx == 0 and dy == 0:
+                continue
+            shift = np.array([dx, dy], dtype=points.dtype)
+            slo, shi = lo + shift, hi + shift
+            touch = (shi[:, 0] >= 0) & (slo[:, 0] < n) & (shi[:, 1] >= 0) & (slo[:, 1] < n)
+            if touch.any():
+                out.append(points[touch] + shift)
+    return np.concatenate(out, axis=0)
+
+
+def wrap_select(points: np.ndarray, extent: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Like :func:`wrap_copies`, also returning the source index of every primitive."""
+    idx = np.arange(len(points))
+    lo = points.min(axis=1) - extent[:, None]
+    hi = points.max(axis=1) + extent[:, None]
+    pts, src = [points], [idx]
+    for dx in (-n, 0, n):
+        for dy in (-n, 0, n):
+            if dx == 0 and dy == 0:
+                continue
+            shift = np.array([dx, dy], dtype=points.dtype)
+            slo, shi = lo + shift, hi + shift
+            touch = (shi[:, 0] >= 0) & (slo[:, 0] < n) & (shi[:, 1] >= 0) & (slo[:, 1] < n)
+            if touch.any():
+                pts.append(points[touch] + shift)
+                src.append(idx[touch])
+    return np.concatenate(pts, axis=0), np.concatenate(src)
+
+
+def draw_polylines(
+    canvas: np.ndarray,
+    points: np.ndarray,
+    color_index: np.ndarray,
+    palette: np.ndarray,
+    thickness: np.ndarray,
+    antialias: bool = True,
+) -> None:
+    """Draw N open polylines (N, K, 2 float px, (x, y)) with wrap-around: one OpenCV call per
+    (palette colour, thickness) pair, no Python loop over primitives.
+
+    ``color_index`` (N,) picks each stroke's colour in ``palette`` (P, C); ``thickness`` (N,)
+    is in whole pixels.
+    """
+    import cv2
+
+    n = canvas.shape[0]
+    pts, src = wrap_select(points, thickness.astype(np.float32) / 2 + 1, n)
+    shift = 4  # sub-pixel precision: coordinates in 1/16 px
+    ipts = np.rint(pts * (1 << shift)).astype(np.int32)
+    cidx, thick = color_index[src], thickness[src]
+    line = cv2.LINE_AA if antialias else cv2.LINE_8
+    for c in np.unique(cidx):
+        for t in np.unique(thick[cidx == c]):
+            sel = (cidx == c) & (thick == t)
+            color = tuple(float(v) for v in np.atleast_1d(palette[c]))
+            cv2.polylines(canvas, list(ipts[sel]), False, color, int(t), line, shift)
