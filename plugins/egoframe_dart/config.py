@@ -1,0 +1,133 @@
+"""Configuration of the ``dart`` simulator (light module: no dartpy import).
+
+Conventions (DESIGN.md §2): body +y forward, +x right, +z up; SI units, radians (angles
+given in degrees say so in their name). Joints are in leg-major order: leg 0 left-hind,
+leg 1 left-front, leg 2 right-front, leg 3 right-hind; within a leg: inner (abduction),
+middle (hip pitch), outer (knee). Joint index = 3 * leg + k.
+"""
+
+from __future__ import annotations
+
+import math
+
+import attrs
+
+from egoframe.config import field
+
+
+@attrs.frozen
+class RobotSpec:
+    """The built-in parametric quadruped (modelled on the reference robot V000_cam).
+
+    Joint angles are measured from the *neutral pose*: the joint frames are built so that
+    q = 0 on every joint is the standing crouch given by ``neutral_abduction``,
+    ``neutral_hip`` and ``neutral_knee``. Signs, the same on every leg: inner > 0 moves the
+    foot outward (away from the body's midline), middle > 0 swings the foot forward (+y),
+    outer > 0 bends the knee further (the shank swings backward and the foot rises).
+    """
+
+    body_size: tuple[float, float, float] = field((0.22, 0.28, 0.05), "torso box (x width, y length, z height), m", gt=0)
+    body_mass: float = field(1.04, "torso mass incl. camera, kg", gt=0)
+    hip_position: tuple[float, float] = field((0.11, 0.11), "|x|, |y| of the abduction joints on the torso, m", ge=0)
+    link_lengths: tuple[float, float, float] = field((0.08, 0.08, 0.18), "hip (lateral), thigh, shank (to foot centre) lengths, m", gt=0)
+    link_masses: tuple[float, float, float] = field((0.085, 0.085, 0.07), "hip, thigh, shank masses, kg", gt=0)
+    link_width: float = field(0.025, "side of the square cross-section of the box links, m", gt=0)
+    foot_radius: float = field(0.015, "radius of the sphere foot, m", gt=0)
+    neutral_abduction: float = field(0.17, "abduction at q=0: outward splay, rad (feasibility2: 0.17 helps roll)")
+    neutral_hip: float = field(0.7, "hip pitch at q=0 (thigh tilted forward), rad")
+    neutral_knee: float = field(1.3, "knee bend at q=0, rad")
+    joint_limit: float = field(1.25, "symmetric joint limit around q=0, rad (actions reach ±π/3)", gt=0, le=3.1)
+
+
+@attrs.frozen
+class CameraConfig:
+    """The egocentric ground camera (egoframe.sensors.ground_camera), mounted on the torso
+    (or on ``DartConfig.camera_link`` of a URDF robot)."""
+
+    width: int = field(128, "frame width, px", ge=8, le=1024)
+    height: int = field(128, "frame height, px", ge=8, le=1024)
+    vfov_deg: float = field(42.0, "vertical field of view, degrees (reference: 42)", gt=1, lt=170)
+    position: tuple[float, float, float] = field((0.0, 0.14, 0.03), "camera centre in the mount link's frame, m")
+    pitch_down_deg: float = field(41.0, "optical axis below the link's +y axis, degrees (reference: 40.8)", ge=-90, le=90)
+    yaw_deg: float = field(0.0, "optical axis yaw to the left of +y, degrees")
+    roll_deg: float = field(0.0, "camera roll about its optical axis, degrees")
+    sky_value: int = field(230, "gray value of rays that miss the ground", ge=0, le=255)
+    max_distance: float = field(50.0, "ground farther than this along the ray renders as sky, m", gt=0)
+    antialias: bool = field(True, "pyramid-level (mip-map) anti-aliasing per image band")
+    bands: int = field(8, "horizontal bands, each rendered at its own pyramid level", ge=1, le=64)
+    enabled: bool = field(True, "render frames (False: frames are all zeros, physics-only runs)")
+
+
+@attrs.frozen
+class ImuConfig:
+    """IMU on the torso: a preset of egoframe.sensors.imu plus optional overrides (None:
+    the preset's value). Units are SI (rad/s, m/s^2, per √Hz and per √s)."""
+
+    preset: str = field("mpu6050", "error-model preset", choices=("mpu6050", "mpu6050_practice", "hobby", "bmi088", "ideal"))
+    rate_hz: float | None = field(None, "output data rate, Hz (None: the preset's; ≥ sim rate means every sub-step)", gt=0)
+    gyro_noise_density: float | None = field(None, "gyro white noise, rad/s/√Hz", ge=0)
+    accel_noise_density: float | None = field(None, "accelerometer white noise, m/s²/√Hz", ge=0)
+    gyro_bias_std: float | None = field(None, "per-episode gyro bias std, rad/s", ge=0)
+    accel_bias_std: float | None = field(None, "per-episode accelerometer bias std, m/s²", ge=0)
+    gyro_bias_walk: float | None = field(None, "gyro bias random walk, rad/s/√s", ge=0)
+    accel_bias_walk: float | None = field(None, "accelerometer bias random walk, m/s²/√s", ge=0)
+    gyro_lsb: float | None = field(None, "gyro quantisation step, rad/s (0: none)", ge=0)
+    accel_lsb: float | None = field(None, "accelerometer quantisation step, m/s² (0: none)", ge=0)
+    gyro_range: float | None = field(None, "gyro full scale, rad/s (0: unlimited)", ge=0)
+    accel_range: float | None = field(None, "accelerometer full scale, m/s² (0: unlimited)", ge=0)
+
+
+@attrs.frozen
+class ShankScale:
+    leg: int = field(3, "leg whose shank is shortened (0 LH, 1 LF, 2 RF, 3 RH)", ge=0, le=3)
+    factor: float = field(0.5, "new shank length / intact length (mass scales with it)", gt=0.05, le=1.0)
+
+
+@attrs.frozen
+class WeakMotor:
+    joint: int = field(0, "joint index 0..11", ge=0, le=11)
+    factor: float = field(0.5, "torque limit multiplier", ge=0.0, le=1.0)
+
+
+@attrs.frozen
+class DamageConfig:
+    """Damage variants (reference §8.1: right-hind shank at ~50 % / ~35 %; a frozen joint)."""
+
+    shank_scale: ShankScale | None = field(None, "shorten one shank (built-in robot only)")
+    frozen_joint: int | None = field(None, "joint index locked at q=0 (its motor no longer moves)", ge=0, le=11)
+    weak_motor: WeakMotor | None = field(None, "one motor with a reduced torque limit")
+
+
+@attrs.frozen
+class DartConfig:
+    """The ``dart`` simulator: dartpy physics, the built-in quadruped (or a URDF), a ground
+    camera and a torso IMU. Action a in [-1, 1]^12 → joint target = a · action_scale."""
+
+    dt: float = field(1.0 / 240.0, "physics time step, s", gt=0, le=0.05)
+    substeps: int = field(60, "physics sub-steps per control step", ge=1, le=10000)
+    frame_substeps: tuple[int, ...] = field(
+        (20, 30, 40, 50, 60), "sub-steps (1-based, within a control step) after which a frame is captured", ge=1
+    )
+    settle_substeps: int = field(120, "sub-steps at the neutral pose after spawning, before the first observation", ge=0)
+    spawn_clearance: float = field(0.001, "gap between the lowest collision point and the ground at spawn, m", ge=0)
+    collision_detector: str = field("dart", "collision detector", choices=("dart", "fcl", "bullet", "ode"))
+    friction: float = field(0.9, "friction of ground and feet when the knob is unset (pair uses the min)", gt=0)
+    torque_limit: float = field(1.8, "motor torque limit when the knob is unset, N·m", gt=0)
+    torque_limits: tuple[float, ...] | None = field(None, "per-joint torque limits (12 values) instead of torque_limit", gt=0)
+    kv: float = field(3.0, "servo gain: velocity command = kv·(target − q), 1/s", gt=0)
+    max_joint_speed: float = field(3.0, "clip of the servo velocity command, rad/s", gt=0)
+    joint_damping: float = field(0.0, "implicit joint damping, N·m·s/rad", ge=0)
+    action_scale: float = field(math.pi / 3, "joint target = action · action_scale, rad", gt=0)
+    fall_angle_deg: float = field(30.0, "episode ends when |roll| or |pitch| exceeds this, degrees", gt=0, le=180)
+    unstable_speed: float = field(100.0, "joint or base speed (rad/s or m/s) above which the physics is called unstable", gt=0)
+    ground_gray: int = field(128, "gray value of the ground when no texture is set", ge=0, le=255)
+    ground_size: float = field(400.0, "side of the ground box, m", gt=1)
+    measure_torques: bool = field(False, "record the peak |joint torque| / limit per step in Observation.info (slower)")
+    robot: RobotSpec = field(factory=RobotSpec, help="built-in robot geometry")
+    camera: CameraConfig = field(factory=CameraConfig, help="egocentric camera")
+    imu: ImuConfig = field(factory=ImuConfig, help="torso IMU error model")
+    damage: DamageConfig = field(factory=DamageConfig, help="damage variants")
+    urdf: str | None = field(None, "load this URDF instead of the built-in robot")
+    joint_map: tuple[str, ...] | None = field(None, "URDF joint names in action order (required with urdf)")
+    camera_link: str | None = field(None, "URDF link carrying the camera (default: the root link)")
+    base_link: str | None = field(None, "URDF link whose pose/IMU is reported (default: the root link)")
