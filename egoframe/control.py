@@ -282,7 +282,8 @@ def run_control_episode(
             break
         controller.observe(SensedObservation(obs), action)
     poses_a = np.stack(poses)
-    x, y, yaw = net_motion(poses_a)
+    # an unstable step's arrays are sanitised but meaningless: score where the robot was before it
+    x, y, yaw = net_motion(poses_a[:-1] if unstable and len(poses_a) > 1 else poses_a)
     return EpisodeResult(
         controller=controller.name,
         task=getattr(task, "name", ""),

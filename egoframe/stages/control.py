@@ -1,0 +1,316 @@
+"""Control stage: every task × every controller × K episodes, on the same seeds.
+
+Inputs: ``gait`` (``gait.json``: the optimised gait parameters) and ``train`` (the trained
+self-models). Outputs in ``ctx.out``:
+
+* ``control.json`` — flat keys ``control.<task>.<controller>.<score_mean|score_std|episodes|
+  falls|plan_ms_mean|y_mean|yaw_mean>`` plus lists ``….scores`` (one per episode), the terrain
+  and the episode seeds;
+* ``trajectories.npz`` — per (task, controller, episode): true torso poses, executed actions
+  and the controller's own pose estimate;
+* ``trajectories_<task>.png`` — top-down true torso paths in the start heading frame, one
+  colour per controller;
+* ``scores.md`` — the score table (mean ± std over episodes);
+* ``video_<task>_<controller>.mp4`` (GIF when ffmpeg is missing) — the egocentric camera of
+  episode 0 of the first MPC controller on the first task, when ``stages.control.video``.
+
+Controllers: ``open_loop`` (the gait alone) and ``mpc+<model key>`` (the scenario's planner with
+that self-model). Episode ``k`` uses the seed ``derive_seed(stage seed, "control", "episode", k)``
+for every task and every controller, so all controllers meet the same start states,
+randomizations and planner noise streams. The terrain is ``stages.control.terrain`` (a texture
+plugin named in ``textures:``) or else the first texture of the scenario, generated with a
+seed of its own (``derive_seed(stage seed, "control", "texture", plugin)``): a fresh variant of
+the terrain the models were trained on, placed by the randomizers like the training data.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..control import Controller, EpisodeResult, MPCController, OpenLoopController, parse_controller, run_control_episode
+from ..errors import ArtifactError, ConfigError
+from ..pipeline_context import StageContext
+from ..seeding import derive_seed
+
+
+# ------------------------------------------------------------------ inputs
+def load_gait_from(ctx: StageContext):
+    """The scenario's gait generator with the parameters of ``gait.json``."""
+    folder = ctx.inputs.get("gait")
+    try:  # the gait stage's own helper, when present
+        from .gait import load_gait  # type: ignore[attr-defined]
+    except ImportError:
+        load_gait = None
+    if load_gait is not None and folder is not None:
+        try:
+            return load_gait(ctx.registry, ctx.scenario, folder)
+        except TypeError:
+            pass
+    gait = ctx.build(ctx.scenario.gait)
+    if folder is None:
+        ctx.log.warning("control: no gait input; using the gait plugin's default parameters")
+        return gait
+    path = Path(folder) / "gait.json"
+    if not path.is_file():
+        raise ArtifactError(f"{path}: missing (the gait stage writes it)")
+    try:
+        data = json.loads(path.read_text())
+        params = np.asarray(data["params"], dtype=np.float64)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ArtifactError(f"{path}: unreadable gait parameters ({type(exc).__name__}: {exc})") from exc
+    if data.get("plugin") not in (None, ctx.scenario.gait.plugin):
+        raise ArtifactError(f"{path}: written for gait plugin {data.get('plugin')!r}, the scenario uses {ctx.scenario.gait.plugin!r}")
+    return gait.with_params(params)
+
+
+def load_model_from(ctx: StageContext, key: str):
+    folder = ctx.inputs.get("train")
+    if folder is None:
+        raise ArtifactError(f"control: controller 'mpc+{key}' needs the train stage's models, but there is no train input")
+    from .train import load_model  # written by the train stage
+
+    return load_model(ctx.registry, ctx.scenario, Path(folder), key)
+
+
+def controller_names(ctx: StageContext) -> tuple[str, ...]:
+    scn = ctx.scenario
+    names = scn.stages.control.controllers
+    if names is None:
+        names = ("open_loop",) + tuple(f"mpc+{k}" for k in scn.models)
+    for n in names:
+        try:
+            kind, model = parse_controller(n)
+        except ValueError as exc:
+            raise ConfigError(f"stages.control.controllers: {exc}") from exc
+        if model is not None and model not in scn.models:
+            known = ", ".join(scn.models) or "(none)"
+            raise ConfigError(f"stages.control.controllers: {n!r} names model {model!r}, which is not a key of `models:` ({known})")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"stages.control.controllers: duplicate controller names in {list(names)}")
+    return tuple(names)
+
+
+def task_names(ctx: StageContext) -> list[tuple[str, Any]]:
+    out, seen = [], {}
+    for spec in ctx.scenario.tasks:
+        name = spec.plugin
+        seen[name] = seen.get(name, 0) + 1
+        if seen[name] > 1:
+            name = f"{name}_{seen[name]}"
+        out.append((name, spec))
+    return out
+
+
+def terrain_spec(ctx: StageContext):
+    scn = ctx.scenario
+    want = getattr(scn.stages.control, "terrain", None)
+    if not scn.textures:
+        return None
+    if want is None:
+        return scn.textures[0]
+    for spec in scn.textures:
+        if spec.plugin == want:
+            return spec
+    raise ConfigError(
+        f"stages.control.terrain: {want!r} is not one of the scenario's textures ({', '.join(t.plugin for t in scn.textures)})"
+    )
+
+
+def build_world(ctx: StageContext):
+    """(simulator, randomization schedule, texture image, terrain name) for the control episodes."""
+    from ..randomization import RandomizationSchedule
+
+    scn = ctx.scenario
+    sim = ctx.build(scn.simulator)
+    randomizers = [ctx.build(spec) for spec in scn.randomizers]
+    schedule = RandomizationSchedule(sim, randomizers)
+    spec = terrain_spec(ctx)
+    texture = None
+    terrain = "plain"
+    if spec is not None:
+        terrain = spec.plugin
+        texture = ctx.build(spec).generate(derive_seed(ctx.seed, "control", "texture", spec.plugin))
+    return sim, schedule, texture, terrain
+
+
+# ------------------------------------------------------------------ the stage
+def run(ctx: StageContext) -> None:
+    scn = ctx.scenario
+    cfg = scn.stages.control
+    names = controller_names(ctx)
+    tasks = task_names(ctx)
+    if not tasks:
+        raise ConfigError("tasks: the control stage needs at least one task")
+    gait = load_gait_from(ctx)
+    models = {}
+    for n in names:
+        _, key = parse_controller(n)
+        if key is not None and key not in models:
+            models[key] = load_model_from(ctx, key)
+    sim, schedule, texture, terrain = build_world(ctx)
+    seeds = [derive_seed(ctx.seed, "control", "episode", k) for k in range(cfg.episodes)]
+    video_done = not cfg.video
+    results: dict[tuple[str, str], list[EpisodeResult]] = {}
+    total = len(tasks) * len(names) * cfg.episodes
+    bar = ctx.progress(total * cfg.steps, "control", unit="step")
+    try:
+        for task_name, task_spec in tasks:
+            task = ctx.build(task_spec)
+            for cname in names:
+                _, key = parse_controller(cname)
+                if key is None:
+                    controller: Controller = OpenLoopController()
+                else:
+                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname)
+                eps = []
+                for k, seed in enumerate(seeds):
+                    record = (not video_done) and key is not None and k == 0
+                    res = run_control_episode(
+                        sim, schedule, controller, gait, seed=seed, steps=cfg.steps, task=task,
+                        texture=texture, episode=k, record_frames=record, on_step=lambda _t: bar.update(1),
+                    )
+                    bar.update(cfg.steps - res.steps)
+                    if record:
+                        video_done = write_video(ctx.out, f"video_{task_name}_{cname.replace('+', '_')}", res.frames, sim)
+                    eps.append(res)
+                results[(task_name, cname)] = eps
+                ctx.log.info(
+                    "control %s %s: score %.3f ± %.3f over %d episodes",
+                    task_name, cname, np.mean([e.score for e in eps]), np.std([e.score for e in eps]), len(eps),
+                )
+    finally:
+        bar.close()
+        try:
+            sim.close()
+        except Exception:  # noqa: BLE001
+            pass
+    write_outputs(ctx.out, results, [t for t, _ in tasks], names, terrain=terrain, seeds=seeds)
+
+
+# ------------------------------------------------------------------ outputs
+def summarise(results: dict[tuple[str, str], list[EpisodeResult]], terrain: str, seeds: list[int]) -> dict[str, Any]:
+    out: dict[str, Any] = {"control.terrain": terrain, "control.seeds": [int(s) for s in seeds]}
+    for (task, cname), eps in results.items():
+        p = f"control.{task}.{cname}"
+        scores = np.array([e.score for e in eps], dtype=np.float64)
+        plan = np.concatenate([e.plan_seconds for e in eps]) if eps else np.zeros(0)
+        plan = plan[np.isfinite(plan)]
+        out[f"{p}.score_mean"] = float(scores.mean())
+        out[f"{p}.score_std"] = float(scores.std())
+        out[f"{p}.episodes"] = len(eps)
+        out[f"{p}.falls"] = int(sum(e.fell or e.unstable for e in eps))
+        out[f"{p}.x_mean"] = float(np.mean([e.x for e in eps]))
+        out[f"{p}.y_mean"] = float(np.mean([e.y for e in eps]))
+        out[f"{p}.yaw_mean"] = float(np.mean([e.yaw for e in eps]))
+        out[f"{p}.steps_mean"] = float(np.mean([e.steps for e in eps]))
+        if plan.size:
+            out[f"{p}.plan_ms_mean"] = float(plan.mean() * 1e3)
+        out[f"{p}.scores"] = [float(s) for s in scores]
+    return out
+
+
+def _fmt(v: float) -> str:
+    return "nan" if not math.isfinite(v) else f"{v:.2f}"
+
+
+def scores_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ...]) -> str:
+    lines = [
+        f"Terrain `{summary['control.terrain']}`; score mean ± std over episodes (same seeds for every controller); "
+        "y, yaw: mean true net forward displacement (m) and heading change (rad).",
+        "",
+        "| task | controller | score | episodes | falls | y (m) | yaw (rad) | plan ms/step |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for t in tasks:
+        for n in names:
+            p = f"control.{t}.{n}"
+            if f"{p}.score_mean" not in summary:
+                continue
+            plan = summary.get(f"{p}.plan_ms_mean")
+            lines.append(
+                f"| {t} | {n} | {_fmt(summary[f'{p}.score_mean'])} ± {_fmt(summary[f'{p}.score_std'])} | "
+                f"{summary[f'{p}.episodes']} | {summary[f'{p}.falls']} | {summary[f'{p}.y_mean']:.3f} | "
+                f"{summary[f'{p}.yaw_mean']:.3f} | {'—' if plan is None else f'{plan:.1f}'} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def start_frame_path(poses: np.ndarray) -> np.ndarray:
+    """Torso (x lateral, y forward) path in the start heading frame, (T, 2)."""
+    from ..records import heading_of, quat_to_matrix
+
+    psi = heading_of(quat_to_matrix(poses[0, 3:7]))
+    c, s = np.cos(psi), np.sin(psi)
+    d = poses[:, :2] - poses[0, :2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+
+
+def write_outputs(out: Path, results, tasks: list[str], names: tuple[str, ...], *, terrain: str, seeds: list[int]) -> dict[str, Any]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise(results, terrain, seeds)
+    (out / "control.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
+    (out / "scores.md").write_text(scores_table(summary, tasks, names))
+    arrays = {}
+    for (task, cname), eps in results.items():
+        for e in eps:
+            p = f"{task}/{cname}/{e.episode}"
+            arrays[f"{p}/poses"] = e.poses
+            arrays[f"{p}/actions"] = e.actions
+            arrays[f"{p}/estimates"] = e.estimates
+    np.savez_compressed(out / "trajectories.npz", **arrays)
+    plot_trajectories(out, results, tasks, names)
+    return summary
+
+
+def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ...]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = plt.get_cmap("tab10")
+    for task in tasks:
+        fig, ax = plt.subplots(figsize=(5.5, 5.5))
+        for i, cname in enumerate(names):
+            eps = results.get((task, cname), [])
+            for j, e in enumerate(eps):
+                xy = start_frame_path(e.poses)
+                ax.plot(xy[:, 0], xy[:, 1], color=colours(i % 10), lw=1.2, alpha=0.8, label=cname if j == 0 else None)
+                ax.plot(xy[-1, 0], xy[-1, 1], "o", color=colours(i % 10), ms=3)
+        ax.plot([0], [0], "k*", ms=10, label="start")
+        ax.set_xlabel("x, lateral (m)")
+        ax.set_ylabel("y, forward (m)")
+        ax.set_title(f"{task}: true torso paths (start heading frame)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        fig.tight_layout()
+        fig.savefig(out / f"trajectories_{task}.png", dpi=110)
+        plt.close(fig)
+
+
+def write_video(out: Path, stem: str, frames: np.ndarray | None, sim: Any = None) -> bool:
+    """The egocentric camera of one episode: MP4 via imageio-ffmpeg, GIF when ffmpeg is missing."""
+    if frames is None or frames.size == 0:
+        return False
+    seq = np.asarray(frames, dtype=np.uint8).reshape((-1,) + frames.shape[-2:])
+    per_step = frames.shape[1] if frames.ndim == 4 else 1
+    dt = float(getattr(sim, "control_dt", 0.25) or 0.25)
+    fps = max(1, int(round(per_step / dt)))
+    import imageio.v2 as imageio
+
+    try:
+        with imageio.get_writer(out / f"{stem}.mp4", fps=fps, codec="libx264", macro_block_size=16, quality=7) as w:
+            for f in seq:
+                w.append_data(np.stack([f] * 3, axis=-1))
+        return True
+    except Exception:  # noqa: BLE001 - no ffmpeg: fall back to GIF
+        (out / f"{stem}.mp4").unlink(missing_ok=True)
+        imageio.mimsave(out / f"{stem}.gif", list(seq), duration=1.0 / fps)
+        return True
