@@ -1,0 +1,1 @@
+"""Baseline self-models: ``action_only`` and ``imu_ekf``."""

@@ -1,0 +1,25 @@
+"""Configuration of the baseline self-models (same training protocol as the visual ones)."""
+
+from __future__ import annotations
+
+import attrs
+
+from egoframe.config import field
+from egoframe.learn.config import TrainFields
+
+
+@attrs.frozen
+class ActionOnlyConfig(TrainFields):
+    max_seconds: float | None = field(30.0, "wall-clock training budget in seconds (None: epochs only)", gt=0)
+    max_epochs: float = field(200.0, "epoch budget", gt=0)
+    patience: int = field(10, "stop after this many validations without improvement", ge=1)
+
+
+@attrs.frozen
+class ImuEkfConfig(ActionOnlyConfig):
+    ekf_q_att: float = field(0.02, "EKF attitude process noise std per propagation (rad)", gt=0)
+    ekf_q_v: float = field(0.05, "EKF velocity process noise std per propagation (m/s)", gt=0)
+    ekf_r_acc: float = field(1.5, "std of the accelerometer-as-gravity measurement (m/s²)", gt=0)
+    ekf_r_zv: float = field(0.15, "std of the zero-velocity pseudo-measurement (m/s)", gt=0)
+    ekf_block: int = field(10, "IMU samples averaged per EKF propagation (10 at 240 Hz = 24 Hz)", ge=1)
+    control_dt: float = field(0.25, "control period (s) when the dataset does not record it; IMU samples are evenly spaced over it", gt=0)

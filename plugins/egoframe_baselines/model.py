@@ -1,0 +1,33 @@
+"""Baseline self-models (torch).
+
+``action_only`` — the shared action branch ([previous action, candidate action], 24 → 128 →
+128) and head (→ 256 → 6) of :mod:`egoframe.learn.nets`, no sensors.
+
+``imu_ekf`` — the same network with 38 IMU features of the context step appended to the
+branch input: 30 chunk statistics and 8 outputs of an attitude/velocity EKF run causally
+through the episode (filterpy ``ExtendedKalmanFilter`` online; its vectorised twin over
+episodes for datasets). Process model: Euler-rate kinematics of roll/pitch from the gyro and
+``v̇ = f + g_b − ω×v`` for the body velocity; measurements: the accelerometer as gravity
+(std ``ekf_r_acc``) and a weak zero-velocity pseudo-measurement (std ``ekf_r_zv``); process
+noise ``ekf_q_att``/``ekf_q_v`` per propagation at 24 Hz. Full equations:
+:mod:`egoframe.learn.imu_features`. Normalised features are clipped to ±``clip_sigma``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from egoframe.learn.torch_model import TorchSelfModel
+
+from .config import ActionOnlyConfig, ImuEkfConfig
+
+
+class ActionOnlyModel(TorchSelfModel):
+    name = "action_only"
+    config_cls: ClassVar[type] = ActionOnlyConfig
+
+
+class ImuEkfModel(TorchSelfModel):
+    name = "imu_ekf"
+    uses_imu: ClassVar[bool] = True
+    config_cls: ClassVar[type] = ImuEkfConfig

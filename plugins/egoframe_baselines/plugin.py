@@ -1,0 +1,21 @@
+"""Registers the baseline self-models (no torch import here)."""
+
+import egoframe
+
+
+@egoframe.hookimpl
+def egoframe_register(registrar):
+    registrar.add(
+        "self_model",
+        "action_only",
+        "egoframe_baselines.model:ActionOnlyModel",
+        config="egoframe_baselines.config:ActionOnlyConfig",
+        description="the shared action branch and head on [previous action, candidate action]; no sensors",
+    )
+    registrar.add(
+        "self_model",
+        "imu_ekf",
+        "egoframe_baselines.model:ImuEkfModel",
+        config="egoframe_baselines.config:ImuEkfConfig",
+        description="filterpy EKF (roll, pitch, body velocity) + IMU chunk features + actions → the shared head",
+    )

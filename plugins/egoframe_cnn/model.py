@@ -1,0 +1,83 @@
+"""The visual self-models (torch).
+
+``cnn`` — feasibility2's ``d3_pair_aux``: each of the F−1 adjacent frame pairs of the context
+step (frames average-pooled to ``input_size``², each stack normalised by its own mean/std)
+enters a shared encoder as two channels (frame_k, 3·(frame_{k+1} − frame_k)): 4 stride-2
+convs with BatchNorm+ReLU (5×5 then 3×3), FC → ``pair_dim``; a Conv1d (kernel 2) fuses the
+pair embeddings over time, FC → ``emb_dim``, dropout. The embedding joins the shared action
+branch and head (:mod:`egoframe.learn.nets`) and an auxiliary head that predicts the
+previous step's motion (loss weight ``aux_weight``, masked by ``prev_valid``).
+
+``cnn_imu`` — the same visual network fed the base model's normalised prediction as an
+extra input, whose zero-initialised output is *added* to that prediction. Checkpoint
+candidate 0 is the base itself, so on validation it is never worse than the base.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from egoframe.learn.torch_model import TorchSelfModel
+
+from .config import CnnConfig, CnnImuConfig
+
+
+class PairEncoder(nn.Module):
+    def __init__(self, n_frames: int, input_size: int, channels: tuple[int, ...], pair_dim: int, emb_dim: int, dropout: float):
+        super().__init__()
+        self.input_size = int(input_size)
+        self.n_pairs = max(int(n_frames) - 1, 1)
+        layers: list[nn.Module] = []
+        c_in = 2
+        for i, c in enumerate(channels):
+            k = 5 if i == 0 else 3
+            layers += [nn.Conv2d(c_in, c, k, stride=2, padding=k // 2, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
+            c_in = c
+        self.convs = nn.Sequential(*layers)
+        with torch.no_grad():
+            flat = self.convs(torch.zeros(1, 2, self.input_size, self.input_size)).numel()
+        self.pair_fc = nn.Sequential(nn.Linear(flat, pair_dim), nn.ReLU(inplace=True))
+        self.k = min(2, self.n_pairs)
+        self.temporal = nn.Sequential(nn.Conv1d(pair_dim, pair_dim, self.k), nn.ReLU(inplace=True))
+        self.out = nn.Sequential(nn.Linear(pair_dim * (self.n_pairs - self.k + 1), emb_dim), nn.ReLU(inplace=True), nn.Dropout(dropout))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = frames.float() * (1.0 / 255.0)
+        B, Fn, H, W = x.shape
+        if H != self.input_size or W != self.input_size:
+            x = F.adaptive_avg_pool2d(x, self.input_size)
+        mean = x.mean(dim=(1, 2, 3), keepdim=True)
+        std = x.std(dim=(1, 2, 3), keepdim=True)
+        x = (x - mean) / (std + 1e-2)
+        if Fn < 2:
+            x = torch.cat([x, x], dim=1)
+        a, d = x[:, :-1], 3.0 * (x[:, 1:] - x[:, :-1])
+        P = a.shape[1]
+        pairs = torch.stack([a, d], dim=2).reshape(B * P, 2, self.input_size, self.input_size)
+        e = self.pair_fc(self.convs(pairs).flatten(1)).reshape(B, P, -1)
+        t = self.temporal(e.transpose(1, 2))
+        return self.out(t.flatten(1))
+
+
+class CnnModel(TorchSelfModel):
+    """Egocentric visual self-model (see the module docstring)."""
+
+    name = "cnn"
+    uses_frames: ClassVar[bool] = True
+    config_cls: ClassVar[type] = CnnConfig
+
+    def _make_encoder(self, frame_shape):
+        size, ch, pd, ed = self.config.resolved()
+        return PairEncoder(frame_shape[0], size, ch, pd, ed, self.config.dropout), ed
+
+
+class CnnImuModel(CnnModel):
+    """Visual residual on a trained, frozen base model (``set_base``; embedded in the checkpoint)."""
+
+    name = "cnn_imu"
+    residual: ClassVar[bool] = True
+    config_cls: ClassVar[type] = CnnImuConfig
