@@ -36,6 +36,9 @@ class RandomizationSchedule:
         self.draws = []
         children = np.random.SeedSequence([int(seed), 0x52414E44]).spawn(max(len(self.randomizers), 1))
         self._rngs = [np.random.default_rng(c) for c in children]
+        # frames of the reset (settling) period get no frame randomization: never reuse the
+        # previous episode's last step values (that made data depend on worker history)
+        self._frame_values = {}
         self.sim.knobs.reset()
         self._draw("episode", -1)
 

@@ -1,0 +1,240 @@
+"""Stage ``collect``: gather episodes of the noisy gait across textures and randomizers.
+
+Plan. Training episodes ``0 … episodes-1`` cycle through the scenario's textures and, per
+texture, through ``texture_seeds`` texture variants; ``holdout_episodes`` more episodes use
+``holdout_texture_seeds`` further variants that training never sees. Every episode's seed
+(physics reset, randomizer draws, action noise) is derived from the scenario seed and the
+*episode index* only, so the data does not depend on how episodes are grouped into shards
+or on how many workers run them: the same scenario gives byte-identical arrays with any
+executor and worker count.
+
+Sharding. Episodes are split into contiguous shards (``collect.shards``, default 2 per
+worker); each shard is one executor job that streams its episodes into a
+:class:`~egoframe.dataset.DatasetWriter` folder (written under a temporary name, renamed
+when complete). A shard whose worker dies is retried by the executor; only shards whose
+job returned are merged, in shard order, so a partial shard is never counted.
+
+Artifacts: ``dataset/`` (the merged dataset), ``split.npz`` (train/val/test/heldout_texture
+row indices) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from .. import __version__
+from ..dataset import Dataset, DatasetWriter, merge, split_by_episode
+from ..interfaces import GaitGenerator, Job
+from ..rollout import run_episode
+from ..seeding import derive_seed, rng_for
+from ..world import WorldSpec, texture_labels
+from .gait import load_gait
+
+
+@attrs.frozen
+class EpisodePlan:
+    index: int
+    texture: str
+    texture_seed: int
+    seed: int
+    heldout: bool = False
+
+
+def texture_seed_values(root: int, texture: str, k: int) -> int:
+    return derive_seed(root, "texture", texture, k) % (2**31)
+
+
+def plan_episodes(root: int, textures: list[str], cfg) -> list[EpisodePlan]:
+    """Every episode's texture, texture seed and seed (a function of the episode index)."""
+    if not textures:
+        textures = [""]
+    plans = []
+    n_t = len(textures)
+    for i in range(cfg.episodes):
+        tex = textures[i % n_t]
+        k = (i // n_t) % cfg.texture_seeds
+        ts = texture_seed_values(root, tex, k) if tex else 0
+        plans.append(EpisodePlan(i, tex, ts, derive_seed(root, "collect", "episode", i)))
+    if cfg.holdout_texture_seeds > 0:
+        for j in range(cfg.holdout_episodes):
+            i = cfg.episodes + j
+            tex = textures[j % n_t]
+            k = cfg.texture_seeds + (j // n_t) % cfg.holdout_texture_seeds
+            ts = texture_seed_values(root, tex, k) if tex else 0
+            plans.append(EpisodePlan(i, tex, ts, derive_seed(root, "collect", "episode", i), heldout=True))
+    return plans
+
+
+def heldout_seeds(root: int, textures: list[str], cfg) -> list[int]:
+    return [
+        texture_seed_values(root, t, cfg.texture_seeds + k)
+        for t in (textures or [])
+        for k in range(cfg.holdout_texture_seeds)
+    ]
+
+
+def collect_shard(
+    world_spec: WorldSpec,
+    gait: GaitGenerator,
+    plans: list[EpisodePlan],
+    sigma: float,
+    max_steps: int,
+    out_dir: str,
+    textures: list[str],
+    provenance: dict[str, Any],
+) -> dict[str, Any]:
+    """Job: run ``plans`` and write them as one dataset folder ``out_dir`` (atomically)."""
+    t0 = time.perf_counter()
+    world = world_spec.world(randomize=True)
+    writer = DatasetWriter(Path(out_dir), textures=textures, provenance=provenance)
+    falls = 0
+    forward = 0.0
+    per_texture: Counter = Counter()
+    try:
+        for p in plans:
+            world.use_texture(p.texture or None, p.texture_seed)
+            rng = rng_for(p.seed, "actions")
+            obs, acts, rec = run_episode(
+                world.sim,
+                world.schedule,
+                lambda t, _o, rng=rng: gait.sample(t, rng, sigma),
+                seed=p.seed,
+                max_steps=max_steps,
+                texture_name=p.texture,
+                texture_seed=p.texture_seed,
+                episode_index=p.index,
+            )
+            # the stored action is exactly the executed one (run_episode clips; sample is clipped)
+            writer.add_episode(obs, acts, rec)
+            falls += int(rec.fell or rec.unstable)
+            forward += float(sum(o.motion[1] for o in obs[1:]))
+            per_texture[p.texture] += 1
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return {
+        "path": out_dir,
+        "episodes": len(plans),
+        "rows": writer.n_rows,
+        "falls": falls,
+        "forward_m": forward,
+        "per_texture": dict(per_texture),
+        "seconds": time.perf_counter() - t0,
+        "pid": os.getpid(),
+    }
+
+
+def default_shards(cfg, executor) -> int:
+    return int(cfg.shards) if cfg.shards is not None else max(1, 2 * int(getattr(executor, "workers", 1) or 1))
+
+
+def run(ctx) -> dict[str, Any]:
+    sc = ctx.scenario
+    cfg = sc.stages.collect
+    gait = load_gait(ctx)
+    world_spec = WorldSpec.from_scenario(sc, ctx.registry)
+    textures = texture_labels(sc.textures)
+    plans = plan_episodes(ctx.seed, textures, cfg)
+    ex = ctx.executor()
+    n_shards = min(default_shards(cfg, ex), len(plans))
+    bounds = np.linspace(0, len(plans), n_shards + 1).round().astype(int)
+    provenance = {
+        "scenario": sc.name,
+        "scenario_hash": _scenario_hash(sc),
+        "egoframe_version": __version__,
+        "seed": int(ctx.seed),
+        "gait_plugin": sc.gait.plugin,
+        "gait_params": [float(v) for v in gait.params],
+        "sigma": float(cfg.sigma),
+        "max_steps": int(cfg.max_steps),
+    }
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    shard_root = ctx.out / "_shards"
+    if shard_root.exists():
+        shutil.rmtree(shard_root)
+    shard_root.mkdir()
+    jobs = [
+        Job(
+            collect_shard,
+            (world_spec, gait, plans[lo:hi], float(cfg.sigma), int(cfg.max_steps), str(shard_root / f"shard-{k:04d}"), textures, provenance),
+            key=f"collect-shard-{k}",
+        )
+        for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+        if hi > lo
+    ]
+    t0 = time.perf_counter()
+    bar = ctx.progress(len(jobs), "collect: shards", unit="shard")
+    last = [0]
+
+    def progress(done, total):
+        bar.update(done - last[0])
+        last[0] = done
+
+    try:
+        results = ex.map(jobs, progress=progress)
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - t0
+    # only shards whose job returned count; each must be a complete dataset folder
+    shard_paths = [Path(r["path"]) for r in results]
+    for r, p in zip(results, shard_paths, strict=True):
+        if int(Dataset(p).meta["n_rows"]) != r["rows"]:  # pragma: no cover - defensive
+            raise RuntimeError(f"shard {p} has {Dataset(p).meta['n_rows']} rows, its job reported {r['rows']}")
+    ds = merge(shard_paths, ctx.out / "dataset", provenance=provenance)
+    shutil.rmtree(shard_root, ignore_errors=True)
+
+    split = split_by_episode(
+        ds, val_fraction=cfg.val_fraction, test_fraction=cfg.test_fraction,
+        seed=derive_seed(ctx.seed, "split"), holdout_texture_seeds=heldout_seeds(ctx.seed, textures, cfg),
+    )
+    tmp = ctx.out / "split.tmp.npz"
+    np.savez(tmp, train=split.train, val=split.val, test=split.test, heldout_texture=split.heldout_texture)
+    os.replace(tmp, ctx.out / "split.npz")
+
+    rows = int(sum(r["rows"] for r in results))
+    episodes = int(sum(r["episodes"] for r in results))
+    per_tex: Counter = Counter()
+    for r in results:
+        per_tex.update(r["per_texture"])
+    summary = {
+        "episodes": episodes,
+        "heldout_episodes": int(sum(p.heldout for p in plans)),
+        "rows": rows,
+        "observations": int(ds.meta["n_obs"]),
+        "falls": int(sum(r["falls"] for r in results)),
+        "fall_rate": float(sum(r["falls"] for r in results) / max(episodes, 1)),
+        "mean_forward_mm_per_step": float(1000 * sum(r["forward_m"] for r in results) / max(rows, 1)),
+        "per_texture_episodes": dict(per_tex),
+        "shards": len(jobs),
+        "workers": int(getattr(ex, "workers", 1)),
+        "executor": sc.executor.plugin,
+        "seconds": seconds,
+        "samples_per_s": rows / seconds if seconds > 0 else None,
+        "split": {k: int(len(getattr(split, k))) for k in ("train", "val", "test", "heldout_texture")},
+        "provenance": provenance,
+    }
+    tmp = ctx.out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(ctx.out / "summary.json")
+    ctx.log.info("collect: %d episodes, %d rows in %.1f s (%.0f samples/s), %d falls",
+                 episodes, rows, seconds, summary["samples_per_s"] or 0, summary["falls"])
+    return summary
+
+
+def _scenario_hash(sc) -> str | None:
+    raw = getattr(sc, "raw", None)
+    if not raw:
+        return None
+    import hashlib
+
+    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
