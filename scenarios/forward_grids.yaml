@@ -1,0 +1,11 @@
+# forward on grids: shares gait, data and models with every terrain × task scenario
+# (they all extend base.yaml and differ only in the control stage), so after the first
+# one only the control stage runs anew.
+extends: base.yaml
+name: forward_grids
+description: "MPC forward task on the grids terrain; self-models trained on all four textures"
+tasks:
+  - plugin: forward
+stages:
+  control:
+    terrain: grids

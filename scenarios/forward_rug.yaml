@@ -1,0 +1,11 @@
+# forward on rug: shares gait, data and models with every terrain × task scenario
+# (they all extend base.yaml and differ only in the control stage), so after the first
+# one only the control stage runs anew.
+extends: base.yaml
+name: forward_rug
+description: "MPC forward task on the rug terrain; self-models trained on all four textures"
+tasks:
+  - plugin: forward
+stages:
+  control:
+    terrain: rug

@@ -1,0 +1,55 @@
+"""The command line: help, version, plugins, describe; start-up stays light."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import egoframe
+from egoframe.cli import main
+from tests.conftest import run_cli
+
+
+def test_version_and_help(capsys):
+    res = run_cli("--version")
+    assert res.returncode == 0 and res.stdout.strip() == f"egoframe {egoframe.__version__}"
+    res = run_cli("--help")
+    assert res.returncode == 0
+    for word in ("run", "validate", "plugins", "describe", "render", "EGOFRAME_STRICT_PLUGINS"):
+        assert word in res.stdout
+
+
+def test_help_and_plugins_import_neither_torch_nor_dartpy():
+    code = (
+        "import sys\nfrom egoframe.cli import main\n"
+        "for args in (['--help'], ['plugins'], ['describe', 'task', 'forward']):\n"
+        "    try:\n        main(args)\n    except SystemExit:\n        pass\n"
+        "print('HEAVY', sorted(m for m in ('torch', 'dartpy', 'ray') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "HEAVY []" in out
+
+
+def test_plugins_kind_filter_and_unknown_kind(capsys):
+    assert main(["plugins", "--kind", "task"]) == 0
+    out = capsys.readouterr().out
+    assert "forward" in out and "grass" not in out
+    assert main(["plugins", "--kind", "textur"]) == 2
+    assert "did you mean 'texture'?" in capsys.readouterr().err
+
+
+def test_describe_generated_from_the_config_class(capsys):
+    assert main(["describe", "task", "forward"]) == 0
+    out = capsys.readouterr().out
+    assert "configuration (" in out and "=" in out
+    assert main(["describe", "texture", "gras"]) == 2
+    assert "did you mean 'grass'?" in capsys.readouterr().err
+
+
+def test_validate_every_shipped_scenario(capsys):
+    from pathlib import Path
+
+    scenarios = sorted(str(p) for p in (Path(__file__).parent.parent / "scenarios").glob("*.yaml"))
+    assert main(["validate", *scenarios]) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert out.count(": ok") == len(scenarios)
