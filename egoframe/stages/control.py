@@ -40,32 +40,10 @@ from ..seeding import derive_seed
 
 # ------------------------------------------------------------------ inputs
 def load_gait_from(ctx: StageContext):
-    """The scenario's gait generator with the parameters of ``gait.json``."""
-    folder = ctx.inputs.get("gait")
-    try:  # the gait stage's own helper, when present
-        from .gait import load_gait  # type: ignore[attr-defined]
-    except ImportError:
-        load_gait = None
-    if load_gait is not None and folder is not None:
-        try:
-            return load_gait(ctx.registry, ctx.scenario, folder)
-        except TypeError:
-            pass
-    gait = ctx.build(ctx.scenario.gait)
-    if folder is None:
-        ctx.log.warning("control: no gait input; using the gait plugin's default parameters")
-        return gait
-    path = Path(folder) / "gait.json"
-    if not path.is_file():
-        raise ArtifactError(f"{path}: missing (the gait stage writes it)")
-    try:
-        data = json.loads(path.read_text())
-        params = np.asarray(data["params"], dtype=np.float64)
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ArtifactError(f"{path}: unreadable gait parameters ({type(exc).__name__}: {exc})") from exc
-    if data.get("plugin") not in (None, ctx.scenario.gait.plugin):
-        raise ArtifactError(f"{path}: written for gait plugin {data.get('plugin')!r}, the scenario uses {ctx.scenario.gait.plugin!r}")
-    return gait.with_params(params)
+    """The scenario's gait generator with the parameters of the gait stage's ``gait.json``."""
+    from .gait import load_gait
+
+    return load_gait(ctx)
 
 
 def load_model_from(ctx: StageContext, key: str):
@@ -123,19 +101,17 @@ def terrain_spec(ctx: StageContext):
 
 def build_world(ctx: StageContext):
     """(simulator, randomization schedule, texture image, terrain name) for the control episodes."""
-    from ..randomization import RandomizationSchedule
+    from ..world import WorldSpec, texture_labels
 
     scn = ctx.scenario
-    sim = ctx.build(scn.simulator)
-    randomizers = [ctx.build(spec) for spec in scn.randomizers]
-    schedule = RandomizationSchedule(sim, randomizers)
+    world = WorldSpec.from_scenario(scn, ctx.registry).build()
     spec = terrain_spec(ctx)
-    texture = None
-    terrain = "plain"
+    texture, terrain = None, "plain"
     if spec is not None:
-        terrain = spec.plugin
-        texture = ctx.build(spec).generate(derive_seed(ctx.seed, "control", "texture", spec.plugin))
-    return sim, schedule, texture, terrain
+        label = texture_labels(scn.textures)[list(scn.textures).index(spec)]
+        terrain = label
+        texture = world.texture_image(label, derive_seed(ctx.seed, "control", "texture", label) % (2**31))
+    return world.sim, world.schedule, texture, terrain
 
 
 # ------------------------------------------------------------------ the stage

@@ -1,0 +1,108 @@
+"""Planning time per control step of the ``mpc`` planner (greedy, CEM, MPPI).
+
+Two predictors: ``linear`` (a trivial model: the planner's and the score function's own
+overhead) and ``cnn`` (the default visual self-model of the ``cnn`` plugin with untrained
+weights, a 5×128×128 context — timing does not depend on the weights). Prints one line per
+(predictor, planner mode): mean and p95 milliseconds per step, 
+
+    python benchmarks/bench_planning.py [--steps 30] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+from egoframe.control import MPCController, SensedObservation
+from egoframe.records import Observation
+from egoframe.registry import Registry
+
+MODES = {
+    "greedy N=50": {},
+    "cem H=3 N=50 it=3": {"mode": "cem", "horizon": 3, "iterations": 3},
+    "mppi H=3 N=50 it=2": {"mode": "mppi", "horizon": 3, "iterations": 2},
+}
+
+
+class Linear:
+    name = "linear"
+
+    def start_episode(self):
+        pass
+
+    def observe(self, obs, action):
+        self.frames = obs.frames
+
+    def predict(self, c):
+        m = np.zeros((len(c), 6))
+        m[:, 1] = 0.05 * c[:, :6].mean(1)
+        m[:, 5] = 0.1 * c[:, 6:].mean(1)
+        return m
+
+
+def cnn_model():
+    import torch
+
+    from egoframe.learn.normalization import Normalizer
+    from egoframe_cnn.config import CnnConfig
+    from egoframe_cnn.model import CnnModel
+
+    m = CnnModel(CnnConfig())
+    m.frame_shape = (5, 128, 128)
+    m.net = m._build_net()
+    m.y_norm = Normalizer.fit(np.random.default_rng(0).normal(size=(100, 6)))
+    m.start_episode()
+    n_params = sum(p.numel() for p in m.net.parameters())
+    return m, n_params, torch.get_num_threads()
+
+
+def obs(rng):
+    return Observation(rng.integers(0, 255, (5, 128, 128), dtype=np.uint8), np.zeros((60, 6)), np.zeros(12), np.zeros(7), np.zeros(6))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=30)
+    ap.add_argument("--threads", type=int, default=None)
+    args = ap.parse_args()
+    import egoframe_mpc.plugin
+    import egoframe_tasks.plugin
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    reg = Registry()
+    reg.register_module(egoframe_mpc.plugin, "mpc")
+    reg.register_module(egoframe_tasks.plugin, "tasks")
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    models = {"linear": (Linear(), 0, None)}
+    try:
+        models["cnn"] = cnn_model()
+    except Exception as exc:  # noqa: BLE001
+        print(f"cnn unavailable: {type(exc).__name__}: {exc}")
+    for mname, (model, n_params, threads) in models.items():
+        if n_params:
+            print(f"cnn: {n_params} parameters, torch threads {threads}")
+        for label, cfg in MODES.items():
+            planner = reg.build("planner", "mpc", cfg)
+            ctrl = MPCController(model, planner, reg.build("task", "forward"))
+            rng = np.random.default_rng(0)
+            ctrl.start_episode()
+            times = []
+            for t in range(args.steps + 3):
+                ctrl.observe(SensedObservation(obs(rng)), rng.uniform(-1, 1, 12))
+                nominal = np.clip(rng.normal(0, 0.3, (planner.horizon, 12)), -1, 1)
+                t0 = time.perf_counter()
+                ctrl.act(t, nominal, rng)
+                if t >= 3:  # warm-up steps excluded
+                    times.append(time.perf_counter() - t0)
+            ms = np.array(times) * 1e3
+            print(f"{mname:7s} {label:20s} plan+exec-predict {ms.mean():7.2f} ms/step (p95 {np.percentile(ms, 95):7.2f})")
+
+
+if __name__ == "__main__":
+    main()
