@@ -12,7 +12,7 @@ import numpy as np
 
 from .base import ProceduralTexture
 from .colors import hsv_to_rgb
-from .noise import wrap_select
+from .noise import MARGIN, wrap_select, wrapped
 
 
 class ColorDotsTexture(ProceduralTexture):
@@ -33,10 +33,11 @@ class ColorDotsTexture(ProceduralTexture):
         s_lo, s_hi = sorted(c.saturation)
         v_lo, v_hi = sorted(c.value)
         rgb = hsv_to_rgb(rng.random(m), rng.uniform(s_lo, s_hi, m), rng.uniform(v_lo, v_hi, m)) * 255.0
-        pts, src = wrap_select(centres, radius + 1, n)
+        pts, src = wrap_select(centres, radius + 1 + MARGIN, n)
         shift = 4
-        ipts = np.rint(pts[:, 0, :] * (1 << shift)).astype(np.int64)
+        ipts = np.rint((pts[:, 0, :] + MARGIN) * (1 << shift)).astype(np.int64)
         irad = np.rint(radius[src] * (1 << shift)).astype(np.int64)
-        for (x, y), r, k in zip(ipts.tolist(), irad.tolist(), src.tolist()):
-            cv2.circle(canvas, (x, y), r, tuple(rgb[k].tolist()), -1, cv2.LINE_AA, shift)
+        with wrapped(canvas) as big:
+            for (x, y), r, k in zip(ipts.tolist(), irad.tolist(), src.tolist()):
+                cv2.circle(big, (x, y), r, tuple(rgb[k].tolist()), -1, cv2.LINE_AA, shift)
         return canvas

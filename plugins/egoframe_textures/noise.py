@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import numpy as np
@@ -128,13 +129,29 @@ def draw_polylines(
     import cv2
 
     n = canvas.shape[0]
-    pts, src = wrap_select(points, thickness.astype(np.float32) / 2 + 1, n)
+    pts, src = wrap_select(points, thickness.astype(np.float32) / 2 + 1 + MARGIN, n)
     shift = 4  # sub-pixel precision: coordinates in 1/16 px
-    ipts = np.rint(pts * (1 << shift)).astype(np.int32)
+    ipts = np.rint((pts + MARGIN) * (1 << shift)).astype(np.int32)
     cidx, thick = color_index[src], thickness[src]
     line = cv2.LINE_AA if antialias else cv2.LINE_8
-    for c in np.unique(cidx):
-        for t in np.unique(thick[cidx == c]):
-            sel = (cidx == c) & (thick == t)
-            color = tuple(float(v) for v in np.atleast_1d(palette[c]))
-            cv2.polylines(canvas, list(ipts[sel]), False, color, int(t), line, shift)
+    with wrapped(canvas) as big:
+        for c in np.unique(cidx):
+            for t in np.unique(thick[cidx == c]):
+                sel = (cidx == c) & (thick == t)
+                color = tuple(float(v) for v in np.atleast_1d(palette[c]))
+                cv2.polylines(big, list(ipts[sel]), False, color, int(t), line, shift)
+
+
+#: Texels drawn beyond each tile border: OpenCV clips primitives at the image border and
+#: its anti-aliasing fringe there differs, so primitives are drawn on a wrap-padded canvas
+#: (coordinates offset by MARGIN) and the centre is cropped back.
+MARGIN = 8
+
+
+@contextlib.contextmanager
+def wrapped(canvas: np.ndarray):
+    """Yield a copy of ``canvas`` wrap-padded by :data:`MARGIN`; on exit copy its centre back."""
+    pad = ((MARGIN, MARGIN), (MARGIN, MARGIN)) + ((0, 0),) * (canvas.ndim - 2)
+    big = np.ascontiguousarray(np.pad(canvas, pad, mode="wrap"))
+    yield big
+    canvas[...] = big[MARGIN:-MARGIN, MARGIN:-MARGIN]
