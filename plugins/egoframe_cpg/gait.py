@@ -179,7 +179,7 @@ class CPGGait(GaitGenerator):
 
     def action(self, t: int, params: np.ndarray | None = None) -> np.ndarray:
         a, b, c = self.coefficients(params)
-        theta = a * np.sin(TWO_PI * float(t) / self.period + b) + c
+        theta = a * np.sin(TWO_PI * (float(t) % self.period) / self.period + b) + c  # exactly periodic
         return np.clip(theta, -1.0, 1.0)
 
     def random_params(self, rng: np.random.Generator) -> np.ndarray:
