@@ -133,7 +133,7 @@ class TorchSelfModel(SelfModel):
         return {"act": act, "vec": vec, "extra": extra}
 
     def _t(self, a: np.ndarray | None) -> torch.Tensor | None:
-        return None if a is None else torch.as_tensor(np.ascontiguousarray(a), device=self.device)
+        return None if a is None else torch.as_tensor(np.require(a, requirements=("C", "W")), device=self.device)
 
     def _forward(self, frames, vec, act, extra) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Batched over rows, one candidate each: returns (main (B,6), emb)."""
@@ -244,7 +244,7 @@ class TorchSelfModel(SelfModel):
                 opt.step()
                 train_time += time.perf_counter() - ts
                 seen += len(rows_b)
-                run_loss += float(loss) * len(rows_b)
+                run_loss += float(loss.detach()) * len(rows_b)
                 run_n += len(rows_b)
                 out_of_time = c.max_seconds is not None and time.perf_counter() - t0 >= c.max_seconds
                 if seen >= next_eval or seen >= total or out_of_time:

@@ -1,0 +1,138 @@
+"""Evaluate stage: prediction accuracy of every trained self-model, per terrain.
+
+Inputs: ``collect`` (dataset + split) and ``train`` (checkpoints). For each model and each
+terrain (texture name) of the test split, for the held-out texture rows and for the whole
+test split: RMSE in physical units and R² (1 − SSE/SST about that subset's own mean) per
+output. Writes into ``ctx.out``:
+
+* ``prediction.json`` — flat keys ``prediction.<terrain>.<model>.rmse.<output>`` and
+  ``prediction.<terrain>.<model>.r2.<output>``, ``<terrain>`` being a texture name,
+  ``heldout_texture`` or ``all``; outputs ``dx dy dz droll dpitch dyaw``;
+* ``table.md`` — the same as markdown tables (RMSE in mm and degrees, R² in brackets);
+* ``fig2.png`` — supplement Fig. 2: predicted vs ground-truth lateral velocity, forward
+  velocity and yaw rate (motion / control period) along a test trajectory, one row per
+  quantity, one column per terrain, a line per model plus the ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..records import MOTION_NAMES
+from .train import CHECKPOINT, load_model, load_split
+
+_UNIT = {"dx": (1000, "mm"), "dy": (1000, "mm"), "dz": (1000, "mm"), "droll": (180 / np.pi, "deg"), "dpitch": (180 / np.pi, "deg"), "dyaw": (180 / np.pi, "deg")}
+
+
+def metrics(pred: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
+    pred, y = np.asarray(pred, np.float64), np.asarray(y, np.float64)
+    err = pred - y
+    rmse = np.sqrt(np.mean(err**2, axis=0))
+    sst = np.sum((y - y.mean(axis=0)) ** 2, axis=0)
+    r2 = 1 - np.sum(err**2, axis=0) / np.where(sst > 0, sst, np.nan)
+    return {"rmse": dict(zip(MOTION_NAMES, map(float, rmse))), "r2": dict(zip(MOTION_NAMES, map(float, r2)))}
+
+
+def _subsets(ds, split) -> dict[str, np.ndarray]:
+    tid = np.asarray(ds.texture_id)
+    names = ds.textures
+    out: dict[str, np.ndarray] = {}
+    test = np.asarray(split.test, np.int64)
+    for i, name in enumerate(names):
+        rows = test[tid[test] == i]
+        if len(rows):
+            out[name] = rows
+    if len(split.heldout_texture):
+        out["heldout_texture"] = np.asarray(split.heldout_texture, np.int64)
+    out["all"] = test
+    return out
+
+
+def _trajectory(ds, rows: np.ndarray, n: int) -> np.ndarray:
+    ep = np.asarray(ds.episode)[rows]
+    eps, counts = np.unique(ep, return_counts=True)
+    long = eps[counts >= n]
+    e = long[0] if len(long) else eps[np.argmax(counts)]
+    r = rows[ep == e]
+    return np.sort(r)[:n]
+
+
+def run(ctx) -> None:
+    ds, split = load_split(ctx.inputs["collect"])
+    train_dir = Path(ctx.inputs["train"])
+    keys = [k for k in ctx.scenario.models if (train_dir / "models" / k / CHECKPOINT).is_file()]
+    subsets = _subsets(ds, split)
+    all_rows = np.unique(np.concatenate(list(subsets.values())))
+    y_all = np.asarray(ds.motion[all_rows], np.float64)
+    preds: dict[str, np.ndarray] = {}
+    for key in keys:
+        model = load_model(ctx.registry, ctx.scenario, train_dir, key)
+        ctx.log.info("evaluating %s on %d rows", key, len(all_rows))
+        preds[key] = np.asarray(model.predict_rows(ds, all_rows))
+    flat: dict[str, float] = {}
+    for terrain, rows in subsets.items():
+        pos = np.searchsorted(all_rows, rows)
+        for key in keys:
+            m = metrics(preds[key][pos], y_all[pos])
+            for kind in ("rmse", "r2"):
+                for o in MOTION_NAMES:
+                    flat[f"prediction.{terrain}.{key}.{kind}.{o}"] = m[kind][o]
+    out = Path(ctx.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "prediction.json").write_text(json.dumps(flat, indent=1, sort_keys=True))
+    (out / "table.md").write_text(_table(flat, subsets, keys, y_all, all_rows))
+    prov = ds.meta.get("provenance", {}) or {}
+    dt = float(prov.get("control_dt", 0.25))
+    terrains = [t for t in subsets if t not in ("all", "heldout_texture")] or ["all"]
+    _fig2(out / "fig2.png", ds, subsets, terrains, keys, preds, all_rows, ctx.scenario.stages.evaluate.trajectory_steps, dt)
+
+
+def _table(flat, subsets, keys, y_all, all_rows) -> str:
+    lines = ["# Prediction accuracy (held-out test episodes)", "", "Cells: RMSE (R²). Lengths in mm, angles in degrees, per control step.", ""]
+    for terrain, rows in subsets.items():
+        lines += [f"## {terrain} ({len(rows)} rows)", "", "| model | " + " | ".join(f"{o} {_UNIT[o][1]}" for o in MOTION_NAMES) + " |", "|---" * 7 + "|"]
+        for key in keys:
+            cells = []
+            for o in MOTION_NAMES:
+                s = _UNIT[o][0]
+                cells.append(f"{flat[f'prediction.{terrain}.{key}.rmse.{o}'] * s:.2f} ({flat[f'prediction.{terrain}.{key}.r2.{o}']:.3f})")
+            lines.append(f"| {key} | " + " | ".join(cells) + " |")
+        pos = np.searchsorted(all_rows, rows)
+        std = y_all[pos].std(axis=0)
+        lines.append("| target std | " + " | ".join(f"{std[i] * _UNIT[o][0]:.2f}" for i, o in enumerate(MOTION_NAMES)) + " |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _fig2(path, ds, subsets, terrains, keys, preds, all_rows, n_steps, dt) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    quantities = [("dx", "lateral velocity (m/s)", 1.0), ("dy", "forward velocity (m/s)", 1.0), ("dyaw", "yaw rate (deg/s)", 180 / np.pi)]
+    fig, axes = plt.subplots(3, len(terrains), figsize=(4.2 * len(terrains), 7.5), squeeze=False, sharex="col")
+    for j, terrain in enumerate(terrains):
+        rows = _trajectory(ds, subsets[terrain], n_steps)
+        pos = np.searchsorted(all_rows, rows)
+        t = np.arange(len(rows)) * dt
+        y = np.asarray(ds.motion[rows], np.float64)
+        for i, (name, label, scale) in enumerate(quantities):
+            k = MOTION_NAMES.index(name)
+            ax = axes[i, j]
+            ax.plot(t, y[:, k] / dt * scale, color="k", lw=2, label="ground truth")
+            for key in keys:
+                ax.plot(t, preds[key][pos, k] / dt * scale, lw=1, label=key)
+            if j == 0:
+                ax.set_ylabel(label)
+            if i == 0:
+                ax.set_title(terrain)
+            if i == 2:
+                ax.set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,139 @@
+"""Train stage: fit every self-model of the scenario on the collected dataset.
+
+Inputs: ``ctx.inputs["collect"]`` holds ``dataset/`` (see :mod:`egoframe.dataset`) and
+``split.npz`` (row arrays ``train``, ``val``, ``test``, ``heldout_texture``).
+Output, per model key of ``models:`` (bases such as ``imu_ekf`` before the residual models
+that name them with ``base:``)::
+
+    models/<key>/model.pt     checkpoint (config, normalisation and weights inside)
+    models/<key>/fit.json     FitReport + plugin + key
+    models/<key>/curve.csv|png  learning curve
+    train.json                summary of all models
+
+Frame randomizers of the scenario marked ``training_augmentation`` are handed to the models
+(``set_training_augmentation``), which apply them per frame to training batches only.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from ..dataset import Dataset, Split
+from ..errors import ArtifactError, ConfigError
+from ..seeding import derive_seed
+
+CHECKPOINT = "model.pt"
+
+
+def load_split(collect_dir: Path) -> tuple[Dataset, Split]:
+    collect_dir = Path(collect_dir)
+    ds = Dataset(collect_dir / "dataset")
+    p = collect_dir / "split.npz"
+    try:
+        with np.load(p) as z:
+            parts = {k: np.asarray(z[k], np.int64) for k in ("train", "val", "test")}
+            parts["heldout_texture"] = np.asarray(z["heldout_texture"], np.int64) if "heldout_texture" in z.files else np.zeros(0, np.int64)
+    except (OSError, KeyError, ValueError) as exc:
+        raise ArtifactError(f"{p}: missing or corrupt split ({exc})") from exc
+    return ds, Split(**parts)
+
+
+def base_of(spec) -> str | None:
+    return getattr(spec.config, "base", None) if spec.config is not None else None
+
+
+def training_order(models: dict[str, Any], only: tuple[str, ...] | None = None) -> list[str]:
+    """Model keys with every base before the models that name it; checks the bases exist."""
+    wanted = list(models) if only is None else list(only)
+    for k in wanted:
+        if k not in models:
+            raise ConfigError(f"stages.train.models: '{k}' is not a key of models: (known: {', '.join(models)})")
+    order: list[str] = []
+
+    def visit(k: str, chain: tuple[str, ...]) -> None:
+        if k in order:
+            return
+        if k in chain:
+            raise ConfigError(f"models: base cycle {' → '.join(chain + (k,))}")
+        b = base_of(models[k])
+        if b is not None:
+            if b not in models:
+                raise ConfigError(f"models.{k}.base: '{b}' is not a key of models: (known: {', '.join(models)})")
+            visit(b, chain + (k,))
+        order.append(k)
+
+    for k in wanted:
+        visit(k, ())
+    return order
+
+
+def load_model(registry, scenario, train_dir: Path, name: str):
+    """Load the trained model ``name`` (a key of ``scenario.models``) from a train-stage folder."""
+    if name not in scenario.models:
+        raise ConfigError(f"unknown model '{name}'; models: {', '.join(scenario.models)}")
+    spec = scenario.models[name]
+    cls = registry.get("self_model", spec.plugin).factory_callable()
+    model = cls.load(Path(train_dir) / "models" / name / CHECKPOINT)
+    model.name = spec.plugin
+    return model
+
+
+def _augmenters(ctx) -> list[Any]:
+    out = []
+    for spec in ctx.scenario.randomizers:
+        r = ctx.build(spec)
+        if getattr(r, "training_augmentation", False):
+            out.append(r)
+    return out
+
+
+def run(ctx) -> None:
+    cfg = ctx.scenario.stages.train
+    if cfg.threads:
+        import torch
+
+        torch.set_num_threads(cfg.threads)
+    ds, split = load_split(ctx.inputs["collect"])
+    order = training_order(ctx.scenario.models, cfg.models)
+    aug = _augmenters(ctx) if ctx.scenario.randomizers else []
+    summary: dict[str, Any] = {}
+    models_dir = Path(ctx.out) / "models"
+    for key in order:
+        spec = ctx.scenario.models[key]
+        model = ctx.build(spec)
+        b = base_of(spec)
+        if b is not None:
+            if not hasattr(model, "set_base"):
+                raise ConfigError(f"models.{key}: plugin '{spec.plugin}' has a base but no set_base()")
+            model.set_base(load_model(ctx.registry, ctx.scenario, ctx.out, b))
+        if aug and hasattr(model, "set_training_augmentation"):
+            model.set_training_augmentation(aug)
+        out = models_dir / key
+        out.mkdir(parents=True, exist_ok=True)
+        ctx.log.info("training %s (%s) on %d rows, validating on %d", key, spec.plugin, len(split.train), len(split.val))
+        bar = ctx.progress(100, f"train {key}", unit="%")
+        last = [0]
+
+        def progress(d: dict[str, float], bar=bar, last=last) -> None:
+            pct = int(100 * d.get("fraction", 0.0))
+            if pct > last[0]:
+                bar.update(pct - last[0])
+                last[0] = pct
+            bar.set_postfix(val=f"{d.get('val_loss', float('nan')):.4f}")
+
+        t0 = time.perf_counter()
+        report = model.fit(ds, split.train, split.val, seed=derive_seed(ctx.seed, "train", key), progress=progress, log_dir=out)
+        bar.close()
+        model.save(out / CHECKPOINT)
+        fit = attrs.asdict(report)
+        fit.update({"key": key, "plugin": spec.plugin, "wall_seconds": time.perf_counter() - t0, "base": b})
+        (out / "fit.json").write_text(json.dumps(fit, indent=1, default=float))
+        summary[key] = {k: fit[k] for k in ("plugin", "best_val_loss", "epochs", "samples_seen", "train_seconds", "samples_per_s")}
+        ctx.log.info("%s: best validation loss %.4f after %.1f epochs (%.0f samples/s)", key, report.best_val_loss, report.epochs, report.samples_per_s)
+    (Path(ctx.out) / "train.json").write_text(json.dumps(summary, indent=1))

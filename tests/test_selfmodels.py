@@ -1,0 +1,132 @@
+"""Every built-in self-model passes the SelfModel contract suite on a tiny synthetic dataset."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from egoframe.dataset import split_by_episode
+from egoframe.errors import ArtifactError
+from egoframe.testing.selfmodel import check_self_model, make_synthetic_dataset
+
+torch = pytest.importorskip("torch")
+
+from egoframe_baselines.config import ActionOnlyConfig, ImuEkfConfig  # noqa: E402
+from egoframe_baselines.model import ActionOnlyModel, ImuEkfModel  # noqa: E402
+from egoframe_cnn.config import CnnConfig, CnnImuConfig  # noqa: E402
+from egoframe_cnn.model import CnnImuModel, CnnModel  # noqa: E402
+
+TINY_CNN = {"input_size": 32, "channels": (4, 8, 8, 16), "pair_dim": 32, "emb_dim": 32, "max_seconds": None}
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    return make_synthetic_dataset(tmp_path_factory.mktemp("synth") / "data", episodes=20, steps=24)
+
+
+@pytest.fixture(scope="module")
+def split(ds):
+    return split_by_episode(ds, val_fraction=0.2, test_fraction=0.2, seed=0)
+
+
+@pytest.fixture(scope="module")
+def base(ds, split):
+    m = ImuEkfModel(ImuEkfConfig(max_seconds=None, max_epochs=20))
+    m.fit(ds, split.train, split.val, seed=0)
+    return m
+
+
+def test_action_only_contract(ds):
+    check_self_model(lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20)), lambda: ds)
+
+
+def test_imu_ekf_contract(ds):
+    check_self_model(lambda: ImuEkfModel(ImuEkfConfig(max_seconds=None, max_epochs=20)), lambda: ds)
+
+
+def test_cnn_contract(ds):
+    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=6, lr=3e-3, **TINY_CNN)), lambda: ds)
+
+
+def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
+    def factory():
+        m = CnnImuModel(CnnImuConfig(max_epochs=3, **TINY_CNN))
+        m.set_base(base)
+        return m
+
+    check_self_model(factory, lambda: ds)
+    m = factory()
+    rep = m.fit(ds, split.train, split.val, seed=1)
+    base_val = np.mean((base.y_norm.apply(base.predict_rows(ds, split.val)) - base.y_norm.apply(ds.motion[split.val])) ** 2)
+    assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is the base itself
+    assert rep.best_val_loss <= base_val + 1e-9
+
+
+def test_deterministic_under_seed(ds, split):
+    preds = []
+    for _ in range(2):
+        m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+        m.fit(ds, split.train, split.val, seed=3)
+        preds.append(m.predict_rows(ds, split.test))
+    np.testing.assert_array_equal(preds[0], preds[1])
+    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    m.fit(ds, split.train, split.val, seed=4)
+    assert not np.array_equal(m.predict_rows(ds, split.test), preds[0])
+
+
+def test_incompatible_checkpoint_version(tmp_path, ds, split):
+    m = ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=1))
+    m.fit(ds, split.train, split.val, seed=0)
+    m.save(tmp_path / "m.pt")
+    blob = torch.load(tmp_path / "m.pt", weights_only=True)
+    blob["format_version"] = 99
+    torch.save(blob, tmp_path / "v99.pt")
+    with pytest.raises(ArtifactError, match="version 99"):
+        ActionOnlyModel.load(tmp_path / "v99.pt")
+    with pytest.raises(ArtifactError, match="ActionOnlyModel"):
+        ImuEkfModel.load(tmp_path / "m.pt")
+    with pytest.raises(ArtifactError, match="not found"):
+        ActionOnlyModel.load(tmp_path / "missing.pt")
+
+
+def test_training_augmentation_applied_per_frame(ds, split):
+    class Invert:
+        name, moment, probability, training_augmentation = "invert", "frame", 1.0, True
+        calls = 0
+
+        def sample(self, rng):
+            return {"k": float(rng.random())}
+
+        def apply_frame(self, frame, values):
+            Invert.calls += 1
+            assert frame.ndim == 2 and frame.dtype == np.uint8
+            return 255 - frame
+
+    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    m.set_training_augmentation([Invert()])
+    m.fit(ds, split.train, split.val, seed=0)
+    # every training sample's 5 frames, once per epoch (plus the prefetched next batch)
+    assert Invert.calls >= 5 * len(split.train)
+
+
+def test_plugins_register_without_torch():
+    code = (
+        "import sys, egoframe_cnn.plugin, egoframe_baselines.plugin, egoframe_cnn.config, egoframe_baselines.config;"
+        "assert 'torch' not in sys.modules, 'torch imported at registration'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_ekf_online_matches_batched(ds):
+    from egoframe.learn.imu_features import EkfParams, OnlineImuFeatures, dataset_obs_features
+
+    p = EkfParams()
+    feats = dataset_obs_features(ds, p)
+    ep = int(np.asarray(ds.obs_episode)[0])
+    idx = np.flatnonzero(np.asarray(ds.obs_episode) == ep)
+    on = OnlineImuFeatures(p)
+    online = np.stack([on.observe(ds.imu[i]) for i in idx])
+    np.testing.assert_allclose(online, feats[idx], atol=1e-8)
