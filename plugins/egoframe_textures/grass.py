@@ -35,10 +35,14 @@ class GrassTexture(ProceduralTexture):
         tint = rng.uniform(0.85, 1.15, 3).astype(np.float32)
         green = _GREEN[1] * tint
         dryc = _DRY[1] * tint[::-1]
-        base = green[None, None, :] * (1 - dry[..., None]) + dryc[None, None, :] * dry[..., None]
         hf = periodic_noise(rng, n, tx, min_wavelength=2 * tx, max_wavelength=0.02, beta=0.5)[0]
         shade = 1.0 + 0.12 * low[1] + 0.25 * np.tanh(hf)
-        canvas = to_uint8(base * shade[..., None])
+        img = np.empty((n, n, 3), np.float32)
+        for ch in range(3):  # (green + (dry - green)·mix)·shade, one channel at a time
+            np.multiply(dry, dryc[ch] - green[ch], out=img[..., ch])
+            img[..., ch] += green[ch]
+            img[..., ch] *= shade
+        canvas = to_uint8(img)
         m = int(rng.poisson(c.blade_density * (n * tx) ** 2))
         if m:
             p0 = rng.uniform(0, n, (m, 2)).astype(np.float32)

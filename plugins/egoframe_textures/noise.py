@@ -41,18 +41,25 @@ def periodic_noise(
     import cv2
 
     lo, hi = 1.0 / max_wavelength, 1.0 / max(min_wavelength, 2 * texel)
-    # coarsest power-of-two grid with ≥ 4 samples per shortest wavelength
+    # coarsest power-of-two grid with ≥ 3 samples per shortest wavelength
     kmax = hi * n * texel  # highest frequency index on the full grid
     m = n
-    while m % 2 == 0 and m // 2 >= 4 * kmax and m // 2 >= 16:
+    while m % 2 == 0 and m // 2 >= 3 * kmax and m // 2 >= 16:
         m //= 2
     tex_m = texel * n / m
     amp = _amplitude(m, tex_m, lo, hi, float(beta))
-    shape = (count, m, m // 2 + 1)
-    coef = np.empty(shape, np.complex64)
-    coef.real = rng.standard_normal(shape, dtype=np.float32)
-    coef.imag = rng.standard_normal(shape, dtype=np.float32)
-    coef *= amp
+    # random coefficients only where the spectrum is non-zero (rows |ky| <= k, columns kx <= k)
+    k = min(int(np.ceil(kmax)) + 1, m // 2)
+    rows = np.r_[0 : k + 1, m - k : m] if 2 * k + 1 < m else np.arange(m)
+    cols = slice(0, k + 1)
+    sub = amp[rows, cols]
+    shape = (count, *sub.shape)
+    block = np.empty(shape, np.complex64)
+    block.real = rng.standard_normal(shape, dtype=np.float32)
+    block.imag = rng.standard_normal(shape, dtype=np.float32)
+    block *= sub
+    coef = np.zeros((count, m, m // 2 + 1), np.complex64)
+    coef[:, rows, cols] = block
     out = np.fft.irfft2(coef, s=(m, m), axes=(-2, -1)).astype(np.float32, copy=False)
     for i in range(count):  # normalise on the coarse grid (cheaper; same statistics)
         mu, sd = cv2.meanStdDev(out[i])
@@ -61,40 +68,24 @@ def periodic_noise(
     if m != n:
         pad = 3
         up = np.empty((count, n, n), np.float32)
-        k = n // m
+        f = n // m
         for i in range(count):
             padded = np.pad(out[i], pad, mode="wrap")
-            big = cv2.resize(padded, None, fx=k, fy=k, interpolation=cv2.INTER_CUBIC)
-            # pixel-centre alignment: coarse sample c sits at fine coordinate (c + 0.5) * k - 0.5
-            up[i] = big[pad * k : pad * k + n, pad * k : pad * k + n]
+            big = cv2.resize(padded, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC)
+            # pixel-centre alignment: coarse sample c sits at fine coordinate (c + 0.5) * f - 0.5
+            up[i] = big[pad * f : pad * f + n, pad * f : pad * f + n]
         out = up
     return out
 
 
-def wrap_copies(points: np.ndarray, extent: np.ndarray, n: int) -> np.ndarray:
+def wrap_select(points: np.ndarray, extent: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Shifted copies of primitives that cross the tile border, so drawing them wraps around.
 
     ``points`` is (N, K, 2) pixel coordinates (x, y) of N primitives, ``extent`` (N,) their
-    extra radius in pixels (line thickness, circle radius). Returns (M, K, 2) with M ≥ N: the
-    originals followed by the copies shifted by ±n in x and/or y that touch the tile.
+    extra radius in pixels (line thickness, circle radius). Returns the (M, K, 2) points,
+    M ≥ N — the originals followed by the copies shifted by ±n in x and/or y that touch the
+    tile — and the (M,) index of the original of each.
     """
-    lo = points.min(axis=1) - extent[:, None]
-    hi = points.max(axis=1) + extent[:, None]
-    out = [points]
-    for dx in (-n, 0, n):
-        for dy in (-n, 0, n):
-            if dx == 0 and dy == 0:
-                continue
-            shift = np.array([dx, dy], dtype=points.dtype)
-            slo, shi = lo + shift, hi + shift
-            touch = (shi[:, 0] >= 0) & (slo[:, 0] < n) & (shi[:, 1] >= 0) & (slo[:, 1] < n)
-            if touch.any():
-                out.append(points[touch] + shift)
-    return np.concatenate(out, axis=0)
-
-
-def wrap_select(points: np.ndarray, extent: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Like :func:`wrap_copies`, also returning the source index of every primitive."""
     idx = np.arange(len(points))
     lo = points.min(axis=1) - extent[:, None]
     hi = points.max(axis=1) + extent[:, None]
