@@ -133,7 +133,7 @@ class GroundCamera:
         if not 0 < placement.crop <= 1:
             raise ValueError(f"texture crop must be in (0, 1]: {placement.crop}")
         self.placement = placement
-        s = self.texel_size * placement.crop  # metres per texel on the ground
+        s = self.texel_size / placement.crop  # metres per texel on the ground (magnified by 1/crop)
         c, sn = math.cos(placement.rotation), math.sin(placement.rotation)
         tx, ty = placement.translation
         # world (X, Y, 1) -> texture frame metric (R^T (p - t)) -> texel (col, row) centres

@@ -34,8 +34,8 @@ class RobotSpec:
     link_width: float = field(0.025, "side of the square cross-section of the box links, m", gt=0)
     foot_radius: float = field(0.015, "radius of the sphere foot, m", gt=0)
     neutral_abduction: float = field(0.17, "abduction at q=0: outward splay, rad (feasibility2: 0.17 helps roll)")
-    neutral_hip: float = field(0.7, "hip pitch at q=0 (thigh tilted forward), rad")
-    neutral_knee: float = field(1.3, "knee bend at q=0, rad")
+    neutral_hip: float = field(1.0, "hip pitch at q=0 (thigh tilted forward), rad")
+    neutral_knee: float = field(1.383, "knee bend at q=0, rad (with neutral_hip 1.0 the foot is right under the hip joint)")
     joint_limit: float = field(1.25, "symmetric joint limit around q=0, rad (actions reach ±π/3)", gt=0, le=3.1)
 
 

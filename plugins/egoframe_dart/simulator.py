@@ -1,0 +1,380 @@
+"""DartSimulator: dartpy physics + the built-in quadruped (or a URDF) + ground camera + IMU.
+
+One control step = ``substeps`` physics sub-steps of ``dt``. At every sub-step the SERVO
+velocity command ``clip(kv·(target − q), ±max_joint_speed)`` is re-sent (``World.step``
+clears commands), the world steps, and the torso IMU is sampled. Frames are captured after
+the sub-steps listed in ``frame_substeps`` (default 20, 30, 40, 50, 60: five frames 10
+sub-steps apart ending at the step's end). Observation t therefore carries the frames and
+IMU of step t; a model predicting step t+1 uses observation t (= "the frames of step t−1"
+relative to the step being predicted, as in the reference).
+"""
+
+from __future__ import annotations
+
+import math
+
+import dartpy as dart
+import numpy as np
+
+from egoframe.errors import ConfigError
+from egoframe.interfaces import Simulator
+from egoframe.interfaces.randomizer import WorldKnobs
+from egoframe.records import Observation, motion_target
+from egoframe.sensors.ground_camera import GroundCamera, Placement, camera_rotation
+from egoframe.sensors.imu import ImuModel, spec_from
+
+from .config import DartConfig
+from .robot import build_ground, build_quadruped, load_urdf, lowest_point
+
+_GRAVITY = np.array([0.0, 0.0, -9.81])
+_DETECTORS = {
+    "dart": lambda: dart.collision.DARTCollisionDetector(),
+    "fcl": lambda: dart.collision.FCLCollisionDetector(),
+    "bullet": lambda: dart.collision.BulletCollisionDetector(),
+    "ode": lambda: dart.collision.OdeCollisionDetector(),
+}
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
+    t = np.trace(R)
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    return q / np.linalg.norm(q) * (1 if q[0] >= 0 else -1)
+
+
+def tilt_angles(R: np.ndarray) -> tuple[float, float]:
+    """(roll, pitch) of a torso rotation in the robot convention: roll about the forward
+    (+y) axis, pitch about the right (+x) axis; R = Rz(yaw)·Ry(roll)·Rx(pitch)."""
+    roll = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    pitch = math.atan2(R[2, 1], R[2, 2])
+    return roll, pitch
+
+
+class DartSimulator(Simulator):
+    """The ``dart`` simulator plugin (see :class:`~egoframe_dart.config.DartConfig`)."""
+
+    name = "dart"
+
+    def __init__(self, config: DartConfig | None = None):
+        cfg = config or DartConfig()
+        if not isinstance(cfg, DartConfig):
+            raise ConfigError(f"dart: expected a DartConfig, got {type(cfg).__name__}")
+        self.config = cfg
+        if cfg.urdf is None and cfg.joint_map is not None:
+            raise ConfigError("dart: joint_map given without urdf")
+        self.n_joints = len(cfg.joint_map) if cfg.urdf is not None and cfg.joint_map else 12
+        if cfg.urdf is not None and not cfg.joint_map:
+            raise ConfigError("dart: urdf given without joint_map: list the robot's joints in action order")
+        if cfg.torque_limits is not None and len(cfg.torque_limits) != self.n_joints:
+            raise ConfigError(f"dart: torque_limits must have {self.n_joints} values, got {len(cfg.torque_limits)}")
+        bad = [f for f in cfg.frame_substeps if f > cfg.substeps]
+        if bad:
+            raise ConfigError(f"dart: frame_substeps {bad} exceed substeps ({cfg.substeps})")
+        if list(cfg.frame_substeps) != sorted(set(cfg.frame_substeps)):
+            raise ConfigError("dart: frame_substeps must be strictly increasing")
+        d = cfg.damage
+        for what, j in (("frozen_joint", d.frozen_joint), ("weak_motor.joint", d.weak_motor.joint if d.weak_motor else None)):
+            if j is not None and j >= self.n_joints:
+                raise ConfigError(f"dart: damage.{what} = {j} but the robot has {self.n_joints} joints")
+        if d.shank_scale is not None and cfg.urdf is not None:
+            raise ConfigError("dart: damage.shank_scale works on the built-in robot only (edit the URDF instead)")
+        self.imu_spec = spec_from(cfg.imu.preset, **{k: getattr(cfg.imu, k) for k in (
+            "rate_hz", "gyro_noise_density", "accel_noise_density", "gyro_bias_std", "accel_bias_std",
+            "gyro_bias_walk", "accel_bias_walk", "gyro_lsb", "accel_lsb", "gyro_range", "accel_range")})
+        self.control_dt = cfg.dt * cfg.substeps
+        self.frames_per_step = len(cfg.frame_substeps)
+        self.imu_samples_per_step = cfg.substeps
+        self.frame_shape = (cfg.camera.height, cfg.camera.width)
+        self.knobs = WorldKnobs()
+        self.frame_hook = None
+        self.step_hook = None
+        self._texture = None
+        self._camera = None  # built lazily (it holds a texture pyramid)
+        self._camera_key = None
+        self._world = None
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_imu", "_torso_T"):
+            state.pop(k, None)
+        state["_world"] = None
+        state["_camera"] = None
+        state["_camera_key"] = None
+        return state
+
+    # ------------------------------------------------------------------ interface
+    def set_texture(self, texture) -> None:
+        self._texture = texture
+
+    def reset(self, seed: int) -> Observation:
+        cfg = self.config
+        ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFFFFFFFFFF, 0x44415254])
+        noise_ss, imu_ss = ss.spawn(2)
+        self._rng = np.random.default_rng(noise_ss)
+        self._build_world()
+        self._setup_camera()
+        self._imu = ImuModel(self.imu_spec, 1.0 / cfg.dt)
+        self._imu.begin_episode(np.random.default_rng(imu_ss))
+        self._step_index = -1  # frames of the settling period are reported to frame_hook as step -1
+        self._done_obs = None
+        self._applied_limits = None
+        self._apply_torque_limits(None)
+        n = max(cfg.settle_substeps, 1) if cfg.settle_substeps else 0
+        zero = np.zeros(self.n_joints)
+        pose0 = self._base_pose()
+        if n:
+            frames, imu, fallen, unstable, info = self._run(zero, n)
+        else:
+            frames, imu, fallen, unstable, info = self._still_observation()
+        obs = self._observation(frames, imu, pose0, pose0, fallen, unstable, info, zero_motion=True)
+        self._step_index = 0
+        if obs.unstable:
+            self._done_obs = obs
+        return obs
+
+    def step(self, action) -> Observation:
+        if self._world is None:
+            raise RuntimeError("dart: call reset(seed) before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (self.n_joints,):
+            raise ValueError(f"dart: action must have {self.n_joints} values, got shape {np.shape(action)}")
+        if self.step_hook is not None:
+            self.step_hook(self._step_index)
+        if self._done_obs is not None and self._done_obs.unstable:
+            self._step_index += 1
+            return self._done_obs  # physics is gone: keep reporting the flagged observation
+        a = np.where(np.isfinite(a), a, 0.0)
+        target = np.clip(a, -1.0, 1.0) * self.config.action_scale
+        std = float(self.knobs.position_noise_std or 0.0)
+        if std > 0:
+            target = target + self._rng.normal(0.0, std, self.n_joints)
+        self._apply_torque_limits(self.knobs.torque_limit)
+        pose0 = self._base_pose()
+        frames, imu, fallen, unstable, info = self._run(target, self.config.substeps)
+        obs = self._observation(frames, imu, pose0, self._base_pose(), fallen, unstable, info)
+        self._step_index += 1
+        if obs.unstable:
+            self._done_obs = obs
+        return obs
+
+    def close(self) -> None:
+        self._world = None
+
+    # ------------------------------------------------------------------ building
+    def _build_world(self) -> None:
+        cfg = self.config
+        if cfg.urdf is not None:
+            robot = load_urdf(cfg.urdf, cfg.joint_map, cfg.camera_link, cfg.base_link)
+        else:
+            robot = build_quadruped(cfg.robot, cfg.damage)
+        self._robot = robot
+        sk = robot.skeleton
+        for k, j in enumerate(robot.joints):
+            j.setActuatorType(dart.dynamics.ActuatorType.SERVO)
+            if cfg.joint_damping > 0:
+                j.setDampingCoefficient(0, cfg.joint_damping)
+        if cfg.damage.frozen_joint is not None:
+            robot.joints[cfg.damage.frozen_joint].setActuatorType(dart.dynamics.ActuatorType.LOCKED)
+        ground, gshape = build_ground(cfg.ground_size)
+        self._ground_shape = gshape
+        mu = float(self.knobs.friction) if self.knobs.friction is not None else cfg.friction
+        if not mu > 0:
+            raise ConfigError(f"dart: friction knob must be > 0, got {mu}")
+        for sn in [gshape, *robot.collision_shape_nodes]:
+            sn.getDynamicsAspect().setFrictionCoeff(mu)
+        self._friction = mu
+        # spawn: neutral joints, upright, lowest collision point just above the ground
+        q = np.zeros(sk.getNumDofs())
+        sk.setPositions(q)
+        sk.setVelocities(np.zeros(sk.getNumDofs()))
+        z = lowest_point(robot.collision_shape_nodes)
+        q[5] = cfg.spawn_clearance - z
+        sk.setPositions(q)
+        w = dart.simulation.World()
+        w.setTimeStep(cfg.dt)
+        w.setGravity(_GRAVITY)
+        w.getConstraintSolver().setCollisionDetector(_DETECTORS[cfg.collision_detector]())
+        w.addSkeleton(sk)
+        w.addSkeleton(ground)
+        self._world = w
+        self._ndofs = sk.getNumDofs()
+        self._cmd = np.zeros(self._ndofs)
+        T_bc = np.eye(4)
+        c = cfg.camera
+        T_bc[:3, :3] = camera_rotation(math.radians(c.pitch_down_deg), math.radians(c.yaw_deg), math.radians(c.roll_deg))
+        T_bc[:3, 3] = c.position
+        self._T_bc = T_bc
+
+    def _setup_camera(self) -> None:
+        c = self.config.camera
+        if not c.enabled:
+            self._camera = None
+            return
+        tex = self._texture
+        key = (id(tex), c)
+        if self._camera is None or self._camera_key != key:
+            if tex is None:
+                img = np.full((64, 64), self.config.ground_gray, np.uint8)
+                self._camera = GroundCamera(img, 0.05, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
+                                            max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
+            else:
+                self._camera = GroundCamera(tex, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
+                                            max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
+            self._camera_key = key
+        k = self.knobs
+        crop = float(k.texture_crop)
+        if not 0 < crop <= 1:
+            raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
+        self._camera.set_placement(Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation))))
+
+    def _apply_torque_limits(self, knob) -> None:
+        cfg = self.config
+        if knob is None:
+            lim = np.array(cfg.torque_limits, float) if cfg.torque_limits is not None else np.full(self.n_joints, cfg.torque_limit)
+        else:
+            lim = np.broadcast_to(np.asarray(knob, dtype=float), (self.n_joints,)).copy()
+        if cfg.damage.weak_motor is not None:
+            lim[cfg.damage.weak_motor.joint] *= cfg.damage.weak_motor.factor
+        lim = np.maximum(lim, 0.0)
+        if self._applied_limits is not None and np.array_equal(lim, self._applied_limits):
+            return
+        for j, f in zip(self._robot.joints, lim):
+            j.setForceUpperLimit(0, float(f))
+            j.setForceLowerLimit(0, -float(f))
+        self._applied_limits = lim
+
+    # ------------------------------------------------------------------ stepping
+    def _run(self, target: np.ndarray, n: int):
+        """Simulate n sub-steps towards ``target``; frames at the frame sub-steps of the last
+        ``substeps`` sub-steps; IMU of the last ``substeps`` sub-steps."""
+        cfg = self.config
+        w, sk, base = self._world, self._robot.skeleton, self._robot.base
+        dofs = self._robot.dof_indices
+        S = cfg.substeps
+        first = n - S  # sub-step index (0-based) where the recorded window starts
+        frame_at = {first + f - 1 for f in cfg.frame_substeps}
+        true = np.zeros((S, 6))
+        Rs = np.zeros((S, 3, 3))
+        frames = []
+        kv, vmax, lim_v = cfg.kv, cfg.max_joint_speed, cfg.unstable_speed
+        cmd = self._cmd
+        W = dart.dynamics.Frame.World()
+        unstable = False
+        peak_ratio = 0.0
+        tilt_max = 0.0
+        fall_lim = math.radians(cfg.fall_angle_deg)
+        fallen = False
+        measure = cfg.measure_torques
+        lim = self._applied_limits
+        for i in range(n):
+            q = sk.getPositions()
+            cmd[dofs] = np.clip(kv * (target - q[dofs]), -vmax, vmax)
+            sk.setCommands(cmd)
+            w.step()
+            if measure:
+                tau = np.abs(sk.getJointConstraintImpulses()[dofs]) / cfg.dt
+                peak_ratio = max(peak_ratio, float(np.max(tau / np.maximum(lim, 1e-9))))
+            k = i - first
+            if k >= 0 or i in frame_at or i == n - 1:
+                T = base.getWorldTransform()
+                R = T.rotation()
+                gyro = base.getAngularVelocity(W, base)
+                acc = R.T @ (base.getLinearAcceleration() - _GRAVITY)
+                if k >= 0:
+                    true[k, :3] = gyro
+                    true[k, 3:] = acc
+                    Rs[k] = R
+                if i in frame_at:
+                    if not np.isfinite(R).all() or not np.isfinite(T.translation()).all():
+                        unstable = True
+                        break
+                    frames.append(self._render(T.matrix(), len(frames)))
+            if i % 10 == 9 or i == n - 1:
+                v = sk.getVelocities()
+                qq = sk.getPositions()
+                if not (np.isfinite(v).all() and np.isfinite(qq).all()) or np.abs(v).max() > lim_v:
+                    unstable = True
+                    break
+                roll, pitch = tilt_angles(base.getWorldTransform().rotation())
+                tilt_max = max(tilt_max, abs(roll), abs(pitch))
+                if tilt_max > fall_lim:
+                    fallen = True
+        if first < 0 and not unstable:  # settle shorter than one control step: pad with the first sample
+            true[:-first] = true[-first]
+            Rs[:-first] = Rs[-first]
+        if unstable:
+            true = np.where(np.isfinite(true), true, 0.0)
+            true = np.clip(true, -1e3, 1e3)
+        while len(frames) < self.frames_per_step:  # settle shorter than the frame window / unstable
+            frames.append(frames[-1] if frames else self._render_current())
+        imu = self._imu.measure(true) if not unstable else true
+        info = {"tilt_max": tilt_max}
+        if measure:
+            info["peak_torque_ratio"] = peak_ratio
+        return np.stack(frames), imu, fallen, unstable, info
+
+    def _render(self, T_wb: np.ndarray, index: int) -> np.ndarray:
+        if self._camera is None:
+            f = np.zeros(self.frame_shape, np.uint8)
+        else:
+            f = self._camera.render(T_wb @ self._T_bc)
+        if self.frame_hook is not None:
+            f = np.asarray(self.frame_hook(f, self._step_index, index), dtype=np.uint8)
+        return f
+
+    def _render_current(self) -> np.ndarray:
+        M = self._robot.base.getWorldTransform().matrix()
+        if not np.isfinite(M).all():
+            return np.zeros(self.frame_shape, np.uint8)
+        return self._render(M, 0)
+
+    def _still_observation(self):
+        f = self._render_current()
+        S = self.config.substeps
+        R = self._robot.base.getWorldTransform().rotation()
+        true = np.tile(np.concatenate([np.zeros(3), R.T @ -_GRAVITY]), (S, 1))
+        return np.stack([f] * self.frames_per_step), self._imu.measure(true), False, False, {"tilt_max": 0.0}
+
+    def _base_pose(self) -> np.ndarray:
+        M = self._robot.base.getWorldTransform().matrix()
+        if not np.isfinite(M).all():
+            return np.array([0.0, 0, 0, 1, 0, 0, 0])
+        return np.concatenate([M[:3, 3], _quat_wxyz(M[:3, :3])])
+
+    def _observation(self, frames, imu, pose0, pose1, fallen, unstable, info, zero_motion=False) -> Observation:
+        q = self._robot.skeleton.getPositions()[self._robot.dof_indices]
+        roll, pitch = tilt_angles(_quat_to_R(pose1))
+        if abs(roll) > math.radians(self.config.fall_angle_deg) or abs(pitch) > math.radians(self.config.fall_angle_deg):
+            fallen = True
+        if unstable or not np.isfinite(q).all():
+            unstable = True
+            q = np.zeros(self.n_joints)
+            motion = np.zeros(6)
+            pose1 = np.where(np.isfinite(pose1), pose1, 0.0)
+        else:
+            motion = np.zeros(6) if zero_motion else motion_target(pose0, pose1)
+        info = dict(info, friction=self._friction, step=self._step_index)
+        return Observation(frames=frames, imu=np.asarray(imu, np.float32), joint_positions=q, base_pose=pose1,
+                           motion=motion, fallen=bool(fallen), unstable=bool(unstable), info=info)
+
+
+def _quat_to_R(pose: np.ndarray) -> np.ndarray:
+    from egoframe.records import quat_to_matrix
+
+    q = pose[3:7]
+    if not np.isfinite(q).all() or np.linalg.norm(q) < 1e-9:
+        return np.eye(3)
+    return quat_to_matrix(q)
