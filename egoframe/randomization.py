@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import attrs
 import numpy as np
 
 from .interfaces import Randomizer, Simulator
@@ -29,6 +30,7 @@ class RandomizationSchedule:
         self.draws: list[RandomizerDraw] = []
         self._rngs: list[np.random.Generator] = []
         self._frame_values: dict[int, dict | None] = {}
+        self._episode_knobs: dict = {}
         sim.step_hook = self._on_step
         sim.frame_hook = self._on_frame
 
@@ -41,6 +43,8 @@ class RandomizationSchedule:
         self._frame_values = {}
         self.sim.knobs.reset()
         self._draw("episode", -1)
+        # what a step randomizer that is not applied on some step falls back to
+        self._episode_knobs = attrs.asdict(self.sim.knobs, recurse=False)
 
     def _draw(self, moment: str, step: int) -> None:
         for i, r in enumerate(self.randomizers):
@@ -54,6 +58,8 @@ class RandomizationSchedule:
             self.draws.append(RandomizerDraw(r.name, moment, step, applied, values))
 
     def _on_step(self, step: int) -> None:
+        for name, value in self._episode_knobs.items():
+            setattr(self.sim.knobs, name, value)
         self._draw("step", step)
         # frame randomizers draw once per step; the same values apply to every frame of the
         # step but each frame is transformed on its own (never across frames)
