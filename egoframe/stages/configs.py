@@ -71,6 +71,10 @@ class AdaptStageConfig:
     labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
     finetune: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
     finetune_seconds: float = field(120.0, "training budget for fine-tuning", gt=0)
+    finetune_epochs: float = field(30.0, "epoch cap of fine-tuning (whichever of seconds/epochs ends first)", gt=0)
+    finetune_lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
+    threshold_margin: float = field(1.5, "safety factor on the calibrated threshold (threshold = quantile × margin)", ge=1)
+    heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0)
 
 
 @attrs.frozen

@@ -1,0 +1,379 @@
+"""The robot's own estimate of the motion it just performed, and the self-model mismatch monitor.
+
+Odometry (what the robot may read: its camera frames and IMU, nothing privileged). For one
+control step the estimator sees
+
+* the step's own camera frames (``F`` frames, uint8) and the last frame of the previous
+  step, so that consecutive-frame image shifts cover the whole step;
+* the step's IMU samples (gyro rad/s, accelerometer m/s², body frame).
+
+Features (:func:`step_features`): for every consecutive frame pair, the sub-pixel image shift
+(x, y) and peak response of OpenCV phase correlation (``cv2.phaseCorrelate`` with a Hanning
+window, frames downsampled to at most 64 px) over the whole image and over its near (bottom)
+and far (top) halves — ground translation and body rotation move those differently; plus IMU
+chunk features: the gyro integrated over each quarter of the step (rad), the accelerometer
+mean of each quarter, and the per-axis gyro and accelerometer standard deviations.
+
+Model: ridge regression on standardised features, the ridge strength picked on the
+validation rows; fitted on the intact dataset (label: the step's privileged motion target,
+used for training only). Joint positions are deliberately *not* inputs: they encode the gait
+phase, and an estimator that learned "gait phase → motion" would predict the intact robot's
+motion on a damaged robot and hide the mismatch it exists to expose.
+
+Persistence: numpy ``.npz`` without pickles (:meth:`Odometry.save` / :meth:`Odometry.load`).
+
+Mismatch monitor (:class:`Calibration`, :func:`discrepancy_statistic`): the per-step error
+``e_t = model prediction for the executed action − odometry estimate of the observed
+motion`` is standardised with the mean and std measured on intact calibration episodes,
+``z_t = (e_t − μ) / σ``; the statistic at step t is ``W · Σ_k (mean of z_{·,k} over the last
+W steps)²`` — a chi-square-like test (6 degrees of freedom under the intact hypothesis if the
+errors were independent) that grows with a *persistent* bias in any output while averaging
+out step-to-step noise. It is defined once W steps are available. The threshold is the
+``quantile`` of the intact calibration statistic times a safety ``margin``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from .errors import ArtifactError
+from .records import MOTION_NAMES
+
+FEATURE_VERSION = 1
+ODOMETRY_FORMAT = 1
+#: frames are downsampled (area) so their longer side is at most this many pixels
+FLOW_SIZE = 64
+#: IMU chunks per step
+IMU_CHUNKS = 4
+
+
+# ----------------------------------------------------------------------------- features
+def _prep(frame: np.ndarray) -> np.ndarray:
+    import cv2
+
+    f = np.asarray(frame, np.float32)
+    h, w = f.shape[-2:]
+    s = max(h, w)
+    if s > FLOW_SIZE:
+        f = cv2.resize(f, (max(2, round(w * FLOW_SIZE / s)), max(2, round(h * FLOW_SIZE / s))), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(f)
+
+
+_WINDOWS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _window(shape: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    w = _WINDOWS.get(shape)
+    if w is None:
+        w = _WINDOWS[shape] = cv2.createHanningWindow((shape[1], shape[0]), cv2.CV_32F)
+    return w
+
+
+def _phase(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    import cv2
+
+    if a.shape[0] < 2 or a.shape[1] < 2 or float(a.std()) < 1e-3 or float(b.std()) < 1e-3:
+        return 0.0, 0.0, 0.0
+    (sx, sy), resp = cv2.phaseCorrelate(a, b, _window(a.shape))
+    out = (float(sx), float(sy), float(resp))
+    return tuple(v if np.isfinite(v) else 0.0 for v in out)  # type: ignore[return-value]
+
+
+def n_frame_features(n_frames: int) -> int:
+    return 9 * n_frames  # n_frames pairs (prev last → f0, f0 → f1, ...) × 3 regions × 3 values
+
+
+def n_imu_features() -> int:
+    return 3 * IMU_CHUNKS + 3 * IMU_CHUNKS + 6
+
+
+def frame_features(frames: np.ndarray, prev_frame: np.ndarray | None) -> np.ndarray:
+    """Phase-correlation shifts of consecutive frames: (F pairs × {whole, near, far} × {sx, sy, response})."""
+    frames = np.asarray(frames)
+    seq = [prev_frame if prev_frame is not None else frames[0], *frames]
+    prepped = [_prep(f) for f in seq]
+    out = []
+    for a, b in zip(prepped[:-1], prepped[1:], strict=True):
+        h = a.shape[0] // 2
+        out.extend(_phase(a, b))
+        out.extend(_phase(np.ascontiguousarray(a[h:]), np.ascontiguousarray(b[h:])))  # near ground (image bottom)
+        out.extend(_phase(np.ascontiguousarray(a[:h]), np.ascontiguousarray(b[:h])))  # far ground (image top)
+    return np.asarray(out, np.float64)
+
+
+def imu_features(imu: np.ndarray, control_dt: float) -> np.ndarray:
+    """Gyro integrated per quarter step (rad), accelerometer mean per quarter, gyro/accel std."""
+    imu = np.asarray(imu, np.float64)
+    if imu.ndim != 2 or imu.shape[1] != 6 or len(imu) == 0:
+        return np.zeros(n_imu_features())
+    dt = control_dt / len(imu)
+    chunks = np.array_split(np.arange(len(imu)), IMU_CHUNKS)
+    gyro = [imu[c, :3].sum(axis=0) * dt if len(c) else np.zeros(3) for c in chunks]
+    acc = [imu[c, 3:].mean(axis=0) if len(c) else np.zeros(3) for c in chunks]
+    return np.concatenate([*gyro, *acc, imu[:, :3].std(axis=0), imu[:, 3:].std(axis=0)])
+
+
+def step_features(frames: np.ndarray, imu: np.ndarray, prev_frame: np.ndarray | None, control_dt: float) -> np.ndarray:
+    """The odometry features of one step (see the module docstring)."""
+    return np.concatenate([frame_features(frames, prev_frame), imu_features(imu, control_dt)])
+
+
+def feature_names(n_frames: int) -> list[str]:
+    names = []
+    for p in range(n_frames):
+        for region in ("all", "near", "far"):
+            names += [f"flow{p}_{region}_sx", f"flow{p}_{region}_sy", f"flow{p}_{region}_resp"]
+    for q in range(IMU_CHUNKS):
+        names += [f"gyro_int{q}_{a}" for a in "xyz"]
+    for q in range(IMU_CHUNKS):
+        names += [f"acc_mean{q}_{a}" for a in "xyz"]
+    names += [f"gyro_std_{a}" for a in "xyz"] + [f"acc_std_{a}" for a in "xyz"]
+    return names
+
+
+def control_dt_of(dataset, default: float = 0.25) -> float:
+    prov = dataset.meta.get("provenance", {}) or {}
+    return float(prov.get("control_dt", default))
+
+
+def dataset_features(dataset, rows: np.ndarray, *, control_dt: float | None = None, progress=None) -> np.ndarray:
+    """Features (len(rows), n) of each row's step: frames/IMU of observation ``row_obs[r] + 1``
+    (produced by ``action[r]``) and the last frame of the context observation ``row_obs[r]``."""
+    rows = np.asarray(rows, np.int64)
+    dt = control_dt_of(dataset) if control_dt is None else control_dt
+    obs_idx = np.asarray(dataset.row_obs[rows], np.int64) + 1
+    uniq, inv = np.unique(obs_idx, return_inverse=True)
+    n_frames = int(dataset.frames.shape[1])
+    feats = np.zeros((len(uniq), n_frame_features(n_frames) + n_imu_features()), np.float64)
+    chunk = 256
+    for lo in range(0, len(uniq), chunk):
+        idx = uniq[lo : lo + chunk]
+        frames = np.asarray(dataset.frames[idx])
+        prev = np.asarray(dataset.frames[idx - 1, -1])
+        imu = np.asarray(dataset.imu[idx])
+        for i in range(len(idx)):
+            feats[lo + i] = step_features(frames[i], imu[i], prev[i], dt)
+        if progress is not None:
+            progress(len(idx))
+    return feats[inv]
+
+
+# ----------------------------------------------------------------------------- metrics
+def r2_per_output(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    ss_res = ((y - pred) ** 2).sum(axis=0)
+    ss_tot = ((y - y.mean(axis=0)) ** 2).sum(axis=0)
+    return 1.0 - ss_res / np.maximum(ss_tot, 1e-12)
+
+
+def rmse_per_output(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    return np.sqrt(((np.asarray(y, np.float64) - np.asarray(pred, np.float64)) ** 2).mean(axis=0))
+
+
+# ----------------------------------------------------------------------------- the model
+def _ridge(X: np.ndarray, Y: np.ndarray, lam: float) -> np.ndarray:
+    n, d = X.shape
+    A = X.T @ X + lam * n * np.eye(d)
+    return np.linalg.solve(A, X.T @ Y)
+
+
+@attrs.define
+class Odometry:
+    """Ridge regression from step features to the step's motion (6 values, physical units)."""
+
+    x_mean: np.ndarray
+    x_std: np.ndarray
+    weights: np.ndarray  # (d, 6)
+    bias: np.ndarray  # (6,)
+    n_frames: int
+    control_dt: float
+    ridge: float
+    info: dict[str, Any] = attrs.field(factory=dict)
+
+    # ---------------------------------------------------------------- fitting
+    @classmethod
+    def fit_features(
+        cls,
+        X_train: np.ndarray,
+        Y_train: np.ndarray,
+        X_val: np.ndarray,
+        Y_val: np.ndarray,
+        *,
+        n_frames: int,
+        control_dt: float,
+        ridges: Sequence[float] = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0),
+    ) -> Odometry:
+        X_train, Y_train = np.asarray(X_train, np.float64), np.asarray(Y_train, np.float64)
+        mean = X_train.mean(axis=0)
+        std = X_train.std(axis=0)
+        std = np.where(std > 1e-9, std, 1.0)
+        Xt = (X_train - mean) / std
+        y_mean = Y_train.mean(axis=0)
+        best = None
+        scores = {}
+        use_val = X_val is not None and len(X_val) > 0
+        for lam in ridges:
+            W = _ridge(Xt, Y_train - y_mean, float(lam))
+            if use_val:
+                pred = ((np.asarray(X_val, np.float64) - mean) / std) @ W + y_mean
+                ys = np.asarray(Y_val, np.float64)
+            else:
+                pred, ys = Xt @ W + y_mean, Y_train
+            score = float(np.mean(r2_per_output(ys, pred)))
+            scores[str(lam)] = score
+            if best is None or score > best[0]:
+                best = (score, float(lam), W)
+        _, lam, W = best
+        return cls(mean, std, W, y_mean, int(n_frames), float(control_dt), lam, {"val_mean_r2_by_ridge": scores})
+
+    @classmethod
+    def fit(cls, dataset, train_rows: np.ndarray, val_rows: np.ndarray, *, progress=None) -> Odometry:
+        """Fit on dataset rows (labels: the rows' motion targets)."""
+        dt = control_dt_of(dataset)
+        Xtr = dataset_features(dataset, train_rows, control_dt=dt, progress=progress)
+        Xva = dataset_features(dataset, val_rows, control_dt=dt, progress=progress) if len(val_rows) else None
+        Ytr = np.asarray(dataset.motion[np.asarray(train_rows)], np.float64)
+        Yva = np.asarray(dataset.motion[np.asarray(val_rows)], np.float64) if len(val_rows) else None
+        odo = cls.fit_features(Xtr, Ytr, Xva, Yva, n_frames=int(dataset.frames.shape[1]), control_dt=dt)
+        odo.info["train_rows"] = int(len(train_rows))
+        odo.info["val_rows"] = int(len(val_rows))
+        return odo
+
+    # ------------------------------------------------------------- estimation
+    def estimate_features(self, X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, np.float64))
+        return ((X - self.x_mean) / self.x_std) @ self.weights + self.bias
+
+    def estimate(self, obs: Any, prev_frame: np.ndarray | None = None) -> np.ndarray:
+        """The motion (6,) of the step that produced ``obs`` (reads only ``obs.frames`` and
+        ``obs.imu``). ``prev_frame``: the last frame of the previous observation (without it the
+        first pair is a zero shift and the estimate is a little worse)."""
+        f = step_features(obs.frames, obs.imu, prev_frame, self.control_dt)
+        return self.estimate_features(f)[0]
+
+    def estimate_rows(self, dataset, rows: np.ndarray, *, features: np.ndarray | None = None) -> np.ndarray:
+        X = dataset_features(dataset, rows, control_dt=self.control_dt) if features is None else features
+        return self.estimate_features(X)
+
+    def evaluate(self, dataset, rows: np.ndarray, *, features: np.ndarray | None = None) -> dict[str, float]:
+        """R² and RMSE per output on dataset rows (privileged labels, for evaluation only)."""
+        pred = self.estimate_rows(dataset, rows, features=features)
+        y = np.asarray(dataset.motion[np.asarray(rows)], np.float64)
+        r2, rmse = r2_per_output(y, pred), rmse_per_output(y, pred)
+        out = {f"r2.{n}": float(v) for n, v in zip(MOTION_NAMES, r2, strict=True)}
+        out.update({f"rmse.{n}": float(v) for n, v in zip(MOTION_NAMES, rmse, strict=True)})
+        out["r2.mean"] = float(np.mean(r2))
+        out["rows"] = int(len(rows))
+        return out
+
+    # ------------------------------------------------------------ persistence
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        meta = {
+            "format": ODOMETRY_FORMAT,
+            "feature_version": FEATURE_VERSION,
+            "n_frames": self.n_frames,
+            "control_dt": self.control_dt,
+            "ridge": self.ridge,
+            "info": self.info,
+        }
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, x_mean=self.x_mean, x_std=self.x_std, weights=self.weights, bias=self.bias, meta=np.array(json.dumps(meta)))
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> Odometry:
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: np.asarray(z[k], np.float64) for k in ("x_mean", "x_std", "weights", "bias")}
+        except (OSError, ValueError, KeyError) as exc:
+            raise ArtifactError(f"{path}: not a readable odometry model ({exc})") from exc
+        if meta.get("format") != ODOMETRY_FORMAT or meta.get("feature_version") != FEATURE_VERSION:
+            raise ArtifactError(f"{path}: odometry model of another format/feature version ({meta.get('format')}/{meta.get('feature_version')})")
+        return cls(arrays["x_mean"], arrays["x_std"], arrays["weights"], arrays["bias"], int(meta["n_frames"]),
+                   float(meta["control_dt"]), float(meta["ridge"]), dict(meta.get("info", {})))
+
+
+class OnlineOdometry:
+    """Odometry through an episode: remembers the previous observation's last frame."""
+
+    def __init__(self, odometry: Odometry):
+        self.odometry = odometry
+        self._prev: np.ndarray | None = None
+
+    def start_episode(self, reset_obs: Any) -> None:
+        self._prev = np.array(reset_obs.frames[-1])
+
+    def update(self, obs: Any) -> np.ndarray:
+        est = self.odometry.estimate(obs, self._prev)
+        self._prev = np.array(obs.frames[-1])
+        return est
+
+
+# ----------------------------------------------------------------------------- the monitor
+def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int) -> np.ndarray:
+    """Running statistic (T,) of per-step errors (T, 6): ``W · Σ_k mean_W(z_k)²`` over the last
+    ``window`` steps; NaN before ``window`` steps are available."""
+    e = np.asarray(errors, np.float64)
+    T = len(e)
+    out = np.full(T, np.nan)
+    if T == 0:
+        return out
+    z = (e - np.asarray(mu)) / np.asarray(sigma)
+    z = np.where(np.isfinite(z), z, 0.0)
+    c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
+    W = int(window)
+    for t in range(W - 1, T):
+        m = (c[t + 1] - c[t + 1 - W]) / W
+        out[t] = W * float(np.sum(m**2))
+    return out
+
+
+def first_alarm(stat: np.ndarray, threshold: float) -> int | None:
+    """Index of the first step whose statistic exceeds the threshold (None: no alarm)."""
+    hit = np.flatnonzero(np.nan_to_num(np.asarray(stat, np.float64), nan=-np.inf) > threshold)
+    return int(hit[0]) if hit.size else None
+
+
+@attrs.frozen
+class Calibration:
+    mu: tuple[float, ...]
+    sigma: tuple[float, ...]
+    window: int
+    quantile: float
+    margin: float
+    quantile_value: float
+    threshold: float
+    steps: int
+
+    @classmethod
+    def from_episodes(cls, errors: Sequence[np.ndarray], *, window: int, quantile: float, margin: float) -> Calibration:
+        errs = [np.asarray(e, np.float64).reshape(-1, 6) for e in errors]
+        allv = np.concatenate(errs) if errs else np.zeros((0, 6))
+        if len(allv) < 2:
+            raise ValueError("calibration needs at least two steps of intact control")
+        mu = allv.mean(axis=0)
+        sigma = allv.std(axis=0)
+        sigma = np.where(sigma > 1e-9, sigma, 1e-9)
+        stats = np.concatenate([discrepancy_statistic(e, mu, sigma, window) for e in errs])
+        stats = stats[np.isfinite(stats)]
+        if stats.size == 0:
+            raise ValueError(f"calibration episodes are shorter than the detection window ({window} steps)")
+        q = float(np.quantile(stats, quantile))
+        return cls(tuple(map(float, mu)), tuple(map(float, sigma)), int(window), float(quantile), float(margin), q, q * margin, int(len(allv)))
+
+    def statistic(self, errors: np.ndarray) -> np.ndarray:
+        return discrepancy_statistic(errors, np.array(self.mu), np.array(self.sigma), self.window)
+
+    def to_json(self) -> dict[str, Any]:
+        return attrs.asdict(self)
