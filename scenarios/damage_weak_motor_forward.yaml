@@ -1,0 +1,23 @@
+# Damage: right-hind hip-pitch motor at 30 % of its torque limit. Shares gait, data and models with forward_grass.yaml (the
+# adapt stage alone runs anew): detect the mismatch with the robot's own odometry, collect
+# a little data on the damaged robot, fine-tune the self-model, walk forward again.
+# Method and measured figures: docs/adaptation.md.
+extends: forward_grass.yaml
+name: damage_weak_motor_forward
+description: "Forward on grass with a damaged robot (right-hind hip-pitch motor at 30 % of its torque limit): detection, adaptation, recovery"
+stages:
+  adapt:
+    enabled: true
+    damage:                 # merged into simulator: (dart's DamageConfig lives under its key 'damage')
+      damage: {weak_motor: {joint: 10, factor: 0.3}}
+    model: cnn
+    episodes: 5
+    steps: 56
+    detect_window: 8        # one gait period (8 control steps)
+    calibration_quantile: 1.0
+    threshold_margin: 1.5
+    adapt_episodes: 20
+    heldout_episodes: 4
+    labels: odometry
+    finetune: full
+    finetune_seconds: 120
