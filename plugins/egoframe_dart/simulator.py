@@ -263,6 +263,9 @@ class DartSimulator(Simulator):
         cfg = self.config
         w, sk, base = self._world, self._robot.skeleton, self._robot.base
         dofs = self._robot.dof_indices
+        if cfg.damage.frozen_joint is not None:  # a LOCKED joint takes no command
+            dofs = np.delete(dofs, cfg.damage.frozen_joint)
+            target = np.delete(target, cfg.damage.frozen_joint)
         S = cfg.substeps
         first = n - S  # sub-step index (0-based) where the recorded window starts
         frame_at = {first + f - 1 for f in cfg.frame_substeps}
