@@ -108,7 +108,7 @@ class DartSimulator(Simulator):
     # ------------------------------------------------------------------ pickling
     def __getstate__(self):
         state = self.__dict__.copy()
-        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_imu", "_torso_T"):
+        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_camera_cache", "_imu", "_torso_T"):
             state.pop(k, None)
         state["_world"] = None
         state["_camera"] = None
@@ -224,16 +224,19 @@ class DartSimulator(Simulator):
             self._camera = None
             return
         tex = self._texture
-        key = (id(tex), c)
-        if self._camera is None or self._camera_key != key:
+        cache = self.__dict__.setdefault("_camera_cache", [])  # [(texture, camera)], newest last
+        hit = next((cam for t, cam in cache if t is tex), None)
+        if hit is None:
             if tex is None:
                 img = np.full((64, 64), self.config.ground_gray, np.uint8)
-                self._camera = GroundCamera(img, 0.05, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
-                                            max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
+                hit = GroundCamera(img, 0.05, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
+                                   max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
             else:
-                self._camera = GroundCamera(tex, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
-                                            max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
-            self._camera_key = key
+                hit = GroundCamera(tex, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
+                                   max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
+            cache.append((tex, hit))  # holding the texture keeps `is` comparisons sound
+            del cache[:-4]  # keep the pyramids of the 4 most recent textures
+        self._camera = hit
         k = self.knobs
         crop = float(k.texture_crop)
         if not 0 < crop <= 1:
@@ -284,7 +287,10 @@ class DartSimulator(Simulator):
         lim = self._applied_limits
         for i in range(n):
             q = sk.getPositions()
-            cmd[dofs] = np.clip(kv * (target - q[dofs]), -vmax, vmax)
+            v = kv * (target - q[dofs])
+            np.minimum(v, vmax, out=v)
+            np.maximum(v, -vmax, out=v)
+            cmd[dofs] = v
             sk.setCommands(cmd)
             w.step()
             if measure:

@@ -1,0 +1,184 @@
+"""World benchmark: physics sub-steps/s, camera frames/s, full control steps/s, and the
+hand-written trot used to show the robot can walk.
+
+    python benchmarks/bench_world.py            # all sections
+    python benchmarks/bench_world.py --quick    # fewer repetitions
+
+Prints the figures (one process, one core). Nothing here is a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from egoframe.interfaces.texture import TextureImage  # noqa: E402
+from egoframe.randomization import RandomizationSchedule  # noqa: E402
+from egoframe.registry import Registry  # noqa: E402
+from egoframe.sensors.ground_camera import GroundCamera, camera_rotation  # noqa: E402
+from egoframe_dart.config import CameraConfig, DartConfig, ImuConfig  # noqa: E402
+from egoframe_dart.simulator import DartSimulator  # noqa: E402
+
+#: Hand-written trot (see docs/world.md): T (control steps), hip amplitude, knee amplitude,
+#: knee phase, front hip offset, hind hip offset, knee offset, abduction offset (rad).
+TROT = dict(T=6, hip_a=0.758, knee_a=0.193, knee_phase=1.332, hip_c_front=0.357, hip_c_hind=0.109, knee_c=0.169, abd_c=0.696)
+
+
+def trot_action(t: int, p=TROT) -> np.ndarray:
+    q = np.zeros(12)
+    for leg in range(4):  # diagonal pairs in phase: legs 0 (LH) & 2 (RF), 1 (LF) & 3 (RH)
+        ph = 2 * math.pi * t / p["T"] + (0.0 if leg in (0, 2) else math.pi)
+        q[3 * leg] = p["abd_c"]
+        q[3 * leg + 1] = (p["hip_c_front"] if leg in (1, 2) else p["hip_c_hind"]) + p["hip_a"] * math.sin(ph)
+        q[3 * leg + 2] = p["knee_c"] + p["knee_a"] * math.sin(ph + p["knee_phase"])
+    return np.clip(q / (math.pi / 3), -1, 1)
+
+
+def noise_texture(n=4096, seed=0):
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (n, n), dtype=np.uint8), (0, 0), 3)
+    return TextureImage(cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX), 0.0025)
+
+
+def bench_physics(n_steps):
+    sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False), imu=ImuConfig(preset="ideal")))
+    sim.reset(0)
+    t0 = time.perf_counter()
+    for t in range(n_steps):
+        sim.step(trot_action(t))
+    dt = time.perf_counter() - t0
+    return n_steps * sim.config.substeps / dt, n_steps / dt
+
+
+def bench_camera(n_frames, antialias=True):
+    cam = GroundCamera(noise_texture(), antialias=antialias)
+    rng = np.random.default_rng(0)
+    poses = []
+    for _ in range(64):
+        T = np.eye(4)
+        T[:3, :3] = camera_rotation(math.radians(41 + rng.normal(0, 5)), yaw=rng.uniform(-3, 3), roll=rng.normal(0, 0.1))
+        T[:3, 3] = [rng.uniform(-3, 3), rng.uniform(-3, 3), 0.23]
+        poses.append(T)
+    t0 = time.perf_counter()
+    for i in range(n_frames):
+        cam.render(poses[i % 64])
+    return n_frames / (time.perf_counter() - t0)
+
+
+def bench_full(n_steps):
+    reg = Registry.from_entry_points()
+    sim = DartSimulator(DartConfig())
+    sim.set_texture(noise_texture())
+    rands = [reg.build("randomizer", name) for name in reg.names("randomizer")]
+    sched = RandomizationSchedule(sim, rands, include_training_augmentation=True)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    steps, ep = 0, 0
+    sched.begin_episode(ep)
+    sim.reset(ep)
+    t_first = time.perf_counter() - t0
+    for t in range(n_steps):
+        o = sim.step(np.clip(trot_action(t) + rng.normal(0, 0.2, 12), -1, 1))
+        steps += 1
+        if o.done or steps >= 100:
+            ep += 1
+            steps = 0
+            sched.begin_episode(ep)
+            sim.reset(ep)
+    dt = time.perf_counter() - t0
+    return n_steps / dt, [r.name for r in rands], t_first
+
+
+def trot_speed(seeds, steps=100, sigma=0.0, friction=None):
+    out = []
+    for s in seeds:
+        sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False)))
+        if friction is not None:
+            sim.knobs.friction = friction
+        rng = np.random.default_rng(s)
+        o = sim.reset(s)
+        p0 = o.base_pose.copy()
+        n = 0
+        for t in range(steps):
+            o = sim.step(np.clip(trot_action(t) + rng.normal(0, sigma, 12), -1, 1))
+            n += 1
+            if o.done:
+                break
+        from egoframe.records import heading_of, quat_to_matrix
+
+        d = o.base_pose[:3] - p0[:3]
+        yaw = heading_of(quat_to_matrix(o.base_pose[3:]))
+        out.append((d[1] / (n * 0.25), d[0] / (n * 0.25), math.degrees(yaw), o.done, n))
+    return out
+
+
+def nan_check(n_steps):
+    """Random actions in [-1, 1]^12 for n_steps control steps (episodes of at most 100
+    steps, new seed each): count observations with a NaN/inf and unstable flags."""
+    sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False)))
+    rng = np.random.default_rng(0)
+    sim.reset(0)
+    bad = unstable = falls = 0
+    ep, steps = 0, 0
+    for _ in range(n_steps):
+        o = sim.step(rng.uniform(-1, 1, 12))
+        steps += 1
+        bad += int(not all(np.isfinite(getattr(o, k)).all() for k in ("imu", "joint_positions", "base_pose", "motion")))
+        unstable += int(o.unstable)
+        falls += int(o.fallen)
+        if o.done or steps >= 100:
+            ep += 1
+            steps = 0
+            sim.reset(ep)
+    return bad, unstable, falls, ep
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--nan-check", type=int, default=0, metavar="N", help="only run N random-action control steps")
+    args = ap.parse_args()
+    if args.nan_check:
+        bad, unstable, falls, eps = nan_check(args.nan_check)
+        print(f"{args.nan_check} random-action control steps, {eps + 1} episodes: {bad} observations with NaN/inf, "
+              f"{unstable} flagged unstable, {falls} episodes ended by a fall")
+        return
+    k = 0.25 if args.quick else 1.0
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, python {platform.python_version()}")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (figures are lower when other processes share the cores)")
+    try:
+        with open("/proc/cpuinfo") as f:
+            print("cpu:", next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name")))
+    except (OSError, StopIteration):
+        pass
+    sub, ctl = bench_physics(int(400 * k))
+    print(f"physics (trot, SERVO, IMU read, no camera): {sub:,.0f} sub-steps/s = {ctl:.1f} control steps/s")
+    print(f"camera 128x128, 4096^2 texture, anti-aliased: {bench_camera(int(4000 * k)):,.0f} frames/s")
+    print(f"camera 128x128, 4096^2 texture, no anti-aliasing: {bench_camera(int(4000 * k), antialias=False):,.0f} frames/s")
+    full, names, t_first = bench_full(int(400 * k))
+    print(f"full control steps/s (camera 5 frames/step + IMU mpu6050 + randomizers {names}): {full:.1f}")
+    print(f"  first reset incl. texture pyramid: {t_first * 1000:.0f} ms")
+    for sigma in (0.0, 0.2):
+        res = trot_speed(range(int(8 * k) or 2), sigma=sigma)
+        v = np.array([r[0] for r in res])
+        falls = sum(r[3] for r in res)
+        yaw = np.array([r[2] for r in res])
+        print(f"trot {TROT}, sigma {sigma}: forward {v.mean():.3f} m/s (min {v.min():.3f}), lateral "
+              f"{np.mean([r[1] for r in res]):.3f} m/s, |yaw| after 25 s {np.abs(yaw).mean():.1f} deg, falls {falls}/{len(res)}")
+    for mu in (0.5, 0.99):
+        res = trot_speed(range(2), sigma=0.2, friction=mu)
+        print(f"  friction {mu}: forward {np.mean([r[0] for r in res]):.3f} m/s, falls {sum(r[3] for r in res)}/{len(res)}")
+
+
+if __name__ == "__main__":
+    main()
