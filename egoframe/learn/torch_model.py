@@ -186,6 +186,8 @@ class TorchSelfModel(SelfModel):
             n_params = sum(p.numel() for p in self.net.parameters())
             opt = torch.optim.AdamW(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
             rng = np.random.default_rng(np.random.SeedSequence([int(seed) % (2**32), 0x464954]))
+            # augmentation draws run in the prefetch thread, batch order in this one: own generators
+            aug_rng = np.random.default_rng(np.random.SeedSequence([int(seed) % (2**32), 0x415547]))
             n = len(train_rows)
             total = max(1, int(math.ceil(c.max_epochs * n)))
             eval_every = c.eval_every_samples or min(n, 20000)
@@ -203,7 +205,7 @@ class TorchSelfModel(SelfModel):
             pool = concurrent.futures.ThreadPoolExecutor(1) if self.uses_frames else None
 
             def frames_of(rows):
-                return self._augment(dataset.context_frames(rows), rng) if self.uses_frames else None
+                return self._augment(dataset.context_frames(rows), aug_rng) if self.uses_frames else None
 
             def batches():
                 while True:
