@@ -229,3 +229,16 @@ def test_camera_sees_ground_ahead():
     sim.set_texture(checker(256, 8, 0.01))
     f = sim.reset(0).frames
     assert (f != 255).all()
+
+
+class _Nondeterministic(DartSimulator):
+    calls = [0]
+
+    def reset(self, seed):
+        self.calls[0] += 1
+        return super().reset(seed + self.calls[0])  # ignores the seed it was given
+
+
+def test_contract_suite_catches_a_nondeterministic_simulator():
+    with pytest.raises(AssertionError, match="same seed"):
+        check_simulator(lambda: _Nondeterministic(DartConfig(camera=CameraConfig(width=32, height=32), settle_substeps=60)), steps=2)
