@@ -17,6 +17,13 @@ class CPGConfig:
         "mirrored inner offsets), 'free' (36: a, b, c per joint) or 'trot' (10: a diagonal trot with a knee phase lag)",
         choices=LAYOUTS,
     )
+    inner_offsets: str = field(
+        "symmetric",
+        "sign of the shared layout's inner offsets p10/p11 on the right legs: 'symmetric' (the same value on both "
+        "sides: a symmetric splay on robots whose joint signs are mirrored, like the dart robot) or 'mirrored' "
+        "(+ left, − right: the reference's raw numbers, for robots with one joint sign convention for both sides)",
+        choices=("symmetric", "mirrored"),
+    )
     period: float = field(8.0, "gait period T in control steps (reference: 8 = 2 s)", gt=0)
     initial: tuple[float, ...] | None = field(
         None, "initial parameters (None: the layout's built-in hand-tuned gait)"

@@ -13,12 +13,15 @@ Layouts (the parameter vector → per-joint a, b, c):
 ``shared`` (16, the reference's ``sin_move``; original_spec.md §4.1)
     p0/p1 inner amplitude hind/front; p2-p5 one phase per leg (LH, LF, RF, RH), shared by
     the leg's three joints; p6/p7 middle amplitude hind/front; p8/p9 outer amplitude
-    hind/front; p10/p11 inner offset hind/front, mirrored (+ on the left leg, − on the
-    right); p12/p13 middle offset hind/front; p14/p15 outer offset hind/front.
+    hind/front; p10/p11 inner offset hind/front (config ``inner_offsets``: 'mirrored' puts
+    + on the left leg and − on the right as the reference's numbers do; 'symmetric', the
+    default, uses the same value on both sides, because the dart robot's joint signs are
+    already mirrored so that inner > 0 splays every leg outward); p12/p13 middle offset
+    hind/front; p14/p15 outer offset hind/front.
 ``free`` (36)
     a (12), then b (12), then c (12), one per joint.
 ``trot`` (10)
-    a diagonal trot: p0 inner splay (mirrored offset), p1 inner amplitude, p2 middle
+    a diagonal trot: p0 inner splay (offset, same sign on every leg), p1 inner amplitude, p2 middle
     offset, p3 middle amplitude, p4 front/hind middle offset difference (front +p4, hind
     −p4), p5 outer offset, p6 outer amplitude, p7 outer phase lag behind the middle joint,
     p8 phase of the LF/RH pair relative to LH/RF (π: a trot), p9 left/right middle
@@ -66,11 +69,11 @@ def _j(leg: int, k: int) -> int:
     return 3 * leg + k
 
 
-def _expand_shared(p: np.ndarray):
+def _expand_shared(p: np.ndarray, mirrored: bool = False):
     a, b, c = np.zeros(N_JOINTS), np.zeros(N_JOINTS), np.zeros(N_JOINTS)
     for leg in range(4):
         hind = leg in HIND
-        side = 1.0 if leg in LEFT else -1.0
+        side = 1.0 if (leg in LEFT or not mirrored) else -1.0
         b[_j(leg, 0) : _j(leg, 0) + 3] = p[2 + leg]
         a[_j(leg, 0)] = p[0] if hind else p[1]
         a[_j(leg, 1)] = p[6] if hind else p[7]
@@ -92,7 +95,7 @@ def _expand_trot(p: np.ndarray):
         left = leg in LEFT
         phase = 0.0 if leg in (LH, RF) else pair
         i, m, o = _j(leg, 0), _j(leg, 1), _j(leg, 2)
-        a[i], b[i], c[i] = a_in, phase, splay if left else -splay
+        a[i], b[i], c[i] = a_in, phase, splay  # inner > 0 splays outward on every leg
         a[m], b[m] = a_mid * (1.0 + trim if left else 1.0 - trim), phase
         c[m] = c_mid + (fh if leg in FRONT else -fh)
         a[o], b[o], c[o] = a_out, phase - lag, c_out
@@ -129,8 +132,8 @@ LAYOUTS: dict[str, Layout] = {
          "outer_amp", "outer_lag", "pair_phase", "left_right_trim"),
         np.array([-0.5, -0.3, -1.0, 0.0, -0.5, -1.0, 0.0, 0.0, 0.0, -0.5]),
         np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, TWO_PI, 0.5]),
-        # feasibility2 §1's walking gait (hip c/A 0.474/0.483, knee c/A/lag -0.962/0.5/1.46, splay 0.174)
-        np.array([0.174, 0.0, 0.474, 0.483, -0.10, -0.962, 0.50, 1.46, _PI, 0.0]),
+        # a hand-tuned trot on the dart robot (benchmarks/tune_gait.py; docs/gait_and_data.md)
+        np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.3, 1.5 * _PI, _PI, 0.0]),
         _expand_trot,
     ),
 }
@@ -175,6 +178,8 @@ class CPGGait(GaitGenerator):
     def coefficients(self, params: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per-joint (a, b, c) of eq. 1."""
         p = self.params if params is None else np.asarray(params, np.float64)
+        if self.layout.name == "shared":
+            return _expand_shared(p, self.config.inner_offsets == "mirrored")
         return self.layout.expand(p)
 
     def action(self, t: int, params: np.ndarray | None = None) -> np.ndarray:
