@@ -242,3 +242,23 @@ class _Nondeterministic(DartSimulator):
 def test_contract_suite_catches_a_nondeterministic_simulator():
     with pytest.raises(AssertionError, match="same seed"):
         check_simulator(lambda: _Nondeterministic(DartConfig(camera=CameraConfig(width=32, height=32), settle_substeps=60)), steps=2)
+
+
+def test_gyro_is_body_frame_rate():
+    """Integrating the gyro (body frame) reproduces the torso's rotation over a step."""
+    from egoframe.records import quat_to_matrix
+    from egoframe_dart.robot import axis_rotation
+
+    sim = DartSimulator(DartConfig(camera=NOCAM, imu=ImuConfig(preset="ideal")))
+    o0 = sim.reset(0)
+    a = np.zeros(12)
+    a[[1, 4]] = 0.8  # left hips forward: the torso rolls and yaws
+    o1 = sim.step(a)
+    R = quat_to_matrix(o0.base_pose[3:])
+    for w in o1.imu[:, :3].astype(float):
+        if np.linalg.norm(w) > 0:
+            R = R @ axis_rotation(w, np.linalg.norm(w) / 240.0)
+    R1 = quat_to_matrix(o1.base_pose[3:])
+    ang = np.degrees(np.arccos(np.clip((np.trace(R.T @ R1) - 1) / 2, -1, 1)))
+    moved = np.degrees(np.arccos(np.clip((np.trace(quat_to_matrix(o0.base_pose[3:]).T @ R1) - 1) / 2, -1, 1)))
+    assert moved > 1.0 and ang < 0.05 * moved, (moved, ang)
