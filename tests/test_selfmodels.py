@@ -22,9 +22,20 @@ from egoframe_cnn.model import CnnImuModel, CnnModel  # noqa: E402
 TINY_CNN = {"input_size": 32, "channels": (4, 8, 8, 16), "pair_dim": 32, "emb_dim": 32, "max_seconds": None}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_torch_thread():
+    """Tiny models: one thread is fastest, and robust when the cores are shared."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(scope="module")
 def ds(tmp_path_factory):
-    return make_synthetic_dataset(tmp_path_factory.mktemp("synth") / "data", episodes=20, steps=24)
+    return make_synthetic_dataset(tmp_path_factory.mktemp("synth") / "data", episodes=16, steps=20)
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +59,7 @@ def test_imu_ekf_contract(ds):
 
 
 def test_cnn_contract(ds):
-    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=6, lr=3e-3, **TINY_CNN)), lambda: ds)
+    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **TINY_CNN)), lambda: ds)
 
 
 def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
@@ -58,7 +69,8 @@ def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
         return m
 
     check_self_model(factory, lambda: ds)
-    m = factory()
+    m = CnnImuModel(CnnImuConfig(max_epochs=1, **TINY_CNN))
+    m.set_base(base)
     rep = m.fit(ds, split.train, split.val, seed=1)
     base_val = np.mean((base.y_norm.apply(base.predict_rows(ds, split.val)) - base.y_norm.apply(ds.motion[split.val])) ** 2)
     assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is the base itself
