@@ -32,6 +32,24 @@ from egoframe_dart.simulator import DartSimulator  # noqa: E402
 #: Hand-written trot (see docs/world.md): T (control steps), hip amplitude, knee amplitude,
 #: knee phase, front hip offset, hind hip offset, knee offset, abduction offset (rad).
 TROT = dict(T=6, hip_a=0.758, knee_a=0.193, knee_phase=1.332, hip_c_front=0.357, hip_c_hind=0.109, knee_c=0.169, abd_c=0.696)
+#: The same family re-climbed with N(0, 0.2) action noise on (3 noisy episodes per candidate).
+TROT_NOISY = dict(T=6, hip_a=0.643, knee_a=0.436, knee_phase=1.403, hip_c_front=0.53, hip_c_hind=0.038, knee_c=0.156, abd_c=0.81)
+
+
+class Timer:
+    """Wall-clock and process CPU time of a block; CPU time is what one core delivers when
+    other processes share the machine (the wall figure is then lower)."""
+
+    def __enter__(self):
+        self.w0, self.c0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.w0, time.process_time() - self.c0
+
+
+def rate(n, t: Timer) -> str:
+    return f"{n / t.cpu:,.1f} per CPU-second ({n / t.wall:,.1f} per wall second)"
 
 
 def trot_action(t: int, p=TROT) -> np.ndarray:
@@ -53,11 +71,10 @@ def noise_texture(n=4096, seed=0):
 def bench_physics(n_steps):
     sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False), imu=ImuConfig(preset="ideal")))
     sim.reset(0)
-    t0 = time.perf_counter()
-    for t in range(n_steps):
-        sim.step(trot_action(t))
-    dt = time.perf_counter() - t0
-    return n_steps * sim.config.substeps / dt, n_steps / dt
+    with Timer() as tm:
+        for t in range(n_steps):
+            sim.step(trot_action(t))
+    return tm
 
 
 def bench_camera(n_frames, antialias=True):
@@ -69,10 +86,10 @@ def bench_camera(n_frames, antialias=True):
         T[:3, :3] = camera_rotation(math.radians(41 + rng.normal(0, 5)), yaw=rng.uniform(-3, 3), roll=rng.normal(0, 0.1))
         T[:3, 3] = [rng.uniform(-3, 3), rng.uniform(-3, 3), 0.23]
         poses.append(T)
-    t0 = time.perf_counter()
-    for i in range(n_frames):
-        cam.render(poses[i % 64])
-    return n_frames / (time.perf_counter() - t0)
+    with Timer() as tm:
+        for i in range(n_frames):
+            cam.render(poses[i % 64])
+    return rate(n_frames, tm)
 
 
 def bench_full(n_steps):
@@ -82,11 +99,12 @@ def bench_full(n_steps):
     rands = [reg.build("randomizer", name) for name in reg.names("randomizer")]
     sched = RandomizationSchedule(sim, rands, include_training_augmentation=True)
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
     steps, ep = 0, 0
+    t0 = time.perf_counter()
     sched.begin_episode(ep)
     sim.reset(ep)
     t_first = time.perf_counter() - t0
+    tm = Timer().__enter__()
     for t in range(n_steps):
         o = sim.step(np.clip(trot_action(t) + rng.normal(0, 0.2, 12), -1, 1))
         steps += 1
@@ -95,11 +113,11 @@ def bench_full(n_steps):
             steps = 0
             sched.begin_episode(ep)
             sim.reset(ep)
-    dt = time.perf_counter() - t0
-    return n_steps / dt, [r.name for r in rands], t_first
+    tm.__exit__()
+    return tm, [r.name for r in rands], t_first
 
 
-def trot_speed(seeds, steps=100, sigma=0.0, friction=None):
+def trot_speed(seeds, steps=100, sigma=0.0, friction=None, gait=TROT):
     out = []
     for s in seeds:
         sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False)))
@@ -110,7 +128,7 @@ def trot_speed(seeds, steps=100, sigma=0.0, friction=None):
         p0 = o.base_pose.copy()
         n = 0
         for t in range(steps):
-            o = sim.step(np.clip(trot_action(t) + rng.normal(0, sigma, 12), -1, 1))
+            o = sim.step(np.clip(trot_action(t, gait) + rng.normal(0, sigma, 12), -1, 1))
             n += 1
             if o.done:
                 break
@@ -155,29 +173,32 @@ def main():
         return
     k = 0.25 if args.quick else 1.0
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, python {platform.python_version()}")
-    print(f"load average at start: {os.getloadavg()[0]:.2f} (figures are lower when other processes share the cores)")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (wall-clock figures drop when other processes share the cores)")
     try:
         with open("/proc/cpuinfo") as f:
             print("cpu:", next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name")))
     except (OSError, StopIteration):
         pass
-    sub, ctl = bench_physics(int(400 * k))
-    print(f"physics (trot, SERVO, IMU read, no camera): {sub:,.0f} sub-steps/s = {ctl:.1f} control steps/s")
-    print(f"camera 128x128, 4096^2 texture, anti-aliased: {bench_camera(int(4000 * k)):,.0f} frames/s")
-    print(f"camera 128x128, 4096^2 texture, no anti-aliasing: {bench_camera(int(4000 * k), antialias=False):,.0f} frames/s")
-    full, names, t_first = bench_full(int(400 * k))
-    print(f"full control steps/s (camera 5 frames/step + IMU mpu6050 + randomizers {names}): {full:.1f}")
+    n = int(400 * k)
+    tm = bench_physics(n)
+    print(f"physics (trot, SERVO, IMU read, no camera): sub-steps {rate(n * 60, tm)}; control steps {rate(n, tm)}")
+    print(f"camera 128x128, 4096^2 texture, anti-aliased: frames {bench_camera(int(4000 * k))}")
+    print(f"camera 128x128, 4096^2 texture, no anti-aliasing: frames {bench_camera(int(4000 * k), antialias=False)}")
+    tm, names, t_first = bench_full(n)
+    print(f"full control steps (camera 5 frames/step + IMU mpu6050 + randomizers {names}): {rate(n, tm)}")
     print(f"  first reset incl. texture pyramid: {t_first * 1000:.0f} ms")
-    for sigma in (0.0, 0.2):
-        res = trot_speed(range(int(8 * k) or 2), sigma=sigma)
-        v = np.array([r[0] for r in res])
-        falls = sum(r[3] for r in res)
-        yaw = np.array([r[2] for r in res])
-        print(f"trot {TROT}, sigma {sigma}: forward {v.mean():.3f} m/s (min {v.min():.3f}), lateral "
-              f"{np.mean([r[1] for r in res]):.3f} m/s, |yaw| after 25 s {np.abs(yaw).mean():.1f} deg, falls {falls}/{len(res)}")
-    for mu in (0.5, 0.99):
-        res = trot_speed(range(2), sigma=0.2, friction=mu)
-        print(f"  friction {mu}: forward {np.mean([r[0] for r in res]):.3f} m/s, falls {sum(r[3] for r in res)}/{len(res)}")
+    for gname, gait in (("TROT", TROT), ("TROT_NOISY", TROT_NOISY)):
+        print(f"{gname} = {gait}")
+        for sigma in (0.0, 0.2):
+            res = trot_speed(range(int(8 * k) or 2), sigma=sigma, gait=gait)
+            v = np.array([r[0] for r in res])
+            falls = sum(r[3] for r in res)
+            yaw = np.array([r[2] for r in res])
+            print(f"  sigma {sigma}, {len(res)} episodes x 100 steps: forward {v.mean():.3f} m/s (min {v.min():.3f}), lateral "
+                  f"{np.mean([r[1] for r in res]):.3f} m/s, |heading| at the end {np.abs(yaw).mean():.1f} deg, falls {falls}/{len(res)}")
+        for mu in (0.5, 0.99):
+            res = trot_speed(range(2), sigma=0.2, friction=mu, gait=gait)
+            print(f"  sigma 0.2, friction {mu}: forward {np.mean([r[0] for r in res]):.3f} m/s, falls {sum(r[3] for r in res)}/{len(res)}")
 
 
 if __name__ == "__main__":

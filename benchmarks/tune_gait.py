@@ -23,7 +23,7 @@ def score(world_spec, gait, params, seeds, sigma) -> dict:
     clean = summarize([gait_episode(world_spec, gait, params, seeds[0], 56, "forward", 0.0, False)])
     noisy = summarize([gait_episode(world_spec, gait, params, s, 100, "forward", sigma, False) for s in seeds[1:]])
     s = min(clean["forward_speed_mps"], noisy["forward_speed_mps"]) - 0.5 * clean["lateral_drift_m"] / 14.0
-    s -= 0.3 * noisy["fall_rate"] + (0.3 if clean["fall_rate"] else 0.0)
+    s -= 0.3 * max(0.0, noisy["fall_rate"] - 0.15) + (0.3 if clean["fall_rate"] else 0.0)
     return {"score": s, "clean": clean["forward_speed_mps"], "lat": clean["lateral_drift_m"],
             "noisy": noisy["forward_speed_mps"], "falls": noisy["fall_rate"]}
 

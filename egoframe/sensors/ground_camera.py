@@ -88,8 +88,8 @@ def _pyramid(gray: np.ndarray, max_levels: int = 12) -> list[np.ndarray]:
         h, w = a.shape
         if h % 2 or w % 2 or h < 4 or w < 4:
             break
-        b = a.reshape(h // 2, 2, w // 2, 2).astype(np.uint16).sum(axis=(1, 3))
-        levels.append(((b + 2) // 4).astype(np.uint8))
+        # an exact 2x halving with INTER_AREA is the 2x2 box mean (keeps the image tileable)
+        levels.append(cv2.resize(a, (w // 2, h // 2), interpolation=cv2.INTER_AREA))
     return levels
 
 
