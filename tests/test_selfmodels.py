@@ -62,6 +62,11 @@ def test_cnn_contract(ds):
     check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **TINY_CNN)), lambda: ds)
 
 
+def test_cnn_contract_pooled_input(ds):
+    # 32² frames pooled to 16² in numpy before the encoder (the path of 128² data → 64² preset)
+    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **{**TINY_CNN, "input_size": 16})), lambda: ds)
+
+
 def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
     def factory():
         m = CnnImuModel(CnnImuConfig(max_epochs=3, **TINY_CNN))

@@ -78,6 +78,11 @@ class TorchSelfModel(SelfModel):
     def _make_encoder(self, frame_shape: tuple[int, ...]) -> tuple[torch.nn.Module, int]:
         raise NotImplementedError
 
+    def _prepare_frames(self, frames: np.ndarray) -> np.ndarray:
+        """Per-sample preprocessing of context frames (n, F, H, W) done in numpy, in the loader
+        thread during training (e.g. pooling); the same function serves every path."""
+        return frames
+
     def ekf_params(self, control_dt: float | None = None) -> EkfParams:
         c = self.config
         dt = control_dt or getattr(c, "control_dt", 0.25)
@@ -205,7 +210,7 @@ class TorchSelfModel(SelfModel):
             pool = concurrent.futures.ThreadPoolExecutor(1) if self.uses_frames else None
 
             def frames_of(rows):
-                return self._augment(dataset.context_frames(rows), aug_rng) if self.uses_frames else None
+                return self._prepare_frames(self._augment(dataset.context_frames(rows), aug_rng)) if self.uses_frames else None
 
             def batches():
                 while True:
@@ -294,7 +299,7 @@ class TorchSelfModel(SelfModel):
         tot = 0.0
         for lo in range(0, len(rows), PREDICT_CHUNK):
             sl = slice(lo, lo + PREDICT_CHUNK)
-            frames = dataset.context_frames(rows[sl]) if self.uses_frames else None
+            frames = self._prepare_frames(dataset.context_frames(rows[sl])) if self.uses_frames else None
             out, _ = self._forward(frames, None if inputs["vec"] is None else inputs["vec"][sl], inputs["act"][sl], None if inputs["extra"] is None else inputs["extra"][sl])
             tot += float(((out - self._t(y[sl])) ** 2).mean(dim=1).sum())
         return tot / max(len(rows), 1)
@@ -315,7 +320,7 @@ class TorchSelfModel(SelfModel):
             idx = order[lo : lo + PREDICT_CHUNK]
             r = rows[idx]
             inp = self._row_inputs(dataset, r)
-            frames = dataset.context_frames(r) if self.uses_frames else None
+            frames = self._prepare_frames(dataset.context_frames(r)) if self.uses_frames else None
             o, _ = self._forward(frames, inp["vec"], inp["act"], inp["extra"])
             out[idx] = self.y_norm.invert(o.cpu().numpy())
         return out
@@ -353,7 +358,7 @@ class TorchSelfModel(SelfModel):
         N = len(cands)
         self.net.eval()
         if self.uses_frames and self._emb is None:
-            self._emb = self.net.encode(self._t(self._frames[None]))
+            self._emb = self.net.encode(self._t(self._prepare_frames(self._frames[None])))
         act = np.concatenate([np.broadcast_to(self._prev_action, (N, self.n_joints)), cands], axis=1)[None]
         extra = None
         if self.residual:

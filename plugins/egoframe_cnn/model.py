@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -69,6 +70,18 @@ class CnnModel(TorchSelfModel):
     name = "cnn"
     uses_frames: ClassVar[bool] = True
     config_cls: ClassVar[type] = CnnConfig
+
+    def _prepare_frames(self, frames):
+        """Average-pool to input_size² in numpy when the side is a multiple of it (the loader
+        thread does this during training); otherwise the encoder's adaptive pooling does it."""
+        size = self.config.resolved()[0]
+        n, f, h, w = frames.shape
+        if h == size and w == size:
+            return frames
+        if h % size or w % size:
+            return frames
+        kh, kw = h // size, w // size
+        return frames.reshape(n, f, size, kh, size, kw).mean(axis=(3, 5), dtype=np.float32)
 
     def _make_encoder(self, frame_shape):
         size, ch, pd, ed = self.config.resolved()
