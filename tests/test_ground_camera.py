@@ -63,6 +63,7 @@ def test_known_ground_points_project_to_the_pinhole_pixel():
         assert np.allclose(expect, [u0, v0], atol=1e-6)
         assert np.allclose(cam.project(T, X[None])[0], expect, atol=1e-6)
         errs.append(np.linalg.norm(centroid - expect))
+    print("max projection error px", max(errs))
     assert max(errs) < 0.5, errs
 
 
