@@ -3,6 +3,12 @@ extends: base.yaml
 name: smoke
 description: "Tiny end-to-end check of every stage"
 
+models:               # mappings merge with base.yaml's: only the budgets change
+  action_only: {max_seconds: 5}
+  imu_ekf: {max_seconds: 5}
+  cnn: {max_seconds: 20, max_epochs: 4}
+  cnn_imu: {max_seconds: 15, max_epochs: 3}
+
 stages:
   gait: {generations: 1, population: 4, rollout_steps: 20, verify_episodes: 2, verify_steps: 12}
   collect: {episodes: 12, max_steps: 20, texture_seeds: 1, holdout_texture_seeds: 1, holdout_episodes: 4, shards: 2}
