@@ -39,8 +39,10 @@ class PairEncoder(nn.Module):
             layers += [nn.Conv2d(c_in, c, k, stride=2, padding=k // 2, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
             c_in = c
         self.convs = nn.Sequential(*layers)
-        with torch.no_grad():
-            flat = self.convs(torch.zeros(1, 2, self.input_size, self.input_size)).numel()
+        side = self.input_size
+        for _ in channels:
+            side = (side + 1) // 2  # stride 2, "same" padding
+        flat = c_in * side * side
         self.pair_fc = nn.Sequential(nn.Linear(flat, pair_dim), nn.ReLU(inplace=True))
         self.k = min(2, self.n_pairs)
         self.temporal = nn.Sequential(nn.Conv1d(pair_dim, pair_dim, self.k), nn.ReLU(inplace=True))
