@@ -53,3 +53,15 @@ def test_validate_every_shipped_scenario(capsys):
     assert main(["validate", *scenarios]) == 0, capsys.readouterr().err
     out = capsys.readouterr().out
     assert out.count(": ok") == len(scenarios)
+
+
+def test_render_writes_a_video_and_a_strip_per_texture(tmp_path):
+    from pathlib import Path
+
+    smoke = Path(__file__).parent.parent / "scenarios" / "smoke.yaml"
+    res = run_cli("render", str(smoke), "--steps", "3", "--out", str(tmp_path), "--set", "textures=[{plugin: grids, size: 256}]")
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "grids_strip.png").stat().st_size > 0
+    assert any(tmp_path.glob("grids_view.*"))
+    res = run_cli("render", str(smoke), "--steps", "3", "--out", str(tmp_path), "--gait", str(tmp_path / "nope.json"))
+    assert res.returncode == 2 and "file not found" in res.stderr
