@@ -75,7 +75,7 @@ class WorldSpec:
     textures: tuple[BuiltSpec, ...] = ()
     randomizers: tuple[BuiltSpec, ...] = ()
     #: keep at most this many generated texture images per worker
-    texture_cache: int = 8
+    texture_cache: int = 24  # ≥ textures × texture seeds of a usual scenario (4 × 4 + held-out)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, registry: Registry, *, simulator: ComponentSpec | None = None) -> WorldSpec:

@@ -20,6 +20,7 @@ def test_layout_sizes_and_registry():
     import egoframe_cpg.plugin
 
     assert {k: v.n for k, v in LAYOUTS.items()} == {"shared": 16, "free": 36, "trot": 10}
+    assert CPGConfig().layout == "trot"
     reg = Registry()
     reg.register_module(egoframe_cpg.plugin, "cpg")
     g = reg.build("gait", "cpg", {"layout": "free", "period": 6})
@@ -39,8 +40,10 @@ def test_eq1_free_layout_exact():
 
 def test_shared_layout_matches_reference_table():
     """original_spec.md §4.1: phases per leg, hind/front groups, mirrored inner offsets."""
-    g = CPGGait(CPGConfig(layout="shared"))
+    g = CPGGait(CPGConfig(layout="shared", inner_offsets="mirrored"))
     p = np.arange(1, 17) / 20.0
+    _, _, c_sym = CPGGait(CPGConfig(layout="shared")).coefficients(p)
+    assert (c_sym[0], c_sym[9], c_sym[3], c_sym[6]) == (p[10], p[10], p[11], p[11])
     a, b, c = g.coefficients(p)
     assert list(a[[0, 9]]) == [p[0]] * 2 and list(a[[3, 6]]) == [p[1]] * 2
     for leg in range(4):

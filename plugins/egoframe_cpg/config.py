@@ -12,9 +12,10 @@ LAYOUTS = ("shared", "free", "trot")
 @attrs.frozen
 class CPGConfig:
     layout: str = field(
-        "shared",
+        "trot",
         "parameter layout: 'shared' (the reference's 16: one phase per leg, front/hind amplitudes and offsets, "
-        "mirrored inner offsets), 'free' (36: a, b, c per joint) or 'trot' (10: a diagonal trot with a knee phase lag)",
+        "mirrored inner offsets), 'free' (36: a, b, c per joint) or 'trot' (10: a diagonal trot with a knee phase lag; the default: on the dart robot the shared layout "
+        "cannot lag the knee behind the hip and barely walks)",
         choices=LAYOUTS,
     )
     inner_offsets: str = field(

@@ -114,8 +114,9 @@ LAYOUTS: dict[str, Layout] = {
         ),
         np.array([-1, -1, 0, 0, 0, 0] + [-1] * 10, float),
         np.array([1, 1, TWO_PI, TWO_PI, TWO_PI, TWO_PI] + [1] * 10, float),
-        # a diagonal trot; knees in phase with the hips (this layout cannot lag them)
-        np.array([0.0, 0.0, 0.0, _PI, 0.0, _PI, 0.45, 0.45, 0.35, 0.35, 0.15, 0.15, 0.55, 0.40, -0.90, -0.90]),
+        # a diagonal trot of the hips, knees in phase (this layout cannot lag them): it stands
+        # and sways but barely walks on the dart robot; the hill climbing must find the rest
+        np.array([0.0, 0.0, 0.0, _PI, 0.0, _PI, 0.4, 0.4, 0.2, 0.2, 0.0, 0.0, 0.0, 0.0, 0.1, 0.1]),
         _expand_shared,
     ),
     "free": Layout(
@@ -133,7 +134,7 @@ LAYOUTS: dict[str, Layout] = {
         np.array([-0.5, -0.3, -1.0, 0.0, -0.5, -1.0, 0.0, 0.0, 0.0, -0.5]),
         np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, TWO_PI, 0.5]),
         # a hand-tuned trot on the dart robot (benchmarks/tune_gait.py; docs/gait_and_data.md)
-        np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.3, 1.5 * _PI, _PI, 0.0]),
+        np.array([0.0, 0.0, 0.0, 0.4, 0.0, 0.0, 0.4, 1.75 * _PI, _PI, 0.0]),
         _expand_trot,
     ),
 }
