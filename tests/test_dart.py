@@ -30,6 +30,7 @@ def test_registered_through_entry_point():
     obs = sim.reset(0)
     assert obs.frames.shape == (3, 48, 64) and obs.imu.shape == (30, 6)
     assert sim.control_dt == pytest.approx(30 / 240)
+    check_simulator(("simulator", "dart", {"settle_substeps": 30, "camera": {"width": 32, "height": 32}}), steps=2)
     with pytest.raises(ConfigError, match="collision_detector"):
         reg.build("simulator", "dart", {"colision_detector": "dart"})
     with pytest.raises(ConfigError, match="frame_substeps"):

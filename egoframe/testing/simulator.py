@@ -7,8 +7,9 @@ Usable by third parties from pytest::
     def test_my_sim():
         check_simulator(lambda: MySimulator(MyConfig()))
 
-``factory()`` must return a fresh, un-reset simulator each call. Every check raises
-``AssertionError`` with a message naming what failed.
+``factory()`` must return a fresh, un-reset simulator each call; a
+``("simulator", name, config)`` tuple is built through the registry instead. Every check
+raises ``AssertionError`` with a message naming what failed.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def _differs(a: list[Observation], b: list[Observation]) -> bool:
                not np.allclose(a[i].joint_positions, b[i].joint_positions, atol=1e-7) for i in range(n)) or len(a) != len(b)
 
 
-def check_simulator(factory: Callable[[], Simulator], *, steps: int = 6, seed: int = 7,
+def check_simulator(factory: Callable[[], Simulator] | tuple, *, steps: int = 6, seed: int = 7,
                     bad_configs: Callable[[], object] | None = None) -> None:
     """Run the Simulator contract.
 
@@ -81,6 +82,10 @@ def check_simulator(factory: Callable[[], Simulator], *, steps: int = 6, seed: i
     * reset after an episode ended works;
     * ``bad_configs()``, when given, must raise (a clear configuration error).
     """
+    if isinstance(factory, tuple):  # (kind, name, config) resolved through the registry
+        from .config import make_factory
+
+        factory = make_factory(*factory)
     sim = factory()
     assert isinstance(sim, Simulator), f"factory returned {type(sim).__name__}, not a Simulator"
     blob = pickle.dumps(sim)
