@@ -1,0 +1,29 @@
+"""Measure a scenario's gait (no optimisation): the gait stage with generations=0.
+
+    python benchmarks/verify_gait.py [scenario.yaml] [key=value ...]
+
+Prints the stage's ``verify`` block (20 episodes of 56 steps clean, 20 × collect.max_steps
+with σ noise, with and without the randomizers).
+"""
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+if __name__ == "__main__":
+    from bench_collect import REPO, build_ctx
+    from egoframe.stages import gait
+
+    scenario = sys.argv[1] if len(sys.argv) > 1 else str(REPO / "scenarios" / "forward_rug.yaml")
+    over = ["stages.gait.generations=0", "stages.gait.verify_episodes=20", "stages.gait.verify_steps=56", *sys.argv[2:]]
+    ctx = build_ctx(scenario, over, Path(tempfile.mkdtemp(prefix="egoframe-verify-")), {}, 2)
+    t = time.time()
+    try:
+        doc = gait.run(ctx)
+    finally:
+        ctx.close()
+    print(json.dumps(doc["verify"], indent=1), f"\n{time.time() - t:.1f} s")
