@@ -58,7 +58,7 @@ class StageDef:
 
 
 STAGES: tuple[StageDef, ...] = (
-    StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "gait", "randomizers", "stages.gait", "stages.collect.sigma"), "optimise the gait (hill climbing)"),
+    StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
     StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "simulator", "textures", "randomizers", "stages.collect"), "collect the dataset"),
     StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
