@@ -175,13 +175,13 @@ def _registry() -> Registry:
 def _scenario(reg, damage: dict) -> Scenario:
     from egoframe.config import structure_or_raise
 
-    model_cfg = structure_or_raise({"max_seconds": 4.0, "max_epochs": 40.0}, reg.get("self_model", "action_only").config_class())
+    model_cfg = structure_or_raise({"max_seconds": None, "max_epochs": 30.0}, reg.get("self_model", "action_only").config_class())
     stages = StagesConfig(
         gait=GaitStageConfig(generations=0, population=2, rollout_steps=5, verify_episodes=1, verify_steps=5),
         collect=CollectStageConfig(episodes=24, max_steps=20, shards=2, texture_seeds=2, holdout_texture_seeds=0, holdout_episodes=0),
         control=ControlStageConfig(episodes=2, steps=10),
         adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", episodes=3, steps=24, detect_window=4,
-                               calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=5.0, finetune_epochs=20),
+                               calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=300.0, finetune_epochs=20),
     )
     return Scenario(
         name="fake_adapt",

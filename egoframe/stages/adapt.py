@@ -361,15 +361,16 @@ def _odometry(ctx, ds: Dataset, split) -> tuple[Odometry, dict[str, Any]]:
             return odo, dict(odo.info.get("test", {}))
         except ArtifactError:
             pass
-    max_rows = 30000
-    train = np.asarray(split.train)
-    if len(train) > max_rows:
-        train = train[np.linspace(0, len(train) - 1, max_rows).round().astype(int)]
+    def cap(rows, n):
+        rows = np.asarray(rows, np.int64)
+        return rows[np.linspace(0, len(rows) - 1, n).round().astype(int)] if len(rows) > n else rows
+
+    train, val = cap(split.train, 30000), cap(split.val, 5000)
+    test_rows = cap(split.test if len(split.test) else split.val, 8000)
     t0 = time.perf_counter()
-    bar = ctx.progress(len(train) + len(split.val) + len(split.test), "adapt: odometry features", unit="step")
+    bar = ctx.progress(len(train) + len(val) + len(test_rows), "adapt: odometry features", unit="step")
     try:
-        odo = Odometry.fit(ds, train, np.asarray(split.val), progress=bar.update)
-        test_rows = np.asarray(split.test) if len(split.test) else np.asarray(split.val)
+        odo = Odometry.fit(ds, train, val, progress=bar.update)
         test = odo.evaluate(ds, test_rows, features=dataset_features(ds, test_rows, control_dt=odo.control_dt, progress=bar.update))
     finally:
         bar.close()
