@@ -37,7 +37,7 @@ import torch
 from ..errors import ArtifactError
 from ..interfaces.selfmodel import FitReport, SelfModel
 from ..records import Observation
-from .batches import epoch_batches, evenly_spaced
+from .batches import FrameReader, epoch_batches, evenly_spaced
 from .checkpoint import load_checkpoint, save_checkpoint
 from .curves import write_curve
 from .imu_features import N_FEATURES, EkfParams, OnlineImuFeatures, dataset_obs_features
@@ -116,6 +116,13 @@ class TorchSelfModel(SelfModel):
     def _control_dt(self, dataset) -> float:
         prov = dataset.meta.get("provenance", {}) or {}
         return float(prov.get("control_dt", getattr(self.config, "control_dt", 0.25)))
+
+    def _frames(self, dataset, rows: np.ndarray) -> np.ndarray:
+        key = str(Path(dataset.path).resolve())
+        reader = getattr(self, "_reader", None)
+        if reader is None or reader[0] != key:
+            self._reader = (key, FrameReader(dataset))
+        return self._reader[1](rows)
 
     def _obs_features(self, dataset) -> np.ndarray:
         key = str(Path(dataset.path).resolve())
@@ -210,7 +217,7 @@ class TorchSelfModel(SelfModel):
             pool = concurrent.futures.ThreadPoolExecutor(1) if self.uses_frames else None
 
             def frames_of(rows):
-                return self._prepare_frames(self._augment(dataset.context_frames(rows), aug_rng)) if self.uses_frames else None
+                return self._prepare_frames(self._augment(self._frames(dataset, rows), aug_rng)) if self.uses_frames else None
 
             def batches():
                 while True:
@@ -299,7 +306,7 @@ class TorchSelfModel(SelfModel):
         tot = 0.0
         for lo in range(0, len(rows), PREDICT_CHUNK):
             sl = slice(lo, lo + PREDICT_CHUNK)
-            frames = self._prepare_frames(dataset.context_frames(rows[sl])) if self.uses_frames else None
+            frames = self._prepare_frames(self._frames(dataset, rows[sl])) if self.uses_frames else None
             out, _ = self._forward(frames, None if inputs["vec"] is None else inputs["vec"][sl], inputs["act"][sl], None if inputs["extra"] is None else inputs["extra"][sl])
             tot += float(((out - self._t(y[sl])) ** 2).mean(dim=1).sum())
         return tot / max(len(rows), 1)
@@ -320,7 +327,7 @@ class TorchSelfModel(SelfModel):
             idx = order[lo : lo + PREDICT_CHUNK]
             r = rows[idx]
             inp = self._row_inputs(dataset, r)
-            frames = self._prepare_frames(dataset.context_frames(r)) if self.uses_frames else None
+            frames = self._prepare_frames(self._frames(dataset, r)) if self.uses_frames else None
             o, _ = self._forward(frames, inp["vec"], inp["act"], inp["extra"])
             out[idx] = self.y_norm.invert(o.cpu().numpy())
         return out
