@@ -117,7 +117,7 @@ class TorchSelfModel(SelfModel):
         prov = dataset.meta.get("provenance", {}) or {}
         return float(prov.get("control_dt", getattr(self.config, "control_dt", 0.25)))
 
-    def _frames(self, dataset, rows: np.ndarray) -> np.ndarray:
+    def _read_frames(self, dataset, rows: np.ndarray) -> np.ndarray:
         key = str(Path(dataset.path).resolve())
         reader = getattr(self, "_reader", None)
         if reader is None or reader[0] != key:
@@ -217,7 +217,7 @@ class TorchSelfModel(SelfModel):
             pool = concurrent.futures.ThreadPoolExecutor(1) if self.uses_frames else None
 
             def frames_of(rows):
-                return self._prepare_frames(self._augment(self._frames(dataset, rows), aug_rng)) if self.uses_frames else None
+                return self._prepare_frames(self._augment(self._read_frames(dataset, rows), aug_rng)) if self.uses_frames else None
 
             def batches():
                 while True:
@@ -306,7 +306,7 @@ class TorchSelfModel(SelfModel):
         tot = 0.0
         for lo in range(0, len(rows), PREDICT_CHUNK):
             sl = slice(lo, lo + PREDICT_CHUNK)
-            frames = self._prepare_frames(self._frames(dataset, rows[sl])) if self.uses_frames else None
+            frames = self._prepare_frames(self._read_frames(dataset, rows[sl])) if self.uses_frames else None
             out, _ = self._forward(frames, None if inputs["vec"] is None else inputs["vec"][sl], inputs["act"][sl], None if inputs["extra"] is None else inputs["extra"][sl])
             tot += float(((out - self._t(y[sl])) ** 2).mean(dim=1).sum())
         return tot / max(len(rows), 1)
@@ -327,7 +327,7 @@ class TorchSelfModel(SelfModel):
             idx = order[lo : lo + PREDICT_CHUNK]
             r = rows[idx]
             inp = self._row_inputs(dataset, r)
-            frames = self._prepare_frames(self._frames(dataset, r)) if self.uses_frames else None
+            frames = self._prepare_frames(self._read_frames(dataset, r)) if self.uses_frames else None
             o, _ = self._forward(frames, inp["vec"], inp["act"], inp["extra"])
             out[idx] = self.y_norm.invert(o.cpu().numpy())
         return out
