@@ -45,12 +45,16 @@ import numpy as np
 from .errors import ArtifactError
 from .records import MOTION_NAMES
 
-FEATURE_VERSION = 1
+FEATURE_VERSION = 2
 ODOMETRY_FORMAT = 1
 #: frames are downsampled (area) so their longer side is at most this many pixels
 FLOW_SIZE = 64
 #: IMU chunks per step
 IMU_CHUNKS = 4
+#: standardised features are clipped to ± this many std (phase correlation occasionally
+#: returns a wild shift — e.g. a blurred or saturated frame — that a linear model would
+#: extrapolate)
+CLIP_SIGMA = 4.0
 
 
 # ----------------------------------------------------------------------------- features
@@ -215,7 +219,7 @@ class Odometry:
         mean = X_train.mean(axis=0)
         std = X_train.std(axis=0)
         std = np.where(std > 1e-9, std, 1.0)
-        Xt = (X_train - mean) / std
+        Xt = np.clip((X_train - mean) / std, -CLIP_SIGMA, CLIP_SIGMA)
         y_mean = Y_train.mean(axis=0)
         best = None
         scores = {}
@@ -223,7 +227,7 @@ class Odometry:
         for lam in ridges:
             W = _ridge(Xt, Y_train - y_mean, float(lam))
             if use_val:
-                pred = ((np.asarray(X_val, np.float64) - mean) / std) @ W + y_mean
+                pred = np.clip((np.asarray(X_val, np.float64) - mean) / std, -CLIP_SIGMA, CLIP_SIGMA) @ W + y_mean
                 ys = np.asarray(Y_val, np.float64)
             else:
                 pred, ys = Xt @ W + y_mean, Y_train
@@ -250,7 +254,7 @@ class Odometry:
     # ------------------------------------------------------------- estimation
     def estimate_features(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, np.float64))
-        return ((X - self.x_mean) / self.x_std) @ self.weights + self.bias
+        return np.clip((X - self.x_mean) / self.x_std, -CLIP_SIGMA, CLIP_SIGMA) @ self.weights + self.bias
 
     def estimate(self, obs: Any, prev_frame: np.ndarray | None = None) -> np.ndarray:
         """The motion (6,) of the step that produced ``obs`` (reads only ``obs.frames`` and
