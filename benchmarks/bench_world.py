@@ -31,9 +31,10 @@ from egoframe_dart.simulator import DartSimulator  # noqa: E402
 
 #: Hand-written trot (see docs/world.md): T (control steps), hip amplitude, knee amplitude,
 #: knee phase, front hip offset, hind hip offset, knee offset, abduction offset (rad).
-TROT = dict(T=6, hip_a=0.758, knee_a=0.193, knee_phase=1.332, hip_c_front=0.357, hip_c_hind=0.109, knee_c=0.169, abd_c=0.696)
-#: The same family re-climbed with N(0, 0.2) action noise on (3 noisy episodes per candidate).
-TROT_NOISY = dict(T=6, hip_a=0.643, knee_a=0.436, knee_phase=1.403, hip_c_front=0.53, hip_c_hind=0.038, knee_c=0.156, abd_c=0.81)
+TROT = dict(T=4, hip_a=0.676, knee_a=0.297, knee_phase=0.723, hip_c_front=0.005, hip_c_hind=-0.155, knee_c=-0.172, abd_c=0.3)
+#: A faster gait found without a body-height term: a belly crawl (torso at z ~ 0.06 m, legs
+#: splayed ~0.87 rad) — kept to show the pitfall, not as a gait to use.
+CRAWL = dict(T=6, hip_a=0.758, knee_a=0.193, knee_phase=1.332, hip_c_front=0.357, hip_c_hind=0.109, knee_c=0.169, abd_c=0.696)
 
 
 class Timer:
@@ -127,8 +128,10 @@ def trot_speed(seeds, steps=100, sigma=0.0, friction=None, gait=TROT):
         o = sim.reset(s)
         p0 = o.base_pose.copy()
         n = 0
+        zs = []
         for t in range(steps):
             o = sim.step(np.clip(trot_action(t, gait) + rng.normal(0, sigma, 12), -1, 1))
+            zs.append(o.base_pose[2])
             n += 1
             if o.done:
                 break
@@ -136,7 +139,7 @@ def trot_speed(seeds, steps=100, sigma=0.0, friction=None, gait=TROT):
 
         d = o.base_pose[:3] - p0[:3]
         yaw = heading_of(quat_to_matrix(o.base_pose[3:]))
-        out.append((d[1] / (n * 0.25), d[0] / (n * 0.25), math.degrees(yaw), o.done, n))
+        out.append((d[1] / (n * 0.25), d[0] / (n * 0.25), math.degrees(yaw), o.done, n, float(np.mean(zs))))
     return out
 
 
@@ -164,6 +167,7 @@ def nan_check(n_steps):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--walk-only", action="store_true", help="only the gait section")
     ap.add_argument("--nan-check", type=int, default=0, metavar="N", help="only run N random-action control steps")
     args = ap.parse_args()
     if args.nan_check:
@@ -180,6 +184,8 @@ def main():
     except (OSError, StopIteration):
         pass
     n = int(400 * k)
+    if args.walk_only:
+        return walk(k)
     tm = bench_physics(n)
     print(f"physics (trot, SERVO, IMU read, no camera): sub-steps {rate(n * 60, tm)}; control steps {rate(n, tm)}")
     print(f"camera 128x128, 4096^2 texture, anti-aliased: frames {bench_camera(int(4000 * k))}")
@@ -187,7 +193,11 @@ def main():
     tm, names, t_first = bench_full(n)
     print(f"full control steps (camera 5 frames/step + IMU mpu6050 + randomizers {names}): {rate(n, tm)}")
     print(f"  first reset incl. texture pyramid: {t_first * 1000:.0f} ms")
-    for gname, gait in (("TROT", TROT), ("TROT_NOISY", TROT_NOISY)):
+    walk(k)
+
+
+def walk(k):
+    for gname, gait in (("TROT", TROT), ("CRAWL", CRAWL)):
         print(f"{gname} = {gait}")
         for sigma in (0.0, 0.2):
             res = trot_speed(range(int(8 * k) or 2), sigma=sigma, gait=gait)
@@ -195,7 +205,7 @@ def main():
             falls = sum(r[3] for r in res)
             yaw = np.array([r[2] for r in res])
             print(f"  sigma {sigma}, {len(res)} episodes x 100 steps: forward {v.mean():.3f} m/s (min {v.min():.3f}), lateral "
-                  f"{np.mean([r[1] for r in res]):.3f} m/s, |heading| at the end {np.abs(yaw).mean():.1f} deg, falls {falls}/{len(res)}")
+                  f"{np.mean([r[1] for r in res]):.3f} m/s, |heading| at the end {np.abs(yaw).mean():.1f} deg, falls {falls}/{len(res)}, mean torso z {np.mean([r[5] for r in res]):.3f} m")
         for mu in (0.5, 0.99):
             res = trot_speed(range(2), sigma=0.2, friction=mu, gait=gait)
             print(f"  sigma 0.2, friction {mu}: forward {np.mean([r[0] for r in res]):.3f} m/s, falls {sum(r[3] for r in res)}/{len(res)}")
