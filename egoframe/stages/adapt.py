@@ -434,8 +434,7 @@ def run(ctx) -> dict[str, Any]:
     try:
         # calibration and intact (false-alarm) episodes
         cal = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, cal_seeds, steps, bar)
-        calib = Calibration.from_episodes([e.errors for e in cal], window=cfg.detect_window, quantile=cfg.calibration_quantile,
-                                          margin=cfg.threshold_margin)
+        calib = _calibrate(ctx, cal, cfg)
         ctx.log.info("calibration: threshold %.3f (quantile %.3f × margin %.2f)", calib.threshold, calib.quantile_value, calib.margin)
         ok = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
         dmg = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
@@ -577,6 +576,24 @@ def run(ctx) -> dict[str, Any]:
     return metrics
 
 
+def _calibrate(ctx, cal: list[MonitoredEpisode], cfg) -> Calibration:
+    """The intact calibration; when no calibration episode lasted ``detect_window`` steps (the
+    intact robot fell early) there is no statistic to calibrate on: the threshold is then
+    infinite (no detection is claimed) and the log says so."""
+    try:
+        return Calibration.from_episodes([e.errors for e in cal], window=cfg.detect_window, quantile=cfg.calibration_quantile,
+                                         margin=cfg.threshold_margin)
+    except ValueError as exc:
+        ctx.log.warning("adapt: calibration impossible (%s); detection disabled (threshold = inf)", exc)
+        errs = [e.errors for e in cal if len(e.errors)]
+        allv = np.concatenate(errs) if errs else np.zeros((0, 6))
+        mu = allv.mean(axis=0) if len(allv) else np.zeros(6)
+        sd = allv.std(axis=0) if len(allv) > 1 else np.ones(6)
+        sd = np.where(sd > 1e-9, sd, 1e-9)
+        return Calibration(tuple(map(float, mu)), tuple(map(float, sd)), int(cfg.detect_window), float(cfg.calibration_quantile),
+                           float(cfg.threshold_margin), float("inf"), float("inf"), int(len(allv)))
+
+
 def _r2(y, p):
     from ..odometry import r2_per_output
 
@@ -656,6 +673,9 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"(collect {_f(m['adaptation.collect_time_s'], 1)}, label {_f(m['adaptation.label_time_s'], 1)}, fine-tune {_f(m['adaptation.finetune_time_s'], 1)}).",
         "",
     ]
+    if not math.isfinite(calib.threshold):
+        lines += [f"**Detection disabled:** no intact calibration episode lasted {calib.window} steps (the robot fell), "
+                  "so there was no statistic to calibrate a threshold on.", ""]
     if "adaptation.prediction_rmse_before.dy" in m:
         lines += ["Prediction RMSE on held-out damaged data (true labels):", "", "| output | before | after |", "|---|---|---|"]
         for n in MOTION_NAMES:
