@@ -123,7 +123,27 @@ def _make_converter() -> cattrs.Converter:
         def structure(value, _type):
             if not isinstance(value, Mapping):
                 raise TypeError(f"expected a mapping of keys, got {_describe(value)}")
-            return inner(value, _type)
+            try:
+                return inner(value, _type)
+            except (ValueError, cattrs.ClassValidationError) as first:
+                if isinstance(first, cattrs.ClassValidationError) and not all(isinstance(e, ValueError) for e in first.exceptions):
+                    raise
+                # attrs stops at the first failing validator: check every field so that all
+                # problems are reported at once
+                errors = []
+                for f in attrs.fields(cls):
+                    if f.validator is None or f.name not in value:
+                        continue
+                    try:
+                        v = conv.structure(value[f.name], f.type)
+                        f.validator(None, f, v)
+                    except ValueError as exc:
+                        errors.append(exc)
+                    except Exception:  # noqa: BLE001 - a type problem, reported by cattrs
+                        continue
+                if len(errors) > 1:
+                    raise cattrs.ClassValidationError(f"invalid {cls.__name__}", errors, cls) from None
+                raise
 
         return structure
 
