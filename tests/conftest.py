@@ -14,8 +14,13 @@ REPO = HERE.parent
 
 
 def pip_install_target(src: Path, target: Path) -> None:
+    """``pip install`` a copy of ``src`` (so the build leaves nothing in the source tree)."""
+    import shutil
+
+    copy = target.with_name(target.name + "-src")
+    shutil.copytree(src, copy)
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(target), str(src)],
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(target), str(copy)],
         check=True,
         capture_output=True,
     )
