@@ -70,8 +70,8 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     plots.mkdir(exist_ok=True)
     copied: dict[str, list[str]] = {}
     for stage, folder in ctx.inputs.items():
-        for png in sorted(folder.glob("*.png")):
-            dst = plots / f"{stage}_{png.name}"
+        for png in sorted(folder.rglob("*.png")):
+            dst = plots / "_".join((stage, *png.relative_to(folder).parts))
             shutil.copyfile(png, dst)
             copied.setdefault(stage, []).append(dst.name)
         for vid in sorted(list(folder.glob("*.mp4")) + list(folder.glob("*.gif"))):
