@@ -618,17 +618,26 @@ def _plot(path: Path, ok, dmg, post, thr, title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
+    any_data = False
     for group, colour, label in ((ok, "tab:blue", "intact"), (dmg, "tab:red", "damaged"), (post, "tab:green", "damaged, adapted model")):
         for i, s in enumerate(group):
+            s = np.asarray(s, np.float64)
+            if not np.isfinite(s).any():
+                continue
+            any_data = True
             t = np.arange(1, len(s) + 1)
             ax.plot(t, np.maximum(s, 1e-3), color=colour, lw=1.0, alpha=0.75, label=label if i == 0 else None)
-    ax.axhline(thr, color="k", ls="--", lw=1.2, label=f"threshold {thr:.1f}")
-    ax.set_yscale("log")
+    if math.isfinite(thr):
+        ax.axhline(thr, color="k", ls="--", lw=1.2, label=f"threshold {thr:.1f}")
+    if any_data:
+        ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no episode lasted a full detection window", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("control step (damage present from step 1)")
     ax.set_ylabel("discrepancy statistic")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
