@@ -291,6 +291,9 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
         problems.add(p, m)
     if stages is not None:
         _check_cross_references(stages, models, textures, registry, problems)
+        if stages.adapt.enabled and simulator is not None:
+            for p, m in damage_problems(simulator, registry, stages.adapt.damage)[1]:
+                problems.add(p, m)
 
     if problems.items:
         msgs = format_problems(problems.items, "", _flat_lines(lines, source))
@@ -331,6 +334,37 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")
     if stages.adapt.enabled and stages.adapt.model not in models:
         problems.add(("stages", "adapt", "model"), unknown_message("model", stages.adapt.model, names))
+
+
+DAMAGE_PATH = ("stages", "adapt", "damage")
+
+
+def damage_problems(simulator: ComponentSpec, registry: Registry, damage: Any) -> tuple[ComponentSpec | None, list[tuple[tuple, str]]]:
+    """The simulator spec with ``damage`` (simulator configuration keys) merged in, and the
+    problems found: (key path, message) pairs under ``stages.adapt.damage``."""
+    if not isinstance(damage, dict):
+        return None, [(DAMAGE_PATH, f"expected a mapping of simulator configuration keys, got {_kind_of(damage)}")]
+    if not damage:
+        return None, [(DAMAGE_PATH, "empty; the adapt stage needs a damage (simulator configuration keys), e.g. {damage: {shank_scale: {leg: 3, factor: 0.5}}} for the dart simulator")]
+    cls = registry.get("simulator", simulator.plugin).config_class()
+    if cls is None:
+        return None, [(DAMAGE_PATH, f"simulator '{simulator.plugin}' has no configuration to merge a damage into")]
+    base = unstructure(simulator.config) if simulator.config is not None else {}
+    inst, problems = structure(_merge(base, damage), cls, DAMAGE_PATH)
+    if problems:
+        return None, problems
+    if inst == simulator.config:
+        return None, [(DAMAGE_PATH, f"{damage} leaves the simulator configuration unchanged (no damage)")]
+    return ComponentSpec("simulator", simulator.plugin, inst), []
+
+
+def damaged_simulator(scenario: Scenario, registry: Registry, damage: Any) -> ComponentSpec:
+    """The scenario's simulator spec with ``damage`` merged into its configuration."""
+    spec, problems = damage_problems(scenario.simulator, registry, damage)
+    if problems:
+        msgs = format_problems(problems)
+        raise ConfigError(f"invalid stages.adapt.damage for simulator '{scenario.simulator.plugin}':\n  " + "\n  ".join(msgs), msgs)
+    return spec
 
 
 def _flat_lines(lines: LineMap, source: str) -> dict[tuple, str]:

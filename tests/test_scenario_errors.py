@@ -45,6 +45,7 @@ CASES = {
     "mapping_where_list": (f"extends: {SMOKE}\nname: x\ntasks: {{plugin: forward}}\n", ["bad.yaml:3", "tasks", "expected a list"]),
     "unknown_plugin_key": (f"extends: {SMOKE}\nname: x\ngait:\n  plugin: cpg\n  no_such_option: 3\n", ["bad.yaml:5", "gait.no_such_option", "unknown key"]),
     "python_tag": ("name: !!python/object/apply:os.system ['echo hi']\n", ["bad.yaml:1", "unsupported YAML tag"]),
+    "bad_damage_key": (f"extends: {SMOKE}\nname: x\nstages:\n  adapt:\n    enabled: true\n    damage: {{damage: {{shank_scal: {{leg: 3}}}}}}\n", ["bad.yaml:6", "stages.adapt.damage.damage.shank_scal", "did you mean 'shank_scale'?"]),
     "bad_controller": (f"extends: {SMOKE}\nname: x\nstages:\n  control:\n    controllers: [mpc+cnnn]\n", ["stages.control.controllers.0", "unknown controller 'mpc+cnnn'", "did you mean 'mpc+cnn'?"]),
 }
 

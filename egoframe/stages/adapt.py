@@ -57,6 +57,7 @@ from ..errors import ArtifactError, ConfigError
 from ..interfaces import Job
 from ..odometry import FEATURE_VERSION, Calibration, Odometry, OnlineOdometry, dataset_features, first_alarm, rmse_per_output
 from ..records import MOTION_NAMES, motion_target
+from ..scenario import damaged_simulator
 from ..scenario_schema import ComponentSpec
 from ..seeding import derive_seed
 from ..world import WorldSpec, texture_labels
@@ -66,38 +67,6 @@ TRAIN_SHARE = 0.8
 
 
 # ------------------------------------------------------------------ damage
-def _deep_merge(base: Any, over: Any) -> Any:
-    if isinstance(base, dict) and isinstance(over, dict):
-        out = dict(base)
-        for k, v in over.items():
-            out[k] = _deep_merge(base.get(k), v) if k in base else v
-        return out
-    return over
-
-
-def damaged_simulator(scenario, registry, damage: dict) -> ComponentSpec:
-    """The scenario's simulator spec with ``damage`` merged into its configuration."""
-    if not damage:
-        raise ConfigError("stages.adapt.damage: empty; the adapt stage needs a damage (simulator configuration keys), "
-                          "e.g. {damage: {shank_scale: {leg: 3, factor: 0.5}}} for the dart simulator")
-    if not isinstance(damage, dict):
-        raise ConfigError(f"stages.adapt.damage: expected a mapping of simulator configuration keys, got {type(damage).__name__}")
-    spec = scenario.simulator
-    comp = registry.get("simulator", spec.plugin)
-    cls = comp.config_class()
-    if cls is None:
-        raise ConfigError(f"stages.adapt.damage: simulator '{spec.plugin}' has no configuration to merge a damage into")
-    base = unstructure(spec.config) if spec.config is not None else {}
-    merged = _deep_merge(base, damage)
-    inst, problems = structure(merged, cls, ("stages", "adapt", "damage"))
-    if problems:
-        msgs = format_problems(problems)
-        raise ConfigError(f"invalid stages.adapt.damage for simulator '{spec.plugin}':\n  " + "\n  ".join(msgs), msgs)
-    if inst == spec.config:
-        raise ConfigError(f"stages.adapt.damage: {damage} leaves the simulator configuration unchanged (no damage)")
-    return ComponentSpec("simulator", spec.plugin, inst)
-
-
 # ------------------------------------------------------------------ monitoring
 class MonitoredController(Controller):
     """Wraps an MPC controller; records per executed step the model's prediction for the
