@@ -15,6 +15,7 @@ artifact that is still valid and resumes at the first missing one.
 
 from __future__ import annotations
 
+import copy
 import datetime as _dt
 import importlib
 import json
@@ -47,7 +48,8 @@ class StageDef:
     name: str
     module: str  # module with run(ctx)
     inputs: tuple[str, ...]
-    #: which parts of the resolved scenario the stage reads (top-level keys or dotted paths)
+    #: which parts of the resolved scenario the stage reads (top-level keys or dotted paths;
+    #: "-a.b" leaves a.b out of what an earlier entry selected)
     reads: tuple[str, ...]
     doc: str
 
@@ -58,7 +60,8 @@ class StageDef:
 
 
 STAGES: tuple[StageDef, ...] = (
-    StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
+    # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
+    StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
     StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "simulator", "textures", "randomizers", "stages.collect"), "collect the dataset"),
     StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
@@ -130,7 +133,19 @@ class Pipeline:
         return out
 
     def stage_key(self, stage: StageDef) -> str:
-        reads = self.resolved if stage.reads == ("*",) else {r: _select(self.resolved, r) for r in stage.reads}
+        if stage.reads == ("*",):
+            reads = self.resolved
+        else:
+            reads = {r: copy.deepcopy(_select(self.resolved, r)) for r in stage.reads if not r.startswith("-")}
+            for r in stage.reads:
+                if r.startswith("-"):
+                    top, _, rest = r[1:].partition(".")
+                    node = reads.get(top)
+                    *parents, last = rest.split(".")
+                    for part in parents:
+                        node = node.get(part) if isinstance(node, dict) else None
+                    if isinstance(node, dict):
+                        node.pop(last, None)
         inputs = {i: self.keys.get(i) for i in stage.inputs}
         return config_hash(stage.name, reads, inputs, __version__, ARTIFACT_VERSION)[:16]
 
