@@ -25,7 +25,9 @@ class CPGConfig:
         "(+ left, − right: the reference's raw numbers, for robots with one joint sign convention for both sides)",
         choices=("symmetric", "mirrored"),
     )
-    period: float = field(8.0, "gait period T in control steps (reference: 8 = 2 s)", gt=0)
+    period: float | None = field(
+        None, "gait period T in control steps (None: the layout's tuned period; trot: 4 = 1 s; shared/free: 8 = 2 s, the reference's)", gt=0
+    )
     initial: tuple[float, ...] | None = field(
         None, "initial parameters (None: the layout's built-in hand-tuned gait)"
     )

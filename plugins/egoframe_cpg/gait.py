@@ -59,6 +59,7 @@ class Layout:
     high: np.ndarray
     initial: np.ndarray  # a hand-tuned gait (the starting point of the hill climbing)
     expand: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+    period: float = 8.0  # the period (control steps) ``initial`` was tuned at (CPGConfig.period None)
 
     @property
     def n(self) -> int:
@@ -131,11 +132,16 @@ LAYOUTS: dict[str, Layout] = {
         "trot",
         ("inner_splay", "inner_amp", "middle_off", "middle_amp", "middle_front_hind", "outer_off",
          "outer_amp", "outer_lag", "pair_phase", "left_right_trim"),
-        np.array([-0.5, -0.3, -1.0, 0.0, -0.5, -1.0, 0.0, 0.0, 0.0, -0.5]),
+        # middle_front_hind ≥ 0.15: the front feet stay ahead of the front hips and the hind feet
+        # behind the hind hips; with the feet right under the hips (0) σ = 0.2 action noise tips
+        # the robot over its front feet within a few steps (docs/gait_and_data.md)
+        np.array([-0.5, -0.3, -1.0, 0.0, 0.15, -1.0, 0.0, 0.0, 0.0, -0.5]),
         np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, TWO_PI, 0.5]),
-        # a hand-tuned trot on the dart robot (benchmarks/tune_gait.py; docs/gait_and_data.md)
-        np.array([0.0, 0.0, 0.0, 0.4, 0.0, 0.0, 0.4, 1.75 * _PI, _PI, 0.0]),
+        # the noise-aware tuned trot on the dart robot at kv 2.2, T = 4 (benchmarks/tune_gait.py;
+        # docs/gait_and_data.md "Walking")
+        np.array([0.273, 0.062, -0.156, 0.829, 0.289, -0.163, 0.356, 5.421, _PI, 0.0]),
         _expand_trot,
+        4.0,
     ),
 }
 
@@ -146,7 +152,9 @@ def _free_from_abc(a, b, c) -> np.ndarray:
     return np.concatenate([np.abs(a), np.mod(b, TWO_PI), c])
 
 
-LAYOUTS["free"] = attrs.evolve(LAYOUTS["free"], initial=_free_from_abc(*_expand_trot(LAYOUTS["trot"].initial)))
+LAYOUTS["free"] = attrs.evolve(
+    LAYOUTS["free"], initial=_free_from_abc(*_expand_trot(LAYOUTS["trot"].initial)), period=LAYOUTS["trot"].period
+)
 
 
 class CPGGait(GaitGenerator):
@@ -157,7 +165,7 @@ class CPGGait(GaitGenerator):
     def __init__(self, config: CPGConfig | None = None):
         self.config = config or CPGConfig()
         self.layout = LAYOUTS[self.config.layout]
-        self.period = float(self.config.period)
+        self.period = float(self.layout.period if self.config.period is None else self.config.period)
         init = self.layout.initial if self.config.initial is None else np.asarray(self.config.initial, float)
         self.params = np.array(init, dtype=np.float64)
         if self.params.shape != (self.layout.n,):

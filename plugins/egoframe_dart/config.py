@@ -28,6 +28,7 @@ class RobotSpec:
 
     body_size: tuple[float, float, float] = field((0.22, 0.28, 0.05), "torso box (x width, y length, z height), m", gt=0)
     body_mass: float = field(1.04, "torso mass incl. camera, kg", gt=0)
+    body_com_z: float = field(0.0, "height of the torso's centre of mass above the box centre, m (< 0: a battery slung under the body)", ge=-0.1, le=0.1)
     hip_position: tuple[float, float] = field((0.11, 0.11), "|x|, |y| of the abduction joints on the torso, m", ge=0)
     link_lengths: tuple[float, float, float] = field((0.08, 0.08, 0.18), "hip (lateral), thigh, shank (to foot centre) lengths, m", gt=0)
     link_masses: tuple[float, float, float] = field((0.085, 0.085, 0.07), "hip, thigh, shank masses, kg", gt=0)
@@ -114,7 +115,7 @@ class DartConfig:
     friction: float = field(0.9, "friction of ground and feet when the knob is unset (pair uses the min)", gt=0)
     torque_limit: float = field(1.8, "motor torque limit when the knob is unset, N·m", gt=0)
     torque_limits: tuple[float, ...] | None = field(None, "per-joint torque limits (12 values) instead of torque_limit", gt=0)
-    kv: float = field(3.0, "servo gain: velocity command = kv·(target − q), 1/s", gt=0)
+    kv: float = field(2.2, "servo gain: velocity command = kv·(target − q), 1/s (2.2: tuned with σ = 0.2 action noise, benchmarks/tune_gait.py)", gt=0)
     max_joint_speed: float = field(3.0, "clip of the servo velocity command, rad/s", gt=0)
     joint_damping: float = field(0.0, "implicit joint damping, N·m·s/rad", ge=0)
     action_scale: float = field(math.pi / 3, "joint target = action · action_scale, rad", gt=0)

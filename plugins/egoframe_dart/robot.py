@@ -95,6 +95,9 @@ def build_quadruped(spec: RobotSpec, damage: DamageConfig | None = None) -> Robo
     _fj, torso = skel.createFreeJointAndBodyNodePair()
     torso.setName("torso")
     shapes = [_add_box(torso, spec.body_size, (0, 0, 0), spec.body_mass, (0.3, 0.3, 0.35))]
+    if spec.body_com_z:  # the same box inertia about a lowered (or raised) centre of mass
+        torso.setInertia(dart.dynamics.Inertia(spec.body_mass, np.array([0.0, 0.0, spec.body_com_z]),
+                                               box_inertia(spec.body_mass, spec.body_size)))
     L0, L1, L2 = spec.link_lengths
     m0, m1, m2 = spec.link_masses
     w, r = spec.link_width, spec.foot_radius
