@@ -2,7 +2,7 @@
 
     python benchmarks/verify_gait.py [scenario.yaml] [key=value ...]
 
-Prints the stage's ``verify`` block (20 episodes of 56 steps clean, 20 × collect.max_steps
+Prints the gait's parameters and the stage's ``verify`` block (20 episodes of 56 steps clean, 20 × collect.max_steps
 with σ noise, with and without the randomizers).
 """
 
@@ -26,4 +26,5 @@ if __name__ == "__main__":
         doc = gait.run(ctx)
     finally:
         ctx.close()
-    print(json.dumps(doc["verify"], indent=1), f"\n{time.time() - t:.1f} s")
+    print(json.dumps({"params": [round(v, 4) for v in doc["params"]], "reward": doc["reward"],
+                      "generations": doc["generations"], "verify": doc["verify"]}, indent=1), f"\n{time.time() - t:.1f} s")

@@ -132,11 +132,12 @@ LAYOUTS: dict[str, Layout] = {
         "trot",
         ("inner_splay", "inner_amp", "middle_off", "middle_amp", "middle_front_hind", "outer_off",
          "outer_amp", "outer_lag", "pair_phase", "left_right_trim"),
-        # middle_front_hind ≥ 0.15: the front feet stay ahead of the front hips and the hind feet
+        # middle_front_hind ≥ 0.25: the front feet stay ahead of the front hips and the hind feet
         # behind the hind hips; with the feet right under the hips (0) σ = 0.2 action noise tips
         # the robot over its front feet within a few steps (docs/gait_and_data.md)
-        np.array([-0.5, -0.3, -1.0, 0.0, 0.15, -1.0, 0.0, 0.0, 0.0, -0.5]),
-        np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, TWO_PI, 0.5]),
+        # pair_phase within π ± 0.2π: the layout stays a (near-)diagonal trot
+        np.array([-0.5, -0.3, -1.0, 0.0, 0.25, -1.0, 0.0, 0.0, 0.8 * _PI, -0.5]),
+        np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, 1.2 * _PI, 0.5]),
         # the noise-aware tuned trot on the dart robot at kv 2.2, T = 4 (benchmarks/tune_gait.py;
         # docs/gait_and_data.md "Walking")
         np.array([0.273, 0.062, -0.156, 0.829, 0.289, -0.163, 0.356, 5.421, _PI, 0.0]),
