@@ -300,6 +300,15 @@ class TorchSelfModel(SelfModel):
             write_curve(Path(log_dir), curve, title=f"{self.name or type(self).__name__}")
         return report
 
+    def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float = 120.0, max_epochs: float = 30.0, seed: int = 0, lr: float | None = None) -> dict[str, Any]:
+        """Continue training from the current weights on new rows; keeps the best validation
+        checkpoint. ``mode``: "full" or "head" (the visual encoder frozen). See
+        :func:`egoframe.learn.fine_tune.fine_tune`."""
+        from .fine_tune import fine_tune
+
+        self._check_ready()
+        return fine_tune(self, dataset, train_rows, val_rows, mode=mode, seconds=max_seconds, epochs=max_epochs, seed=seed, lr=lr)
+
     @torch.no_grad()
     def _val_loss(self, dataset, rows, inputs, y) -> float:
         self.net.eval()
