@@ -34,6 +34,21 @@ def _call(fn, args):
     return fn(*args)
 
 
+def _exit_with_parent(parent_pid: int) -> None:
+    """Worker initializer: end this worker when the parent process is gone (killed with
+    SIGKILL, say), instead of finishing a long job for nobody."""
+    import threading
+    import time
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(1.0)
+
+    threading.Thread(target=watch, name="egoframe-parent-watch", daemon=True).start()
+
+
 class LocalExecutor(Executor):
     def __init__(self, config: LocalConfig | None = None):
         self.config = config or LocalConfig()
@@ -51,7 +66,11 @@ class LocalExecutor(Executor):
             if self.config.max_tasks_per_child is not None:
                 kw["max_tasks_per_child"] = self.config.max_tasks_per_child
             self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"), **kw
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
+                **kw,
             )
         return self._pool
 
