@@ -95,3 +95,20 @@ class Lazy(Planner):  # ignores the score and returns out-of-range actions
 def test_contract_catches_a_bad_planner():
     with pytest.raises(AssertionError):
         check_planner(Lazy)
+
+
+def test_action_cost_keeps_greedy_choices_near_the_nominal():
+    import numpy as np
+
+    from egoframe_mpc.config import MPCConfig
+    from egoframe_mpc.planner import SamplingMPC
+
+    nominal = np.zeros((1, 12))
+
+    def score(seqs):  # prefers large first-joint actions, whatever the cost
+        return seqs[:, 0, 0]
+
+    free = SamplingMPC(MPCConfig(candidates=64, sigma=0.3)).plan(score, nominal, np.random.default_rng(0))
+    costly = SamplingMPC(MPCConfig(candidates=64, sigma=0.3, action_cost=50.0)).plan(score, nominal, np.random.default_rng(0))
+    assert free[0] > 0.3
+    assert np.mean(costly**2) < np.mean(free**2)

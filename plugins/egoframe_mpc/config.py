@@ -36,6 +36,13 @@ class MPCConfig:
     min_sigma: float = field(0.02, "CEM: lower bound of the sampling std", ge=0)
     temperature: float = field(0.5, "MPPI temperature, relative to the std of the rewards", gt=0)
     warm_start: bool = field(True, "CEM/MPPI: start from the previous plan shifted by one step")
+    action_cost: float = field(
+        0.0,
+        "subtracted from each sequence's score: action_cost × mean squared deviation from the gait's nominal "
+        "actions (0: the reference's pure task reward; > 0 keeps the planner near the gait unless the model "
+        "predicts a clear gain)",
+        ge=0,
+    )
 
     def __attrs_post_init__(self):
         if self.mode == "greedy" and self.horizon != 1:

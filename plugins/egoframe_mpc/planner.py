@@ -40,11 +40,12 @@ class SamplingMPC(Planner):
             nom = np.concatenate([nom, np.repeat(nom[-1:], H - nom.shape[0], axis=0)], axis=0)
         return np.clip(nom[:H], -1.0, 1.0)
 
-    @staticmethod
-    def _score(score: ScoreFn, seqs: np.ndarray) -> np.ndarray:
+    def _score(self, score: ScoreFn, seqs: np.ndarray, nom: np.ndarray) -> np.ndarray:
         r = np.asarray(score(seqs), dtype=np.float64).reshape(-1)
         if r.shape[0] != seqs.shape[0]:
             raise ValueError(f"score function returned {r.shape[0]} rewards for {seqs.shape[0]} sequences")
+        if self.config.action_cost > 0:
+            r = r - self.config.action_cost * np.mean((seqs - nom[None]) ** 2, axis=(1, 2))
         return np.where(np.isfinite(r), r, -np.inf)
 
     def _initial_mean(self, nom: np.ndarray) -> np.ndarray:
@@ -79,7 +80,7 @@ class SamplingMPC(Planner):
 
     def _greedy(self, score, nom, rng):
         seqs = self._sample(nom, self.config.sigma, rng, nom)
-        r = self._score(score, seqs)
+        r = self._score(score, seqs, nom)
         best = int(np.argmax(r))
         self.last_best_score = float(r[best])
         return seqs[best]
@@ -91,7 +92,7 @@ class SamplingMPC(Planner):
         best_seq, best_r = mean.copy(), -np.inf
         for _ in range(c.iterations):
             seqs = self._sample(mean, std, rng, nom)
-            r = self._score(score, seqs)
+            r = self._score(score, seqs, nom)
             order = np.argsort(-r, kind="stable")
             if r[order[0]] > best_r:
                 best_r, best_seq = float(r[order[0]]), seqs[order[0]].copy()
@@ -106,7 +107,7 @@ class SamplingMPC(Planner):
         mean = self._initial_mean(nom)
         for _ in range(c.iterations):
             seqs = self._sample(mean, c.sigma, rng, nom)
-            r = self._score(score, seqs)
+            r = self._score(score, seqs, nom)
             finite = np.isfinite(r)
             if not finite.any():
                 break
