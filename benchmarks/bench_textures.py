@@ -18,8 +18,6 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
-import time
 
 NAMES = ("rug", "grids", "color_dots", "grass")
 

@@ -16,7 +16,6 @@ import numpy as np
 from egoframe.scenario import load_scenario
 from egoframe.registry import default_registry
 from egoframe.stages.train import load_model, load_split
-from egoframe.stages.gait import load_gait
 scn = load_scenario(sys.argv[2] if len(sys.argv) > 2 else "scenarios/forward_grass.yaml"); reg = default_registry()
 cache = Path(sys.argv[1] if len(sys.argv) > 1 else "runs") / ".cache"
 from egoframe.pipeline import STAGES, Pipeline

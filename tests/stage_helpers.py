@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import attrs
 
 from tests import fakes
 from egoframe.registry import Registry

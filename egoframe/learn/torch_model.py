@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import copy
-import io
 import math
 import tempfile
 import time

@@ -37,7 +37,6 @@ predictions, odometry estimates and true motions of every episode) and ``adapted
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -50,7 +49,6 @@ import attrs
 import numpy as np
 
 from .. import __version__
-from ..config import format_problems, structure, unstructure
 from ..control import Controller, MPCController, run_control_episode
 from ..dataset import Dataset, merge
 from ..errors import ArtifactError, ConfigError
@@ -58,7 +56,6 @@ from ..interfaces import Job
 from ..odometry import FEATURE_VERSION, Calibration, Odometry, OnlineOdometry, dataset_features, first_alarm, rmse_per_output
 from ..records import MOTION_NAMES, motion_target
 from ..scenario import damaged_simulator
-from ..scenario_schema import ComponentSpec
 from ..seeding import derive_seed
 from ..world import WorldSpec, texture_labels
 
@@ -358,7 +355,6 @@ def run(ctx) -> dict[str, Any]:
     stats_ok = [calib.statistic(e.errors) for e in ok]
     stats_dmg = [calib.statistic(e.errors) for e in dmg]
     stats_post = [calib.statistic(e.errors) for e in post]
-    stats_cal = [calib.statistic(e.errors) for e in cal]
     alarms_ok = [first_alarm(s, calib.threshold) for s in stats_ok]
     alarms_dmg = [first_alarm(s, calib.threshold) for s in stats_dmg]
     alarms_post = [first_alarm(s, calib.threshold) for s in stats_post]
@@ -533,7 +529,7 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"(step rate {_f(m['adaptation.false_alarm_step_rate'], 3)}). "
         f"Alarms with the adapted model: {_f(m['adaptation.alarm_rate_after_adaptation'])} of the episodes.",
         "",
-        f"Odometry (ridge on frame-shift + IMU features) R² on the intact test split: "
+        "Odometry (ridge on frame-shift + IMU features) R² on the intact test split: "
         + ", ".join(f"{n} {_f(odo_test.get('r2.' + n), 2)}" for n in MOTION_NAMES)
         + "; on the damaged adaptation data: "
         + ", ".join(f"{n} {_f(odo_damaged.get('r2.' + n), 2)}" for n in MOTION_NAMES) + ".",
