@@ -172,7 +172,7 @@ def _registry() -> Registry:
     return reg
 
 
-def _scenario(reg, damage: dict) -> Scenario:
+def _scenario(reg, damage: dict, monitor: str = "open_loop") -> Scenario:
     from egoframe.config import structure_or_raise
 
     model_cfg = structure_or_raise({"max_seconds": None, "max_epochs": 30.0}, reg.get("self_model", "action_only").config_class())
@@ -180,7 +180,7 @@ def _scenario(reg, damage: dict) -> Scenario:
         gait=GaitStageConfig(generations=0, population=2, rollout_steps=5, verify_episodes=1, verify_steps=5),
         collect=CollectStageConfig(episodes=24, max_steps=20, shards=2, texture_seeds=2, holdout_texture_seeds=0, holdout_episodes=0),
         control=ControlStageConfig(episodes=2, steps=10),
-        adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", episodes=3, steps=24, detect_window=4,
+        adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", monitor=monitor, episodes=3, steps=24, detect_window=4,
                                calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=300.0, finetune_epochs=20),
     )
     return Scenario(
@@ -233,12 +233,12 @@ def test_damage_key_errors_name_the_key():
         damaged_simulator(sc, reg, {"gain": 1.0})
 
 
-@pytest.fixture(scope="module")
-def adapt_run(tmp_path_factory):
+@pytest.fixture(scope="module", params=["open_loop", "mpc"])
+def adapt_run(tmp_path_factory, request):
     from egoframe.stages import adapt, collect, gait, train
 
     reg = _registry()
-    sc = _scenario(reg, {"gain": 0.3})  # the damaged robot moves 30 % as far per step
+    sc = _scenario(reg, {"gain": 0.3}, monitor=request.param)  # the damaged robot moves 30 % as far per step
     root = tmp_path_factory.mktemp("adapt")
     _run(gait, sc, reg, root / "gait", {}, "gait")
     _run(collect, sc, reg, root / "collect", {"gait": root / "gait"}, "collect")

@@ -121,6 +121,20 @@ class MonitoredEpisode:
         return self.predictions - self.odometry
 
 
+class GaitPlanner:
+    """A planner that executes the gait's nominal action: monitoring under the open-loop gait
+    (the model still predicts every executed action; it does not choose them)."""
+
+    name = "gait"
+    horizon = 1
+
+    def reset(self) -> None:
+        pass
+
+    def plan(self, score, nominal, rng):
+        return np.asarray(nominal, np.float64)[0]
+
+
 def run_monitored(world, texture, model, planner, task, gait, odometry, seeds, steps, bar=None) -> list[MonitoredEpisode]:
     out = []
     ctrl = MonitoredController(MPCController(model, planner, task, name="mpc"), odometry)
@@ -289,14 +303,25 @@ def run(ctx) -> dict[str, Any]:
     K, steps = cfg.episodes, cfg.steps
     cal_seeds = [derive_seed(ctx.seed, "adapt", "calibration", k) for k in range(K)]
     seeds = [derive_seed(ctx.seed, "adapt", "episode", k) for k in range(K)]
-    bar = ctx.progress(4 * K * steps, "adapt: control", unit="step")
+    open_loop = cfg.monitor == "open_loop"
+
+    def monitor_planner():
+        return GaitPlanner() if open_loop else ctx.build(scn.planner)
+
+    bar = ctx.progress((7 if open_loop else 4) * K * steps, "adapt: control", unit="step")
     try:
-        # calibration and intact (false-alarm) episodes
-        cal = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, cal_seeds, steps, bar)
+        # calibration and intact (false-alarm) episodes, then the damaged robot, monitored
+        cal = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, cal_seeds, steps, bar)
         calib = _calibrate(ctx, cal, cfg)
         ctx.log.info("calibration: threshold %.3f (quantile %.3f × margin %.2f)", calib.threshold, calib.quantile_value, calib.margin)
-        ok = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
-        dmg = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
+        ok_m = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar)
+        dmg_m = run_monitored(damaged, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar)
+        # task scores: MPC episodes on the same seeds
+        if open_loop:
+            ok = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
+            dmg = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
+        else:
+            ok, dmg = ok_m, dmg_m
 
         # adaptation data on the damaged robot
         t_adapt = time.perf_counter()
@@ -338,6 +363,7 @@ def run(ctx) -> dict[str, Any]:
 
         # control again on the damaged robot
         post = run_monitored(damaged, texture, adapted, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
+        post_m = run_monitored(damaged, texture, adapted, monitor_planner(), task, gait, odo, seeds, steps, bar) if open_loop else post
     finally:
         bar.close()
         for w in (intact, damaged):
@@ -352,9 +378,9 @@ def run(ctx) -> dict[str, Any]:
         s = np.array([e.score for e in eps], np.float64)
         return float(s.mean()), float(s.std())
 
-    stats_ok = [calib.statistic(e.errors) for e in ok]
-    stats_dmg = [calib.statistic(e.errors) for e in dmg]
-    stats_post = [calib.statistic(e.errors) for e in post]
+    stats_ok = [calib.statistic(e.errors) for e in ok_m]
+    stats_dmg = [calib.statistic(e.errors) for e in dmg_m]
+    stats_post = [calib.statistic(e.errors) for e in post_m]
     alarms_ok = [first_alarm(s, calib.threshold) for s in stats_ok]
     alarms_dmg = [first_alarm(s, calib.threshold) for s in stats_dmg]
     alarms_post = [first_alarm(s, calib.threshold) for s in stats_post]
@@ -379,7 +405,7 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.recovered_fraction": float((sa[0] - sd[0]) / gap) if abs(gap) > 1e-12 else float("nan"),
         "adaptation.detection_delay_steps": float(np.mean(delays)) if delays else float("nan"),
         "adaptation.detection_delay_steps_max": float(np.max(delays)) if delays else float("nan"),
-        "adaptation.detected_fraction": float(len(delays) / max(len(dmg), 1)),
+        "adaptation.detected_fraction": float(len(delays) / max(len(dmg_m), 1)),
         "adaptation.false_alarm_rate": float(np.mean([a is not None for a in alarms_ok])),
         "adaptation.false_alarm_step_rate": _step_rate(stats_ok, calib.threshold),
         "adaptation.alarm_rate_after_adaptation": float(np.mean([a is not None for a in alarms_post])),
@@ -520,7 +546,8 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         "",
         f"Recovered fraction of the gap (adapted − damaged)/(intact − damaged): **{_f(m['adaptation.recovered_fraction'])}**.",
         "",
-        f"Detection: statistic over a {calib.window}-step window, threshold {_f(calib.threshold)} "
+        f"Detection (monitored under {'the open-loop gait' if cfg.monitor == 'open_loop' else 'the MPC'}; "
+        f"scores above from MPC episodes on the same seeds): statistic over a {calib.window}-step window, threshold {_f(calib.threshold)} "
         f"(quantile {calib.quantile} of {calib.steps} intact calibration steps = {_f(calib.quantile_value)}, × margin {calib.margin}). "
         f"Damaged episodes detected: {_f(m['adaptation.detected_fraction'])} "
         f"(first alarm after {', '.join('—' if a is None else str(a + 1) for a in alarms_dmg)} steps; "

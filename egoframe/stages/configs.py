@@ -63,6 +63,12 @@ class AdaptStageConfig:
     enabled: bool = field(False, "run damage detection and adaptation")
     damage: dict = field(factory=dict, help="simulator configuration keys that describe the damage (merged into `simulator:`)")
     model: str = field("cnn", "the self-model that is monitored and fine-tuned (a key of `models:`)")
+    monitor: str = field(
+        "open_loop",
+        "controller of the monitoring episodes (calibration, false alarms, detection): the open-loop gait, whose "
+        "every action the model predicts, or the MPC itself; task scores always come from MPC episodes",
+        choices=("open_loop", "mpc"),
+    )
     episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1)
     steps: int = field(56, "steps per control episode", ge=1)
     detect_window: int = field(5, "steps in the running discrepancy statistic", ge=1)
