@@ -236,23 +236,28 @@ def merge(shards: Sequence[Path], out: Path, *, provenance: dict[str, Any] | Non
     for name in OBS_ARRAYS + ROW_ARRAYS:
         first = getattr(shards[0], name)
         total = n_obs if name in OBS_ARRAYS else n_rows
-        dst = np.lib.format.open_memmap(tmp / f"{name}.npy", mode="w+", dtype=first.dtype, shape=(total, *first.shape[1:]))
-        pos = 0
+        dst_path = tmp / f"{name}.npy"
+        header = np.lib.format.open_memmap(dst_path, mode="w+", dtype=first.dtype, shape=(total, *first.shape[1:]))
+        offset = header.offset
+        del header
         obs_base = 0
-        for s in shards:
-            src = getattr(s, name)
-            for lo in range(0, len(src), 1024):
-                block = np.asarray(src[lo : lo + 1024])
+        # plain file I/O, not memory maps: mapped pages would count as this process's memory
+        with open(dst_path, "r+b") as dst:
+            dst.seek(offset)
+            for s in shards:
+                src_path = s.path / f"{name}.npy"
                 if name == "row_obs":
-                    block = block + obs_base
+                    dst.write((np.asarray(np.load(src_path)) + obs_base).astype(first.dtype).tobytes())
                 elif name == "texture_id":
+                    block = np.asarray(np.load(src_path))
                     remap = np.array([textures.index(t) for t in s.textures] or [0], np.int16)
-                    block = np.where(block >= 0, remap[np.maximum(block, 0)], -1).astype(np.int16)
-                dst[pos + lo : pos + lo + len(block)] = block
-            pos += len(src)
-            obs_base += int(s.meta["n_obs"])
-        dst.flush()
-        del dst
+                    dst.write(np.where(block >= 0, remap[np.maximum(block, 0)], -1).astype(np.int16).tobytes())
+                else:
+                    with open(src_path, "rb") as src:
+                        major, _ = np.lib.format.read_magic(src)
+                        (np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0)(src)
+                        shutil.copyfileobj(src, dst, length=16 << 20)
+                obs_base += int(s.meta["n_obs"])
     episodes = [e for s in shards for e in s.episodes]
     meta = {
         "format_version": FORMAT_VERSION,
