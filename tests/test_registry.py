@@ -133,3 +133,17 @@ def test_disable_autoload_loads_only_builtins(plugin_site):
     res = run_cli("plugins", env=env)
     assert res.returncode == 0
     assert "stripes" not in res.stdout and "grass" in res.stdout
+
+
+def test_a_run_that_does_not_use_a_broken_plugin_still_works(plugin_site, tmp_path):
+    from pathlib import Path
+
+    smoke = Path(__file__).parent.parent / "scenarios" / "smoke.yaml"
+    env = cli_env(plugin_site / "broken")
+    res = run_cli(
+        "run", str(smoke), "--out", str(tmp_path), "--until", "gait",
+        "--set", "stages.gait.generations=0", "--set", "stages.gait.verify_episodes=1", "--set", "stages.gait.verify_steps=2",
+        "--set", "stages.collect.max_steps=2", env=env,
+    )
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "smoke").is_dir() and "Traceback" not in res.stderr
