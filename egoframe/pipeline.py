@@ -31,7 +31,6 @@ import attrs
 import yaml
 
 from . import __version__
-from .config import unstructure
 from .errors import ConfigError
 from .pipeline_context import StageContext
 from .registry import Registry, default_registry
@@ -153,7 +152,7 @@ class Pipeline:
     def run(self) -> Path:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.cache.mkdir(parents=True, exist_ok=True)
-        _write_atomic(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
+        write_atomic(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
         log = self._logger()
         log.info("egoframe %s: scenario %s (%s), run %s", __version__, self.scenario.name, self.scenario.source, self.run_id)
         self._clean_stale_tmp()
@@ -211,7 +210,7 @@ class Pipeline:
             finally:
                 ctx.close()
             seconds = time.perf_counter() - t0
-            _write_atomic(
+            write_atomic(
                 tmp / "_stage.json",
                 json.dumps({"stage": stage.name, "key": key, "seconds": seconds, "version": __version__, "inputs": {i: self.keys.get(i) for i in stage.inputs}}, indent=1),
             )
@@ -244,7 +243,7 @@ class Pipeline:
             for name in STAGE_NAMES
             if name in self.keys
         }
-        _write_atomic(self.run_dir / "stages.json", json.dumps(data, indent=1))
+        write_atomic(self.run_dir / "stages.json", json.dumps(data, indent=1))
 
     def _clean_stale_tmp(self) -> None:
         for p in self.cache.glob("*.tmp-*"):
@@ -276,11 +275,10 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     tmp.write_text(text)
     os.replace(tmp, path)
 
 
-write_atomic = _write_atomic
-__all__ = ["Pipeline", "STAGES", "STAGE_NAMES", "StageDef", "write_atomic", "unstructure"]
+__all__ = ["Pipeline", "STAGES", "STAGE_NAMES", "StageDef", "write_atomic"]
