@@ -44,7 +44,7 @@ def imu_sweep(args) -> None:
     base, base_collect = _run(args.scenario, list(args.set), args.out, "base")
     base_motion = np.load(base_collect / "dataset" / "motion.npy", mmap_mode="r")
     rows = []
-    for preset in IMU_PRESETS:
+    for preset in args.presets:
         over = [*args.set, f"simulator.imu.preset={preset}", "stages.train.models=[action_only, imu_ekf]"]
         m, collect = _run(args.scenario, over, args.out, f"imu-{preset}")
         motion = np.load(collect / "dataset" / "motion.npy", mmap_mode="r")
@@ -109,6 +109,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs-sweep"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
     ap.add_argument("--episodes", type=int, nargs="+", default=[100, 200, 400])
+    ap.add_argument("--presets", nargs="+", default=list(IMU_PRESETS), choices=IMU_PRESETS, help="IMU presets (imu sweep)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     (imu_sweep if args.kind == "imu" else scale_sweep)(args)
