@@ -130,3 +130,19 @@ def test_tiling_and_crop_convention():
 def test_render_speed_path_is_uint8():
     f = GroundCamera(checker()).render(np.eye(4))
     assert f.dtype == np.uint8 and f.shape == (128, 128)
+
+
+def test_no_sky_shortcut_is_sound():
+    """The render skips the sky mask only when no pixel can be sky; near the horizon the
+    shortcut must say "unknown" and the full mask decides (same frame either way)."""
+    cam = GroundCamera(checker(256, 8, 0.01), max_distance=5.0)
+    rng = np.random.default_rng(3)
+    taken = 0
+    for _ in range(300):
+        T = np.eye(4)
+        T[:3, :3] = camera_rotation(rng.uniform(-0.2, 1.4), yaw=rng.uniform(-math.pi, math.pi), roll=rng.uniform(-0.6, 0.6))
+        T[:3, 3] = [rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.05, 0.6)]
+        if cam._surely_no_sky(T):
+            taken += 1
+            assert not cam.sky_mask(T).any()
+    assert 50 < taken < 300

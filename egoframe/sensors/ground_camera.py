@@ -28,11 +28,29 @@ Conventions
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import attrs
 import cv2
 import numpy as np
+
+
+@contextlib.contextmanager
+def cv_single_thread():
+    """Run OpenCV single-threaded inside the block (restored after). A 128×128 frame is far
+    too small for OpenCV's thread pool: waking it cost more CPU than the warp itself
+    (2.3× the warp's CPU time on 2 cores) and was not faster in wall time either. The
+    output does not depend on the thread count."""
+    n = cv2.getNumThreads()
+    if n == 1:
+        yield
+        return
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(n)
 
 
 def intrinsics(width: int, height: int, vfov_deg: float) -> np.ndarray:
@@ -126,6 +144,15 @@ class GroundCamera:
         self._samples = None
         self._u = np.arange(self.width, dtype=np.float64)[None, :]
         self._v = np.arange(self.height, dtype=np.float64)[:, None]
+        self._corners = np.array([[0.0, 0.0, 1.0], [self.width - 1.0, 0.0, 1.0], [0.0, self.height - 1.0, 1.0],
+                                  [self.width - 1.0, self.height - 1.0, 1.0]])
+        self._ray_norm_max = float(self._ray_norm.max())
+        self._edges = [int(e) for e in np.linspace(0, self.height, self.bands + 1).round().astype(int)]
+        # level-0 texel -> level-L texel (texel centres: x_L = (x_0 - (k - 1) / 2) / k, k = 2^L)
+        self._level_scale = []
+        for L in range(len(self.levels)):
+            k = 2.0**L
+            self._level_scale.append(np.array([[1 / k, 0, -(k - 1) / (2 * k)], [0, 1 / k, -(k - 1) / (2 * k)], [0, 0, 1]]))
         self.set_placement(placement or Placement())
 
     # ------------------------------------------------------------------ placement
@@ -167,23 +194,40 @@ class GroundCamera:
         dz = self._u * a[0] + self._v * a[1] + a[2]
         return dz * self.max_distance >= -c[2] * self._ray_norm
 
+    def _surely_no_sky(self, T_wc: np.ndarray) -> bool:
+        """True when no pixel can be sky: the ray's world z (linear in u, v, so largest at a
+        corner) times max_distance stays below −c_z·max|ray| with a margin far above
+        rounding. Then :meth:`sky_mask` would be all False; a False here proves nothing."""
+        R, c = T_wc[:3, :3], T_wc[:3, 3]
+        cz = float(c[2])
+        if not cz > 0:
+            return False
+        a = R[2, :] @ self.K_inv
+        dz_max = float((self._corners @ a).max())
+        return dz_max * self.max_distance + cz * self._ray_norm_max < -1e-6 * (1.0 + cz * self._ray_norm_max)
+
     # ------------------------------------------------------------------ render
     def render(self, T_wc: np.ndarray) -> np.ndarray:
         """One uint8 (H, W) frame for the camera pose ``T_wc``."""
         T_wc = np.asarray(T_wc, dtype=np.float64)
-        sky = self.sky_mask(T_wc)
-        if sky.all():
-            return np.full((self.height, self.width), self.sky_value, np.uint8)
+        if self._surely_no_sky(T_wc):  # the usual case: the camera looks down at the ground
+            sky = None
+        else:
+            sky = self.sky_mask(T_wc)
+            if sky.all():
+                return np.full((self.height, self.width), self.sky_value, np.uint8)
+            if not sky.any():
+                sky = None
         M0 = self.image_to_texel(T_wc)
         out = np.empty((self.height, self.width), np.uint8)
-        edges = np.linspace(0, self.height, self.bands + 1).round().astype(int)
+        edges = self._edges
         levels = self._band_levels(M0, edges, sky) if len(self.levels) > 1 else [0] * self.bands
         runs = []  # (r0, r1, level) with consecutive equal-level bands merged
         for b in range(self.bands):
-            r0, r1, L = int(edges[b]), int(edges[b + 1]), levels[b]
+            r0, r1, L = edges[b], edges[b + 1], levels[b]
             if r1 <= r0:
                 continue
-            if sky[r0:r1].all():
+            if sky is not None and sky[r0:r1].all():
                 L = -1
             if runs and runs[-1][2] == L:
                 runs[-1][1] = r1
@@ -194,37 +238,43 @@ class GroundCamera:
                 out[r0:r1] = self.sky_value
                 continue
             tex = self.levels[L]
-            k = 2.0**L
-            S = np.array([[1 / k, 0, -(k - 1) / (2 * k)], [0, 1 / k, -(k - 1) / (2 * k)], [0, 0, 1]])
-            M = S @ M0 @ np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])
+            M = self._level_scale[L] @ M0 @ np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])
             M = self._reanchor(M, r1 - r0, tex.shape)
-            out[r0:r1] = cv2.warpPerspective(tex, M, (self.width, r1 - r0), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                             borderMode=cv2.BORDER_WRAP)
-        out[sky] = self.sky_value
+            cv2.warpPerspective(tex, M, (self.width, r1 - r0), dst=out[r0:r1],
+                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP)
+        if sky is not None:
+            out[sky] = self.sky_value
         return out
 
-    def _band_levels(self, M0: np.ndarray, edges: np.ndarray, sky: np.ndarray) -> list[int]:
+    def _band_levels(self, M0: np.ndarray, edges, sky: np.ndarray | None) -> list[int]:
         """Pyramid level per band: floor of the mean log2 texel footprint of one pixel step
-        over 15 sample pixels of the band (vectorised; sky pixels ignored)."""
+        over 15 sample pixels of the band (vectorised; sky pixels ignored; ``sky`` None:
+        no sky pixel)."""
         nb = len(edges) - 1
         if self._samples is None or self._samples[0] != nb:
+            e = np.asarray(edges)
             cols = np.linspace(0, self.width - 1, 5)
             fr = np.array([0.0, 0.5, 1.0])
-            rows = edges[:-1, None] + fr[None, :] * np.maximum(edges[1:, None] - 1 - edges[:-1, None], 0)
+            rows = e[:-1, None] + fr[None, :] * np.maximum(e[1:, None] - 1 - e[:-1, None], 0)
             uu = np.broadcast_to(cols[None, None, :], (nb, 3, 5)).ravel()
             vv = np.broadcast_to(rows[:, :, None], (nb, 3, 5)).ravel()
             p = np.stack([uu, vv, np.ones_like(uu)])
-            self._samples = (nb, p, vv.astype(int), uu.astype(int))
-        _, p, vi, ui = self._samples
-        keep = ~sky[vi, ui]
+            self._samples = (nb, p, vv.astype(int), uu.astype(int), np.full(nb, 15))
+        _, p, vi, ui, n_all = self._samples
         q0 = M0 @ p
         qu = q0 + M0[:, 0:1]
         qv = q0 + M0[:, 1:2]
         with np.errstate(all="ignore"):
             t0, tu, tv = q0[:2] / q0[2], qu[:2] / qu[2], qv[:2] / qv[2]
             foot = np.maximum(np.hypot(*(tu - t0)), np.hypot(*(tv - t0)))
-            lf = np.where(keep & np.isfinite(foot), np.log2(np.maximum(foot, 1.0)), 0.0).reshape(nb, -1)
-        n = keep.reshape(nb, -1).sum(axis=1)
+            ok = np.isfinite(foot)
+            if sky is None:
+                n = n_all
+            else:
+                keep = ~sky[vi, ui]
+                ok &= keep
+                n = keep.reshape(nb, -1).sum(axis=1)
+            lf = np.where(ok, np.log2(np.maximum(foot, 1.0)), 0.0).reshape(nb, -1)
         L = np.floor(lf.sum(axis=1) / np.maximum(n, 1)).astype(int)
         return np.clip(L, 0, len(self.levels) - 1).tolist()
 

@@ -56,6 +56,9 @@ class CameraConfig:
     max_distance: float = field(50.0, "ground farther than this along the ray renders as sky, m", gt=0)
     antialias: bool = field(True, "pyramid-level (mip-map) anti-aliasing per image band")
     bands: int = field(8, "horizontal bands, each rendered at its own pyramid level", ge=1, le=64)
+    pyramid_cache: int = field(
+        24, "texture pyramids kept per simulator (least recently used dropped; ~5.6 MB per 2048² texture); "
+        "≥ the textures × texture seeds an episode cycle visits, else every episode rebuilds one", ge=1)
     enabled: bool = field(True, "render frames (False: frames are all zeros, physics-only runs)")
 
 

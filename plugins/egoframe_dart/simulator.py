@@ -20,7 +20,12 @@ from egoframe.errors import ConfigError
 from egoframe.interfaces import Simulator
 from egoframe.interfaces.randomizer import WorldKnobs
 from egoframe.records import Observation, motion_target
-from egoframe.sensors.ground_camera import GroundCamera, Placement, camera_rotation
+from egoframe.sensors.ground_camera import (
+    GroundCamera,
+    Placement,
+    camera_rotation,
+    cv_single_thread,
+)
 from egoframe.sensors.imu import ImuModel, spec_from
 
 from .config import DartConfig
@@ -135,10 +140,11 @@ class DartSimulator(Simulator):
         n = max(cfg.settle_substeps, 1) if cfg.settle_substeps else 0
         zero = np.zeros(self.n_joints)
         pose0 = self._base_pose()
-        if n:
-            frames, imu, fallen, unstable, info = self._run(zero, n)
-        else:
-            frames, imu, fallen, unstable, info = self._still_observation()
+        with cv_single_thread():
+            if n:
+                frames, imu, fallen, unstable, info = self._run(zero, n)
+            else:
+                frames, imu, fallen, unstable, info = self._still_observation()
         obs = self._observation(frames, imu, pose0, pose0, fallen, unstable, info, zero_motion=True)
         self._step_index = 0
         if obs.unstable:
@@ -163,7 +169,8 @@ class DartSimulator(Simulator):
             target = target + self._rng.normal(0.0, std, self.n_joints)
         self._apply_torque_limits(self.knobs.torque_limit)
         pose0 = self._base_pose()
-        frames, imu, fallen, unstable, info = self._run(target, self.config.substeps)
+        with cv_single_thread():
+            frames, imu, fallen, unstable, info = self._run(target, self.config.substeps)
         obs = self._observation(frames, imu, pose0, self._base_pose(), fallen, unstable, info)
         self._step_index += 1
         if obs.unstable:
@@ -212,6 +219,15 @@ class DartSimulator(Simulator):
         self._world = w
         self._ndofs = sk.getNumDofs()
         self._cmd = np.zeros(self._ndofs)
+        dofs = robot.dof_indices
+        if cfg.damage.frozen_joint is not None:
+            dofs = np.delete(dofs, cfg.damage.frozen_joint)
+        self._cmd_dofs = dofs
+        # a contiguous run of DOFs is addressed by a slice (views, no fancy-index copies)
+        contiguous = len(dofs) > 0 and np.array_equal(dofs, np.arange(dofs[0], dofs[0] + len(dofs)))
+        self._cmd_sel = slice(int(dofs[0]), int(dofs[0]) + len(dofs)) if contiguous else dofs
+        self._vbuf = np.empty(len(dofs))
+        self._limit_dofs = [int(d) for d in robot.dof_indices]
         T_bc = np.eye(4)
         c = cfg.camera
         T_bc[:3, :3] = camera_rotation(math.radians(c.pitch_down_deg), math.radians(c.yaw_deg), math.radians(c.roll_deg))
@@ -224,9 +240,12 @@ class DartSimulator(Simulator):
             self._camera = None
             return
         tex = self._texture
-        cache = self.__dict__.setdefault("_camera_cache", [])  # [(texture, camera)], newest last
-        hit = next((cam for t, cam in cache if t is tex), None)
-        if hit is None:
+        cache = self.__dict__.setdefault("_camera_cache", [])  # [(texture, camera)], least recently used first
+        pos = next((i for i, (t, _cam) in enumerate(cache) if t is tex), None)
+        if pos is not None:
+            cache.append(cache.pop(pos))
+            hit = cache[-1][1]
+        else:
             if tex is None:
                 img = np.full((64, 64), self.config.ground_gray, np.uint8)
                 hit = GroundCamera(img, 0.05, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
@@ -235,7 +254,7 @@ class DartSimulator(Simulator):
                 hit = GroundCamera(tex, width=c.width, height=c.height, vfov_deg=c.vfov_deg, sky_value=c.sky_value,
                                    max_distance=c.max_distance, antialias=c.antialias, bands=c.bands)
             cache.append((tex, hit))  # holding the texture keeps `is` comparisons sound
-            del cache[:-4]  # keep the pyramids of the 4 most recent textures
+            del cache[:-c.pyramid_cache]  # keep the pyramids of the most recently used textures
         self._camera = hit
         k = self.knobs
         crop = float(k.texture_crop)
@@ -254,30 +273,39 @@ class DartSimulator(Simulator):
         lim = np.maximum(lim, 0.0)
         if self._applied_limits is not None and np.array_equal(lim, self._applied_limits):
             return
-        for j, f in zip(self._robot.joints, lim):
-            j.setForceUpperLimit(0, float(f))
-            j.setForceLowerLimit(0, -float(f))
+        sk = self._robot.skeleton  # one call per bound for all joints (each joint has one DOF)
+        sk.setForceUpperLimits(self._limit_dofs, lim)
+        sk.setForceLowerLimits(self._limit_dofs, -lim)
         self._applied_limits = lim
 
     # ------------------------------------------------------------------ stepping
     def _run(self, target: np.ndarray, n: int):
         """Simulate n sub-steps towards ``target``; frames at the frame sub-steps of the last
-        ``substeps`` sub-steps; IMU of the last ``substeps`` sub-steps."""
+        ``substeps`` sub-steps; IMU of the last ``substeps`` sub-steps.
+
+        The loop does only what each sub-step needs: the servo command (into preallocated
+        buffers), the world step, and — inside the recorded window — one torso transform
+        and its rates; the IMU's body-frame specific force is computed for the whole window
+        after the loop (the same arithmetic, batched). The stability and fall checks run
+        every 10 sub-steps as before and reuse that transform."""
         cfg = self.config
         w, sk, base = self._world, self._robot.skeleton, self._robot.base
-        dofs = self._robot.dof_indices
+        sel = self._cmd_sel  # a slice of the skeleton's DOFs when they are contiguous
         if cfg.damage.frozen_joint is not None:  # a LOCKED joint takes no command
-            dofs = np.delete(dofs, cfg.damage.frozen_joint)
             target = np.delete(target, cfg.damage.frozen_joint)
+        target = np.ascontiguousarray(target, dtype=np.float64)
         S = cfg.substeps
         first = n - S  # sub-step index (0-based) where the recorded window starts
         frame_at = {first + f - 1 for f in cfg.frame_substeps}
-        true = np.zeros((S, 6))
+        gyro = np.zeros((S, 3))
+        lin = np.zeros((S, 3))
         Rs = np.zeros((S, 3, 3))
         frames = []
         kv, vmax, lim_v = cfg.kv, cfg.max_joint_speed, cfg.unstable_speed
+        neg_vmax = -vmax
         cmd = self._cmd
-        W = dart.dynamics.Frame.World()
+        cmd_view = cmd[sel] if isinstance(sel, slice) else None
+        buf = self._vbuf if self._vbuf.shape == target.shape else np.empty_like(target)
         unstable = False
         peak_ratio = 0.0
         tilt_max = 0.0
@@ -285,42 +313,57 @@ class DartSimulator(Simulator):
         fallen = False
         measure = cfg.measure_torques
         lim = self._applied_limits
+        last = n - 1
+        # bound methods, looked up once (pybind attribute lookups cost ~0.2 µs each)
+        get_q, get_v, set_cmd, world_step = sk.getPositions, sk.getVelocities, sk.setCommands, w.step
+        get_T, get_twist, get_acc = base.getWorldTransform, base.getSpatialVelocity, base.getLinearAcceleration
+        subtract, multiply, minimum, maximum = np.subtract, np.multiply, np.minimum, np.maximum
         for i in range(n):
-            q = sk.getPositions()
-            v = kv * (target - q[dofs])
-            np.minimum(v, vmax, out=v)
-            np.maximum(v, -vmax, out=v)
-            cmd[dofs] = v
-            sk.setCommands(cmd)
-            w.step()
+            subtract(target, get_q()[sel], out=buf)
+            multiply(buf, kv, out=buf)
+            minimum(buf, vmax, out=buf)
+            if cmd_view is not None:
+                maximum(buf, neg_vmax, out=cmd_view)
+            else:
+                cmd[sel] = maximum(buf, neg_vmax)
+            set_cmd(cmd)
+            world_step()
             if measure:
-                tau = np.abs(sk.getJointConstraintImpulses()[dofs]) / cfg.dt
+                tau = np.abs(sk.getJointConstraintImpulses()[sel]) / cfg.dt
                 peak_ratio = max(peak_ratio, float(np.max(tau / np.maximum(lim, 1e-9))))
             k = i - first
-            if k >= 0 or i in frame_at or i == n - 1:
-                T = base.getWorldTransform()
+            R = None
+            if k >= 0:
+                T = get_T()
                 R = T.rotation()
-                gyro = base.getAngularVelocity(W, base)
-                acc = R.T @ (base.getLinearAcceleration() - _GRAVITY)
-                if k >= 0:
-                    true[k, :3] = gyro
-                    true[k, 3:] = acc
-                    Rs[k] = R
+                # the body twist (ω, v) relative to the world in body coordinates: its ω is
+                # getAngularVelocity(World, base), bit for bit, at half the cost
+                gyro[k] = get_twist()[:3]
+                lin[k] = get_acc()
+                Rs[k] = R
                 if i in frame_at:
-                    if not np.isfinite(R).all() or not np.isfinite(T.translation()).all():
+                    M = T.matrix()
+                    if not np.isfinite(M).all():
                         unstable = True
                         break
-                    frames.append(self._render(T.matrix(), len(frames)))
-            if i % 10 == 9 or i == n - 1:
-                v = sk.getVelocities()
-                qq = sk.getPositions()
-                if not (np.isfinite(v).all() and np.isfinite(qq).all()) or np.abs(v).max() > lim_v:
+                    frames.append(self._render(M, len(frames)))
+            if i % 10 == 9 or i == last:
+                v = get_v()
+                qq = get_q()
+                # not (v <= lim) is also true for NaN; a finite sum means every q is finite
+                if not np.abs(v).max() <= lim_v or not (math.isfinite(qq.sum()) or np.isfinite(qq).all()):
                     unstable = True
                     break
-                roll, pitch = tilt_angles(base.getWorldTransform().rotation())
+                if R is None:
+                    R = get_T().rotation()
+                roll, pitch = tilt_angles(R)
                 tilt_max = max(tilt_max, abs(roll), abs(pitch))
                 if tilt_max > fall_lim:
                     fallen = True
+        true = np.empty((S, 6))
+        true[:, :3] = gyro
+        # specific force in the body frame, R^T (a - g), for every sample of the window
+        true[:, 3:] = np.matmul(Rs.transpose(0, 2, 1), (lin - _GRAVITY)[:, :, None])[:, :, 0]
         if first < 0 and not unstable:  # settle shorter than one control step: pad with the first sample
             true[:-first] = true[-first]
             Rs[:-first] = Rs[-first]
