@@ -148,6 +148,8 @@ class GroundCamera:
                                   [self.width - 1.0, self.height - 1.0, 1.0]])
         self._ray_norm_max = float(self._ray_norm.max())
         self._edges = [int(e) for e in np.linspace(0, self.height, self.bands + 1).round().astype(int)]
+        # band pixel rows -> image rows: v = v_band + r0
+        self._row_shift = {r0: np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]]) for r0 in self._edges}
         # level-0 texel -> level-L texel (texel centres: x_L = (x_0 - (k - 1) / 2) / k, k = 2^L)
         self._level_scale = []
         for L in range(len(self.levels)):
@@ -181,9 +183,10 @@ class GroundCamera:
         """3×3 homography from image pixels to level-0 texel coordinates (col, row)."""
         R, c = T_wc[:3, :3], T_wc[:3, 3]
         R_cw = R.T
-        t_cw = -R_cw @ c
-        H_world_to_img = self.K @ np.column_stack([R_cw[:, 0], R_cw[:, 1], t_cw])
-        return self._world_to_texel @ np.linalg.inv(H_world_to_img)
+        P = np.empty((3, 3))  # [r1 r2 t] of the world-to-camera transform
+        P[:, :2] = R_cw[:, :2]
+        P[:, 2] = -R_cw @ c
+        return self._world_to_texel @ np.linalg.inv(self.K @ P)
 
     def sky_mask(self, T_wc: np.ndarray) -> np.ndarray:
         """Boolean (H, W): pixels whose ray misses the ground within max_distance."""
@@ -238,7 +241,7 @@ class GroundCamera:
                 out[r0:r1] = self.sky_value
                 continue
             tex = self.levels[L]
-            M = self._level_scale[L] @ M0 @ np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])
+            M = self._level_scale[L] @ M0 @ self._row_shift[r0]
             M = self._reanchor(M, r1 - r0, tex.shape)
             cv2.warpPerspective(tex, M, (self.width, r1 - r0), dst=out[r0:r1],
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP)
