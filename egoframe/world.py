@@ -14,6 +14,7 @@ registry (and no entry points: a test's in-memory registry works too) to build t
 from __future__ import annotations
 
 import hashlib
+import os
 import pickle
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -92,6 +93,20 @@ class WorldSpec:
 
     def key(self) -> str:
         return hashlib.blake2b(pickle.dumps(self), digest_size=12).hexdigest()
+
+    def with_texture_cache(self, folder: str) -> WorldSpec:
+        """This spec with ``folder`` as the on-disk tile cache of every texture that has a
+        ``cache_dir`` setting and none set (nor ``$EGOFRAME_TEXTURE_CACHE``). The cache
+        holds exactly the generated pixels, so the world's output does not change; it
+        lets worker processes share tiles instead of each generating its own."""
+        if os.environ.get("EGOFRAME_TEXTURE_CACHE"):
+            return self
+        tex = []
+        for t in self.textures:
+            if attrs.has(type(t.config)) and hasattr(t.config, "cache_dir") and t.config.cache_dir is None:
+                t = attrs.evolve(t, config=attrs.evolve(t.config, cache_dir=str(folder)))
+            tex.append(t)
+        return attrs.evolve(self, textures=tuple(tex))
 
     def build(self, *, randomize: bool = True) -> World:
         return World(self, randomize=randomize)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import attrs
 import numpy as np
 import pytest
 
@@ -143,3 +144,41 @@ def test_run_episode_ends_on_fall():
                                  texture_name="x", texture_seed=2, episode_index=4)
     assert rec.fell and rec.steps == 4 == len(acts) and len(obs) == 5
     assert (rec.episode, rec.texture, rec.texture_seed, rec.seed) == (4, "x", 2, 1)
+
+
+def test_textures_pregenerated_once_into_a_shared_tile_cache(tmp_path, monkeypatch):
+    """With several workers the collect stage generates each (texture, seed) once into a
+    run-local tile cache; a tile read back is the generated one, pixel for pixel."""
+    from egoframe_textures.base import clear_memory_cache
+
+    from egoframe.interfaces import Job
+    from egoframe.registry import default_registry
+    from egoframe.world import WorldSpec, resolve_spec
+
+    monkeypatch.delenv("EGOFRAME_TEXTURE_CACHE", raising=False)
+    reg = default_registry()
+    sc = h.scenario(executor=None)
+    spec = WorldSpec.from_scenario(sc, h.registry())
+    rug = ComponentSpec("texture", "rug", {"size": 64})
+    spec = attrs.evolve(spec, textures=(resolve_spec(rug, reg),))
+    plain = spec.build().texture_image("rug", 5).pixels.copy()
+    clear_memory_cache()
+
+    class TwoWorkers:  # runs jobs inline but looks like a pool of two
+        workers, inline = 2, False
+
+        def map(self, jobs: list[Job], progress=None):
+            return [j.fn(*j.args) for j in jobs]
+
+    plans = [collect.EpisodePlan(i, "rug", s, i) for i, s in enumerate([5, 6, 5])]
+    shared = collect.pregenerate_textures(TwoWorkers(), spec, plans, tmp_path / "tiles")
+    assert shared.textures[0].config.cache_dir == str(tmp_path / "tiles")
+    assert len(list((tmp_path / "tiles").glob("*.npy"))) == 2
+    clear_memory_cache()
+    assert np.array_equal(shared.build().texture_image("rug", 5).pixels, plain)
+
+    # one worker (or inline): nothing to share, the spec is unchanged
+    class One(TwoWorkers):
+        workers = 1
+
+    assert collect.pregenerate_textures(One(), spec, plans, tmp_path / "none") is spec

@@ -134,6 +134,28 @@ def collect_shard(
     }
 
 
+def generate_texture(world_spec: WorldSpec, name: str, seed: int) -> None:
+    """Job: generate one texture tile in this worker (kept in its world's cache and written
+    to the spec's on-disk tile cache, where the other workers find it)."""
+    world_spec.world(randomize=True).texture_image(name, seed)
+
+
+def pregenerate_textures(ex, world_spec: WorldSpec, plans: list[EpisodePlan], folder: Path) -> WorldSpec:
+    """With several workers, generate each (texture, seed) of the plan once, spread over
+    the workers, into a run-local tile cache ``folder`` (unless a cache folder is already
+    configured); returns the spec whose textures use it. Without this every worker
+    generated every tile of its shards itself (a 2048² procedural tile takes 0.02–0.9 s;
+    a shard cycles through textures × texture seeds of them). A tile read from the cache
+    has the generated pixels, so the data do not change."""
+    pairs = sorted({(p.texture, p.texture_seed) for p in plans if p.texture})
+    workers = int(getattr(ex, "workers", 1) or 1)
+    if len(pairs) < 2 or workers < 2 or getattr(ex, "inline", False):
+        return world_spec
+    spec = world_spec.with_texture_cache(str(folder))
+    ex.map([Job(generate_texture, (spec, name, seed), key=f"texture-{name}-{seed}") for name, seed in pairs])
+    return spec
+
+
 def default_shards(cfg, executor) -> int:
     return int(cfg.shards) if cfg.shards is not None else max(1, 2 * int(getattr(executor, "workers", 1) or 1))
 
@@ -163,6 +185,8 @@ def run(ctx) -> dict[str, Any]:
     if shard_root.exists():
         shutil.rmtree(shard_root)
     shard_root.mkdir()
+    t0 = time.perf_counter()
+    world_spec = pregenerate_textures(ex, world_spec, plans, shard_root / "_textures")
     jobs = [
         Job(
             collect_shard,
@@ -172,7 +196,6 @@ def run(ctx) -> dict[str, Any]:
         for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
         if hi > lo
     ]
-    t0 = time.perf_counter()
     bar = ctx.progress(len(jobs), "collect: shards", unit="shard")
     last = [0]
 
