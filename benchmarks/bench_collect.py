@@ -11,6 +11,10 @@ the ``local`` executor. ``--steps`` is the collection budget in control steps (e
 measured). Prints one JSON line per measurement:
 
 * samples/s at each worker count and the scaling efficiency (rate_N / (N · rate_1));
+* the CPU time of the whole collection (this process and its workers, user + system,
+  ``resource.getrusage``), as CPU-seconds per sample and samples per CPU-second — the
+  per-core throughput, which does not depend on how loaded a shared machine is;
+* the machine's load average before and after each measurement;
 * hill-climbing generations per minute (population and rollout steps of the scenario, or
   ``--gait-population`` / ``--gait-rollout-steps``);
 * peak resident memory of the parent and of the largest worker process
@@ -60,6 +64,22 @@ def build_ctx(scenario_path: str, overrides: list[str], out: Path, inputs: dict,
 
 def maxrss_mib(who) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time of this process and of its reaped children (the workers)."""
+    t = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        t += r.ru_utime + r.ru_stime
+    return t
+
+
+def load_avg() -> list[float]:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return []
 
 
 def main() -> None:
@@ -113,19 +133,22 @@ def main() -> None:
         over = [*args.set, f"stages.collect.episodes={episodes}", f"stages.collect.max_steps={args.max_steps}",
                 "stages.collect.holdout_episodes=0", f"stages.collect.shards={2 * max(args.workers)}"]
         ctx = build_ctx(args.scenario, over, out, {"gait": gait_dir}, w)
-        t0 = time.perf_counter()
+        load0 = load_avg()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         try:
             s = collect.run(ctx)
         finally:
-            ctx.close()
-        wall = time.perf_counter() - t0
+            ctx.close()  # reaps the workers, so their CPU time is in RUSAGE_CHILDREN
+        wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
         size = sum(f.stat().st_size for f in (out / "dataset").glob("*.npy"))
         rates[w] = s["rows"] / wall
         print(json.dumps({
             "measure": "collect", "workers": w, "episodes": s["episodes"], "rows": s["rows"], "falls": s["falls"],
             "mean_forward_mm_per_step": s["mean_forward_mm_per_step"],
             "collect_seconds": s["seconds"], "stage_seconds": wall, "samples_per_s": rates[w],
-            "samples_per_s_per_worker": rates[w] / w, "dataset_mib": size / 2**20,
+            "samples_per_s_per_worker": rates[w] / w, "cpu_seconds": cpu,
+            "cpu_ms_per_sample": 1000 * cpu / max(s["rows"], 1), "samples_per_cpu_s": s["rows"] / cpu if cpu > 0 else None,
+            "load_before": load0, "load_after": load_avg(), "dataset_mib": size / 2**20,
             "peak_rss_parent_mib": maxrss_mib(resource.RUSAGE_SELF),
             "peak_rss_largest_worker_mib": maxrss_mib(resource.RUSAGE_CHILDREN),
         }), flush=True)
