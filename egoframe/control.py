@@ -16,6 +16,12 @@ executed action as "previous action"); only the TaskState is rolled forward, by 
 the predicted motions. The self-model interface predicts one step ahead from a real
 observation, so this is an approximation: it assumes the next H steps look like the present
 one. With H = 1 (the reference's greedy MPC) it is exact.
+
+Span scoring (``objective="span"``, H = 1): a model with ``span = k > 1`` predicts the motion over
+the k steps that start with the candidate (egoframe/learn/span.py); the candidate is scored on the
+task reward of that motion. With a servo slower than the control period, the next step shows only
+part of an action's effect, and choosing on it alone is harmful even with perfect predictions
+(benchmarks/oracle_mpc.py, docs/control.md).
 """
 
 from __future__ import annotations
@@ -85,16 +91,27 @@ def integrate_states(state: TaskState, motions: np.ndarray, x=None, y=None, yaw=
     return x + c * dx - s * dy, y + s * dx + c * dy, yaw + motions[:, 5]
 
 
-def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0) -> ScoreFn:
+OBJECTIVES = ("span", "step")
+
+
+def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, objective: str = "step") -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
     task reward of the model's predicted motion, starting from ``state`` (the heading integrated
-    from the model's own predictions). See the module docstring for the H > 1 approximation."""
+    from the model's own predictions). See the module docstring for the H > 1 approximation and
+    for ``objective="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1)."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
 
     def score(seqs: np.ndarray) -> np.ndarray:
         seqs = np.asarray(seqs, dtype=np.float64)
         if seqs.ndim != 3:
             raise ValueError(f"score function expects sequences of shape (N, H, n_joints), got {seqs.shape}")
         n, horizon = seqs.shape[:2]
+        if objective == "span" and horizon == 1 and getattr(model, "span", 1) > 1:
+            motion = np.asarray(model.predict_span(seqs[:, 0]), dtype=np.float64)
+            if motion.shape != (n, 6):
+                raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
+            return np.asarray(task.reward(motion, state), dtype=np.float64)
         total = np.zeros(n)
         x = y = yaw = None
         for h in range(horizon):
@@ -154,8 +171,10 @@ class MPCController(Controller):
     executed action (made with the context the action was chosen in), never from the truth.
     """
 
-    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc"):
-        self.model, self.planner, self.task, self.name = model, planner, task, name
+    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", objective: str = "step"):
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        self.model, self.planner, self.task, self.name, self.objective = model, planner, task, name, objective
         self.horizon = int(getattr(planner, "horizon", 1))
         self.state = TaskState()
 
@@ -172,7 +191,7 @@ class MPCController(Controller):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
 
     def act(self, t, nominal, rng):
-        score = make_score_fn(self.model, self.task, self.state)
+        score = make_score_fn(self.model, self.task, self.state, objective=self.objective)
         t0 = time.perf_counter()
         action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
         self.last_plan_seconds = time.perf_counter() - t0

@@ -58,14 +58,18 @@ class StageDef:
         return True
 
 
+#: simulator settings that change how fast a result is computed, never the result: left out of
+#: cache keys so that tuning them reuses artifacts
+NOT_RESULTS = ("-simulator.camera.pyramid_cache",)
+
 STAGES: tuple[StageDef, ...] = (
     # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
     StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
-    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "simulator", "textures", "randomizers", "stages.collect"), "collect the dataset"),
+    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "stages.collect"), "collect the dataset"),
     StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
-    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "simulator", "textures", "randomizers", "planner", "tasks", "models", "stages.control"), "MPC task control"),
-    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "simulator", "textures", "randomizers", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control"), "damage detection and adaptation"),
+    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.control"), "MPC task control"),
+    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control"), "damage detection and adaptation"),
     StageDef("report", "egoframe.stages.report", ("gait", "collect", "train", "evaluate", "control", "adapt"), ("*",), "metrics.json, report.md and plots"),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)

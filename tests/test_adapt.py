@@ -175,7 +175,8 @@ def _registry() -> Registry:
 def _scenario(reg, damage: dict, monitor: str = "open_loop") -> Scenario:
     from egoframe.config import structure_or_raise
 
-    model_cfg = structure_or_raise({"max_seconds": None, "max_epochs": 30.0}, reg.get("self_model", "action_only").config_class())
+    # the point robot's step motion depends on that step's action only: nothing for span targets to learn
+    model_cfg = structure_or_raise({"max_seconds": None, "max_epochs": 30.0, "span": 1}, reg.get("self_model", "action_only").config_class())
     stages = StagesConfig(
         gait=GaitStageConfig(generations=0, population=2, rollout_steps=5, verify_episodes=1, verify_steps=5),
         collect=CollectStageConfig(episodes=24, max_steps=20, shards=2, texture_seeds=2, holdout_texture_seeds=0, holdout_episodes=0),

@@ -80,6 +80,24 @@ class SelfModel(abc.ABC):
     def predict(self, candidates: np.ndarray) -> np.ndarray:
         """Predicted motion (N, 6) of the next step for each of N candidate actions (N, n_joints)."""
 
+    # ------------------------------------------------- optional: span motion
+    #: Control steps covered by :meth:`predict_span` (1: the model predicts the next step only).
+    span: int = 1
+
+    def predict_span(self, candidates: np.ndarray) -> np.ndarray:
+        """Predicted motion (N, 6) over the next :attr:`span` steps, starting with each candidate
+        action and continuing as the training data did (egoframe/learn/span.py). A model with
+        ``span == 1`` returns :meth:`predict`."""
+        if self.span != 1:
+            raise NotImplementedError(f"{type(self).__name__} declares span {self.span} but does not implement predict_span")
+        return self.predict(candidates)
+
+    def predict_span_rows(self, dataset: Dataset, rows: np.ndarray) -> np.ndarray:
+        """:meth:`predict_span` for dataset rows, using their recorded actions."""
+        if self.span != 1:
+            raise NotImplementedError(f"{type(self).__name__} declares span {self.span} but does not implement predict_span_rows")
+        return self.predict_rows(dataset, rows)
+
     # ------------------------------------------------------------ persistence
     @abc.abstractmethod
     def save(self, path: Path) -> None:

@@ -24,3 +24,10 @@ class TrainFields:
     device: str = field("auto", "torch device: auto (CUDA when present), cpu or cuda", choices=("auto", "cpu", "cuda"))
     clip_sigma: float = field(5.0, "clip normalised input features to ±this many std (imu_sweep: prevents divergence blow-ups)", gt=0)
     aux_weight: float = field(0.5, "weight of the auxiliary previous-motion loss (visual models only)", ge=0)
+    span: int = field(
+        3,
+        "also learn the motion over this many control steps starting with the candidate action (1: the next step "
+        "only, the reference's model); MPC scores candidates on it (stages.control.objective), see egoframe/learn/span.py",
+        ge=1,
+    )
+    span_weight: float = field(1.0, "weight of the span-motion loss (and of its share of the validation loss)", ge=0)

@@ -15,7 +15,9 @@ def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float
     Adam from the current weights, the model's own normalisation kept, the model's batch
     size, the budget ``seconds`` / ``epochs`` (whichever ends first); validation before the
     first step and after every epoch, the best checkpoint kept (so it is never worse than the
-    unadapted model on the validation labels). ``mode="head"`` freezes the visual encoder
+    unadapted model on the validation labels). A model with span targets keeps learning both
+    halves, the span labels composed from the new rows' own step labels, with the loss of
+    :meth:`TorchSelfModel.fit`. ``mode="head"`` freezes the visual encoder
     (``net.encoder``, kept in eval mode); a model without an encoder then trains only its head.
     """
     import torch
@@ -41,6 +43,14 @@ def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float
     va = model._row_inputs(dataset, val_rows)
     y_tr = model.y_norm.apply(np.asarray(dataset.motion[train_rows]))
     y_va = model.y_norm.apply(np.asarray(dataset.motion[val_rows]))
+    if model.span > 1:
+        from .span import span_targets
+
+        s_tr, m_tr = span_targets(dataset, train_rows, model.span)
+        s_va, m_va = span_targets(dataset, val_rows, model.span)
+        s_tr, s_va = model.s_norm.apply(s_tr), model.s_norm.apply(s_va)
+        m_tr, m_va = m_tr.astype(np.float32), m_va.astype(np.float32)
+    span_w = float(getattr(c, "span_weight", 0.0)) if model.span > 1 else 0.0
     uses_frames = bool(getattr(model, "uses_frames", False))
 
     def sl(d, idx):
@@ -52,13 +62,18 @@ def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float
     @torch.no_grad()
     def val_loss() -> float:
         net.eval()
-        tot = 0.0
+        tot = span_tot = 0.0
         for lo in range(0, len(val_rows), 512):
             idx = np.arange(lo, min(lo + 512, len(val_rows)))
             inp = sl(va, idx)
             out, _ = model._forward(frames(val_rows[idx]), inp["vec"], inp["act"], inp["extra"])
-            tot += float(((out - torch.as_tensor(np.ascontiguousarray(y_va[idx]), device=out.device)) ** 2).mean(dim=1).sum())
-        return tot / max(len(val_rows), 1)
+            tot += float(((out[:, :6] - torch.as_tensor(np.ascontiguousarray(y_va[idx]), device=out.device)) ** 2).mean(dim=1).sum())
+            if span_w:
+                span_tot += float(model._span_loss(out, s_va[idx], m_va[idx])) * float(m_va[idx].sum())
+        loss = tot / max(len(val_rows), 1)
+        if span_w:
+            loss += span_w * span_tot / max(float(m_va.sum()), 1.0)
+        return loss
 
     t0 = time.perf_counter()
     curve = []
@@ -82,7 +97,9 @@ def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float
                 idx = np.sort(perm[lo : lo + bs])
                 inp = sl(tr, idx)
                 out, _ = model._forward(frames(train_rows[idx]), inp["vec"], inp["act"], inp["extra"])
-                loss = torch.mean((out - torch.as_tensor(np.ascontiguousarray(y_tr[idx]), device=out.device)) ** 2)
+                loss = torch.mean((out[:, :6] - torch.as_tensor(np.ascontiguousarray(y_tr[idx]), device=out.device)) ** 2)
+                if span_w:
+                    loss = loss + span_w * model._span_loss(out, s_tr[idx], m_tr[idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

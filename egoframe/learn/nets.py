@@ -5,7 +5,8 @@
     frames (B,F,H,W) ──encoder (optional, once per context)──▶ emb (B,E)
     [prev action, candidate] (B,N,24) ⊕ context vector (B,V) ⊕ extra (B,N,K)
         ──action branch 24+V+K → 128 → 128──▶ (B,N,128)
-    [branch ⊕ emb] ──head → 256 → 6──▶ (B,N,6)      (normalised motion)
+    [branch ⊕ emb] ──head → 256 → 6·(1+S)──▶ (B,N,6·(1+S))   (normalised next-step motion,
+                                                           then the span motion when S = 1)
     [emb ⊕ prev action] ──aux head → 128 → 6──▶ previous step's motion (visual models)
 
 Scoring N candidates for one context costs one encoder pass and N branch+head passes.
@@ -30,6 +31,7 @@ class SelfModelNet(nn.Module):
         head: int = 256,
         aux: bool = False,
         zero_init_output: bool = False,
+        out_dim: int = 6,
     ):
         super().__init__()
         self.encoder = encoder
@@ -37,7 +39,7 @@ class SelfModelNet(nn.Module):
         self.branch = nn.Sequential(
             nn.Linear(2 * n_joints + vec_dim + extra_dim, branch), nn.ReLU(), nn.Linear(branch, branch), nn.ReLU()
         )
-        self.head = nn.Sequential(nn.Linear(branch + self.emb_dim, head), nn.ReLU(), nn.Linear(head, 6))
+        self.head = nn.Sequential(nn.Linear(branch + self.emb_dim, head), nn.ReLU(), nn.Linear(head, out_dim))
         if zero_init_output:
             nn.init.zeros_(self.head[-1].weight)
             nn.init.zeros_(self.head[-1].bias)
@@ -59,7 +61,7 @@ class SelfModelNet(nn.Module):
         act: torch.Tensor,
         extra: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """act (B,N,24), vec (B,V), emb (B,E), extra (B,N,K) → (B,N,6)."""
+        """act (B,N,24), vec (B,V), emb (B,E), extra (B,N,K) → (B,N,out_dim)."""
         B, N = act.shape[:2]
         parts = [act]
         if vec is not None and vec.shape[-1]:

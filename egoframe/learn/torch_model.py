@@ -6,8 +6,9 @@ A subclass chooses its inputs with class attributes and hooks:
 * ``uses_frames`` — the 5 context frames go through ``_make_encoder(frame_shape)``;
 * ``uses_imu`` — the step's IMU features (:mod:`egoframe.learn.imu_features`, 38 values,
   normalised and clipped to ±``clip_sigma``) join the actions in the action branch;
-* ``residual`` — a frozen base self-model (:meth:`set_base`) predicts first, its normalised
-  prediction is fed to the branch and the network adds a zero-initialised correction.
+* ``residual`` (a class attribute, or a property that reads the config) — a frozen base
+  self-model (:meth:`set_base`) predicts first, its normalised prediction is fed to the
+  branch and the network adds a zero-initialised correction.
 
 Training protocol (identical for every model; :class:`~egoframe.learn.config.TrainFields`):
 MSE on per-channel normalised targets (train-split mean/std) plus, for visual models, an
@@ -16,6 +17,12 @@ cosine or constant learning rate over the budget (epochs and/or wall-clock); val
 the start (candidate 0) and then every ``eval_every_samples``; the best validation
 checkpoint is kept; early stopping after ``patience`` validations without improvement.
 Deterministic on CPU for a given seed when the budget is in epochs (``max_seconds: null``).
+
+Span (``span = k > 1``, the default 3): the head has six more outputs, the motion over the
+next k steps (:mod:`egoframe.learn.span`), normalised on its own, trained with weight
+``span_weight`` on the rows whose episode lasts k more steps; validation (checkpoint
+selection) is the sum of both losses. :meth:`predict` returns the next-step half,
+:meth:`predict_span` the span half.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ from .curves import write_curve
 from .imu_features import N_FEATURES, EkfParams, OnlineImuFeatures, dataset_obs_features
 from .nets import SelfModelNet
 from .normalization import Normalizer
+from .span import span_targets
 
 PREDICT_CHUNK = 512
 
@@ -63,6 +71,7 @@ class TorchSelfModel(SelfModel):
         self.net: SelfModelNet | None = None
         self.y_norm: Normalizer | None = None
         self.v_norm: Normalizer | None = None
+        self.s_norm: Normalizer | None = None
         self.frame_shape: tuple[int, ...] | None = None
         self.n_joints = 12
         self.base: SelfModel | None = None
@@ -72,6 +81,14 @@ class TorchSelfModel(SelfModel):
         self._online_imu: OnlineImuFeatures | None = None
         self._online_dt: float | None = None
         self.start_episode()
+
+    @property
+    def span(self) -> int:
+        return int(getattr(self.config, "span", 1))
+
+    @property
+    def out_dim(self) -> int:
+        return 12 if self.span > 1 else 6
 
     # ------------------------------------------------------------- hooks
     def _make_encoder(self, frame_shape: tuple[int, ...]) -> tuple[torch.nn.Module, int]:
@@ -105,11 +122,24 @@ class TorchSelfModel(SelfModel):
             encoder=enc,
             emb_dim=emb,
             vec_dim=N_FEATURES if self.uses_imu else 0,
-            extra_dim=6 if self.residual else 0,
+            extra_dim=self.out_dim if self.residual else 0,
             n_joints=self.n_joints,
             aux=self.uses_frames and self.config.aux_weight > 0,
             zero_init_output=self.residual,
+            out_dim=self.out_dim,
         ).to(self.device)
+
+    def _base_extra(self, step: np.ndarray, span: Callable[[], np.ndarray]) -> np.ndarray:
+        """The base model's normalised prediction fed to a residual (its span half too)."""
+        parts = [self.y_norm.apply(step)]
+        if self.span > 1:
+            if getattr(self.base, "span", 1) != self.span:
+                raise ValueError(
+                    f"{type(self).__name__}: span {self.span} needs a base model with the same span, "
+                    f"its base {getattr(self.base, 'name', '?')} has span {getattr(self.base, 'span', 1)}"
+                )
+            parts.append(self.s_norm.apply(span()))
+        return np.concatenate(parts, axis=-1).astype(np.float32)
 
     # ----------------------------------------------------- offline inputs
     def _control_dt(self, dataset) -> float:
@@ -140,14 +170,14 @@ class TorchSelfModel(SelfModel):
         if self.residual:
             if self.base is None:
                 raise RuntimeError(f"{type(self).__name__}: residual model has no base model (call set_base)")
-            extra = self.y_norm.apply(self.base.predict_rows(dataset, rows))
+            extra = self._base_extra(self.base.predict_rows(dataset, rows), lambda: self.base.predict_span_rows(dataset, rows))
         return {"act": act, "vec": vec, "extra": extra}
 
     def _t(self, a: np.ndarray | None) -> torch.Tensor | None:
         return None if a is None else torch.as_tensor(np.require(a, requirements=("C", "W")), device=self.device)
 
     def _forward(self, frames, vec, act, extra) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Batched over rows, one candidate each: returns (main (B,6), emb)."""
+        """Batched over rows, one candidate each: returns (main (B, out_dim), emb)."""
         emb = self.net.encode(self._t(frames)) if self.uses_frames else None
         out = self.net.heads(emb, self._t(vec), self._t(act)[:, None, :], None if extra is None else self._t(extra)[:, None, :])[:, 0]
         if self.residual:
@@ -182,6 +212,17 @@ class TorchSelfModel(SelfModel):
         self.frame_shape = tuple(int(s) for s in dataset.frames.shape[1:])
         motion = np.asarray(dataset.motion[train_rows], np.float64)
         self.y_norm = Normalizer.fit(motion)
+        if self.span > 1:
+            tr_s, tr_s_m = span_targets(dataset, train_rows, self.span)
+            va_s, va_s_m = span_targets(dataset, val_rows, self.span)
+            if not tr_s_m.any():
+                raise ValueError(f"span {self.span}: no training row has {self.span} consecutive steps in its episode")
+            self.s_norm = Normalizer.fit(tr_s[tr_s_m].astype(np.float64))
+            tr_s, va_s = self.s_norm.apply(tr_s), self.s_norm.apply(va_s)
+            tr_s_m, va_s_m = tr_s_m.astype(np.float32), va_s_m.astype(np.float32)
+        else:
+            self.s_norm = None
+            tr_s = tr_s_m = va_s = va_s_m = None
         if self.uses_imu:
             self.v_norm = Normalizer.fit(self._obs_features(dataset)[np.asarray(dataset.row_obs[train_rows])], clip=c.clip_sigma)
         tr = self._row_inputs(dataset, train_rows)
@@ -206,7 +247,8 @@ class TorchSelfModel(SelfModel):
             train_time = 0.0
             seen = 0
             curve: list[tuple[float, float, float, float]] = []
-            best = self._val_loss(dataset, val_rows, va, va_y)
+            va_targets = (va_y, va_s, va_s_m)
+            best = self._val_loss(dataset, val_rows, va, va_targets)
             best_state = copy.deepcopy(self.net.state_dict())
             curve.append((0.0, 0.0, float("nan"), best))
             bad = 0
@@ -245,8 +287,10 @@ class TorchSelfModel(SelfModel):
                 out, emb = self._forward(
                     frames, None if tr["vec"] is None else tr["vec"][pos], tr["act"][pos], None if tr["extra"] is None else tr["extra"][pos]
                 )
-                loss = torch.mean((out - self._t(tr_y[pos])) ** 2)
+                loss = torch.mean((out[:, :6] - self._t(tr_y[pos])) ** 2)
                 total_loss = loss
+                if tr_s is not None:
+                    total_loss = total_loss + c.span_weight * self._span_loss(out, tr_s[pos], tr_s_m[pos])
                 aux = self.net.aux(emb, self._t(tr["act"][pos, : self.n_joints])) if self.uses_frames else None
                 if aux is not None:
                     m = self._t(tr_aux_m[pos])
@@ -262,7 +306,7 @@ class TorchSelfModel(SelfModel):
                 out_of_time = c.max_seconds is not None and time.perf_counter() - t0 >= c.max_seconds
                 if seen >= next_eval or seen >= total or out_of_time:
                     next_eval += eval_every
-                    v = self._val_loss(dataset, val_rows, va, va_y)
+                    v = self._val_loss(dataset, val_rows, va, va_targets)
                     el = time.perf_counter() - t0
                     curve.append((float(seen), el, run_loss / max(run_n, 1), v))
                     run_loss, run_n = 0.0, 0
@@ -308,16 +352,30 @@ class TorchSelfModel(SelfModel):
         self._check_ready()
         return fine_tune(self, dataset, train_rows, val_rows, mode=mode, seconds=max_seconds, epochs=max_epochs, seed=seed, lr=lr)
 
+    def _span_loss(self, out: torch.Tensor, target: np.ndarray, mask: np.ndarray) -> torch.Tensor:
+        """Masked MSE of the span half of ``out`` (mean over the rows with a full span)."""
+        m = self._t(mask)
+        per_row = ((out[:, 6:] - self._t(target)) ** 2).mean(dim=1)
+        return (per_row * m).sum() / m.sum().clamp(min=1.0)
+
     @torch.no_grad()
-    def _val_loss(self, dataset, rows, inputs, y) -> float:
+    def _val_loss(self, dataset, rows, inputs, targets) -> float:
+        """Mean next-step MSE (normalised) over ``rows``, plus ``span_weight`` × the span MSE.
+        ``targets``: (y, span_y, span_mask) with the span entries None for span 1."""
+        y, ys, ms = targets
         self.net.eval()
-        tot = 0.0
+        tot = span_tot = 0.0
         for lo in range(0, len(rows), PREDICT_CHUNK):
             sl = slice(lo, lo + PREDICT_CHUNK)
             frames = self._prepare_frames(self._read_frames(dataset, rows[sl])) if self.uses_frames else None
             out, _ = self._forward(frames, None if inputs["vec"] is None else inputs["vec"][sl], inputs["act"][sl], None if inputs["extra"] is None else inputs["extra"][sl])
-            tot += float(((out - self._t(y[sl])) ** 2).mean(dim=1).sum())
-        return tot / max(len(rows), 1)
+            tot += float(((out[:, :6] - self._t(y[sl])) ** 2).mean(dim=1).sum())
+            if ys is not None:
+                span_tot += float((((out[:, 6:] - self._t(ys[sl])) ** 2).mean(dim=1) * self._t(ms[sl])).sum())
+        loss = tot / max(len(rows), 1)
+        if ys is not None:
+            loss += self.config.span_weight * span_tot / max(float(np.sum(ms)), 1.0)
+        return loss
 
     # ------------------------------------------------------------ predict
     def _check_ready(self) -> None:
@@ -325,11 +383,12 @@ class TorchSelfModel(SelfModel):
             raise RuntimeError(f"{type(self).__name__}: the model is not trained or loaded")
 
     @torch.no_grad()
-    def predict_rows(self, dataset, rows) -> np.ndarray:
+    def _rows_outputs(self, dataset, rows) -> np.ndarray:
+        """Normalised network outputs (len(rows), out_dim) for dataset rows."""
         self._check_ready()
         rows = np.asarray(rows, np.int64)
         order = np.argsort(rows, kind="stable")
-        out = np.empty((len(rows), 6), np.float64)
+        out = np.empty((len(rows), self.out_dim), np.float64)
         self.net.eval()
         for lo in range(0, len(rows), PREDICT_CHUNK):
             idx = order[lo : lo + PREDICT_CHUNK]
@@ -337,8 +396,16 @@ class TorchSelfModel(SelfModel):
             inp = self._row_inputs(dataset, r)
             frames = self._prepare_frames(self._read_frames(dataset, r)) if self.uses_frames else None
             o, _ = self._forward(frames, inp["vec"], inp["act"], inp["extra"])
-            out[idx] = self.y_norm.invert(o.cpu().numpy())
+            out[idx] = o.cpu().numpy()
         return out
+
+    def predict_rows(self, dataset, rows) -> np.ndarray:
+        return self.y_norm.invert(self._rows_outputs(dataset, rows)[:, :6])
+
+    def predict_span_rows(self, dataset, rows) -> np.ndarray:
+        if self.span == 1:
+            return self.predict_rows(dataset, rows)
+        return self.s_norm.invert(self._rows_outputs(dataset, rows)[:, 6:])
 
     # -------------------------------------------------------------- online
     def start_episode(self) -> None:
@@ -365,7 +432,8 @@ class TorchSelfModel(SelfModel):
             self.base.observe(obs, action)
 
     @torch.no_grad()
-    def predict(self, candidates: np.ndarray) -> np.ndarray:
+    def _outputs(self, candidates: np.ndarray) -> torch.Tensor:
+        """Normalised network outputs (N, out_dim) of candidate actions in the current context."""
         self._check_ready()
         if not self._observed:
             raise RuntimeError("predict() before observe(): call start_episode() and observe(reset_observation, zeros)")
@@ -377,11 +445,19 @@ class TorchSelfModel(SelfModel):
         act = np.concatenate([np.broadcast_to(self._prev_action, (N, self.n_joints)), cands], axis=1)[None]
         extra = None
         if self.residual:
-            extra = self.y_norm.apply(self.base.predict(cands))[None]
+            extra = self._base_extra(self.base.predict(cands), lambda: self.base.predict_span(cands))[None]
         o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0]
         if self.residual:
             o = o + self._t(extra[0])
-        return self.y_norm.invert(o.cpu().numpy())
+        return o
+
+    def predict(self, candidates: np.ndarray) -> np.ndarray:
+        return self.y_norm.invert(self._outputs(candidates)[:, :6].cpu().numpy())
+
+    def predict_span(self, candidates: np.ndarray) -> np.ndarray:
+        if self.span == 1:
+            return self.predict(candidates)
+        return self.s_norm.invert(self._outputs(candidates)[:, 6:].cpu().numpy())
 
     # --------------------------------------------------------- persistence
     def save(self, path: Path) -> None:
@@ -392,6 +468,7 @@ class TorchSelfModel(SelfModel):
             "config": attrs.asdict(self.config),
             "y_norm": self.y_norm.to_json(),
             "v_norm": None if self.v_norm is None else self.v_norm.to_json(),
+            "s_norm": None if self.s_norm is None else self.s_norm.to_json(),
             "frame_shape": list(self.frame_shape),
             "n_joints": self.n_joints,
             "control_dt": self._online_dt,
@@ -406,13 +483,20 @@ class TorchSelfModel(SelfModel):
         save_checkpoint(Path(path), meta, tensors)
 
     @classmethod
+    def _checkpoint_config(cls, config: dict) -> dict:
+        """Hook: the stored configuration of a checkpoint, upgraded to this version's fields."""
+        return config
+
+    @classmethod
     def load(cls, path: Path) -> TorchSelfModel:
         from ..config import structure
 
         meta, tensors = load_checkpoint(Path(path))
         if meta.get("model_class") != cls.__name__:
             raise ArtifactError(f"{path}: checkpoint of a '{meta.get('model_class')}' model, not '{cls.__name__}'")
-        cfg, problems = structure(meta.get("config", {}), cls.config_cls)
+        stored = dict(meta.get("config", {}))
+        stored.setdefault("span", 1)  # checkpoints from before span targets predict the next step only
+        cfg, problems = structure(cls._checkpoint_config(stored), cls.config_cls)
         if problems:
             raise ArtifactError(f"{path}: checkpoint configuration does not fit this version: {problems}")
         model = cls(cfg)
@@ -420,13 +504,16 @@ class TorchSelfModel(SelfModel):
         try:
             model.y_norm = Normalizer.from_json(meta["y_norm"])
             model.v_norm = None if meta.get("v_norm") is None else Normalizer.from_json(meta["v_norm"])
+            model.s_norm = None if meta.get("s_norm") is None else Normalizer.from_json(meta["s_norm"])
+            if model.span > 1 and model.s_norm is None:
+                raise KeyError("s_norm (the span normalisation)")
             model.frame_shape = tuple(meta["frame_shape"])
             model.n_joints = int(meta["n_joints"])
             model._online_dt = meta.get("control_dt")
             model._online_imu = None
         except (KeyError, TypeError, ValueError) as exc:
             raise ArtifactError(f"{path}: checkpoint metadata incomplete ({exc})") from exc
-        if cls.residual:
+        if model.residual:
             blob = tensors.pop("__base_blob__", None)
             if blob is None:
                 raise ArtifactError(f"{path}: residual checkpoint has no base model")

@@ -135,9 +135,9 @@ class GaitPlanner:
         return np.asarray(nominal, np.float64)[0]
 
 
-def run_monitored(world, texture, model, planner, task, gait, odometry, seeds, steps, bar=None) -> list[MonitoredEpisode]:
+def run_monitored(world, texture, model, planner, task, gait, odometry, seeds, steps, bar=None, objective="step") -> list[MonitoredEpisode]:
     out = []
-    ctrl = MonitoredController(MPCController(model, planner, task, name="mpc"), odometry)
+    ctrl = MonitoredController(MPCController(model, planner, task, name="mpc", objective=objective), odometry)
     for k, seed in enumerate(seeds):
         res = run_control_episode(world.sim, world.schedule, ctrl, gait, seed=int(seed), steps=steps, task=task, texture=texture,
                                   episode=k, on_step=(lambda _t: bar.update(1)) if bar is not None else None)
@@ -304,6 +304,7 @@ def run(ctx) -> dict[str, Any]:
     cal_seeds = [derive_seed(ctx.seed, "adapt", "calibration", k) for k in range(K)]
     seeds = [derive_seed(ctx.seed, "adapt", "episode", k) for k in range(K)]
     open_loop = cfg.monitor == "open_loop"
+    objective = scn.stages.control.objective
 
     def monitor_planner():
         return GaitPlanner() if open_loop else ctx.build(scn.planner)
@@ -311,15 +312,15 @@ def run(ctx) -> dict[str, Any]:
     bar = ctx.progress((7 if open_loop else 4) * K * steps, "adapt: control", unit="step")
     try:
         # calibration and intact (false-alarm) episodes, then the damaged robot, monitored
-        cal = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, cal_seeds, steps, bar)
+        cal = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, cal_seeds, steps, bar, objective)
         calib = _calibrate(ctx, cal, cfg)
         ctx.log.info("calibration: threshold %.3f (quantile %.3f × margin %.2f)", calib.threshold, calib.quantile_value, calib.margin)
-        ok_m = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar)
-        dmg_m = run_monitored(damaged, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar)
+        ok_m = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar, objective)
+        dmg_m = run_monitored(damaged, texture, model, monitor_planner(), task, gait, odo, seeds, steps, bar, objective)
         # task scores: MPC episodes on the same seeds
         if open_loop:
-            ok = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
-            dmg = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
+            ok = run_monitored(intact, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar, objective)
+            dmg = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar, objective)
         else:
             ok, dmg = ok_m, dmg_m
 
@@ -362,8 +363,8 @@ def run(ctx) -> dict[str, Any]:
         adapt_seconds = t_tuned - t_adapt
 
         # control again on the damaged robot
-        post = run_monitored(damaged, texture, adapted, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar)
-        post_m = run_monitored(damaged, texture, adapted, monitor_planner(), task, gait, odo, seeds, steps, bar) if open_loop else post
+        post = run_monitored(damaged, texture, adapted, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar, objective)
+        post_m = run_monitored(damaged, texture, adapted, monitor_planner(), task, gait, odo, seeds, steps, bar, objective) if open_loop else post
     finally:
         bar.close()
         for w in (intact, damaged):

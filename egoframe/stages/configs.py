@@ -56,6 +56,12 @@ class ControlStageConfig:
         None, "controllers to compare: 'open_loop' and 'mpc+<model>'; None: open_loop and MPC with every model"
     )
     video: bool = field(True, "write an egocentric video of one episode")
+    objective: str = field(
+        "span",
+        "what MPC scores a candidate on: 'span' — the model's predicted motion over its span of steps starting with "
+        "the candidate (models.*.config.span; the next step when that is 1), 'step' — the next step only (the reference)",
+        choices=("span", "step"),
+    )
 
 
 @attrs.frozen

@@ -142,7 +142,7 @@ def run(ctx: StageContext) -> None:
                 if key is None:
                     controller: Controller = OpenLoopController()
                 else:
-                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname)
+                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname, objective=cfg.objective)
                 eps = []
                 for k, seed in enumerate(seeds):
                     record = (not video_done) and key is not None and k == 0

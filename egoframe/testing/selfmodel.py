@@ -157,19 +157,32 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
     ep = int(np.asarray(ds.episode)[rows[0]])
     observations, produced_by, ep_rows = episode_observations(ds, ep)
     offline = np.asarray(model.predict_rows(ds, ep_rows))
+    span = int(getattr(model, "span", 1))
+    assert span >= 1, f"span must be >= 1, got {span}"
+    offline_span = np.asarray(model.predict_span_rows(ds, ep_rows))
+    assert offline_span.shape == (len(ep_rows), 6), f"predict_span_rows shape {offline_span.shape}"
+    assert np.all(np.isfinite(offline_span)), "predict_span_rows gave non-finite values"
+    if span == 1:
+        np.testing.assert_allclose(offline_span, offline, atol=1e-6, err_msg="a span-1 model's span prediction differs from its next-step prediction")
     model.start_episode()
-    online = []
+    online, online_span = [], []
     rng = np.random.default_rng(seed)
     for k, r in enumerate(ep_rows):
         model.observe(observations[k], produced_by[k])
         online.append(np.asarray(model.predict(np.asarray(ds.action[r])[None]))[0])
+        online_span.append(np.asarray(model.predict_span(np.asarray(ds.action[r])[None]))[0])
         if k == 1:
             cands = np.clip(rng.normal(0, 0.5, (7, ds.action.shape[1])), -1, 1).astype(np.float32)
             batch = np.asarray(model.predict(cands))
             assert batch.shape == (7, 6), f"predict shape {batch.shape}"
             singles = np.vstack([np.asarray(model.predict(c[None])) for c in cands])
             np.testing.assert_allclose(batch, singles, atol=1e-5, rtol=1e-5, err_msg="a batch of N candidates differs from N single calls")
+            batch_span = np.asarray(model.predict_span(cands))
+            assert batch_span.shape == (7, 6), f"predict_span shape {batch_span.shape}"
+            singles_span = np.vstack([np.asarray(model.predict_span(c[None])) for c in cands])
+            np.testing.assert_allclose(batch_span, singles_span, atol=1e-5, rtol=1e-5, err_msg="predict_span: a batch differs from single calls")
     np.testing.assert_allclose(np.array(online), offline, atol=1e-5, rtol=1e-4, err_msg="online predictions differ from predict_rows")
+    np.testing.assert_allclose(np.array(online_span), offline_span, atol=1e-5, rtol=1e-4, err_msg="online span predictions differ from predict_span_rows")
 
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
@@ -177,6 +190,8 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
         model.save(ck)
         loaded = type(model).load(ck)
         np.testing.assert_allclose(np.asarray(loaded.predict_rows(ds, rows)), pred, atol=1e-6, rtol=1e-6, err_msg="save → load changed predictions")
+        np.testing.assert_allclose(np.asarray(loaded.predict_span_rows(ds, ep_rows)), offline_span, atol=1e-6, rtol=1e-6,
+                                   err_msg="save → load changed span predictions")
         # corrupt files
         for name, data in (("garbage.pt", b"not a checkpoint at all" * 10), ("truncated.pt", ck.read_bytes()[: max(1, ck.stat().st_size // 3)])):
             (d / name).write_bytes(data)
