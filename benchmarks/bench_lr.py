@@ -24,7 +24,7 @@ args = ap.parse_args()
 torch.set_num_threads(1)
 ds = Dataset(Path(args.data))
 sp = split_by_episode(ds, val_fraction=0.1, test_fraction=0.2, seed=0)
-cnn = {"max_seconds": args.cnn_seconds, "patience": 100, "eval_every_samples": 1024}
+cnn = {"max_seconds": args.cnn_seconds, "patience": 100, "eval_every_samples": 1024, "base": None}  # standalone cnn
 for name, mk in [
     ("action_only lr1e-3 cosine", lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=20, lr=1e-3))),
     ("action_only lr1e-4 constant (Table 2)", lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=20, lr=1e-4, lr_schedule="constant"))),

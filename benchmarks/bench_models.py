@@ -92,7 +92,7 @@ def main() -> None:
 
     budget = {"max_seconds": args.seconds, "max_epochs": 1000.0, "patience": 1000, "val_max_rows": 512}
     if args.memory:
-        m = CnnModel(CnnConfig(**{**budget, "max_epochs": 1.0}))
+        m = CnnModel(CnnConfig(base=None, **{**budget, "max_epochs": 1.0}))  # the standalone visual model
         with PeakMem() as pk:
             t = time.perf_counter()
             rep = m.fit(ds, sp.train, sp.val, seed=0)
@@ -106,8 +106,8 @@ def main() -> None:
     builders = {
         "action_only": lambda: ActionOnlyModel(ActionOnlyConfig(**budget)),
         "imu_ekf": lambda: ImuEkfModel(ImuEkfConfig(**budget)),
-        "cnn": lambda: CnnModel(CnnConfig(**budget)),
-        "cnn_large": lambda: CnnModel(CnnConfig(preset="large", **budget)),
+        "cnn": lambda: CnnModel(CnnConfig(base=None, **budget)),  # standalone (the default is a residual on action_only)
+        "cnn_large": lambda: CnnModel(CnnConfig(preset="large", base=None, **budget)),
         "cnn_imu": lambda: CnnImuModel(CnnImuConfig(**budget)),
     }
     trained: dict = {}

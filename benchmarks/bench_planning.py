@@ -50,7 +50,7 @@ def cnn_model():
     from egoframe_cnn.config import CnnConfig
     from egoframe_cnn.model import CnnModel
 
-    m = CnnModel(CnnConfig())
+    m = CnnModel(CnnConfig(base=None))  # the standalone visual model (no base to wire up here)
     m.frame_shape = (5, 128, 128)
     m.net = m._build_net()
     m.y_norm = Normalizer.fit(np.random.default_rng(0).normal(size=(100, 6)))

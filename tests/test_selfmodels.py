@@ -20,6 +20,7 @@ from egoframe_cnn.config import CnnConfig, CnnImuConfig  # noqa: E402
 from egoframe_cnn.model import CnnImuModel, CnnModel  # noqa: E402
 
 TINY_CNN = {"input_size": 32, "channels": (4, 8, 8, 16), "pair_dim": 32, "emb_dim": 32, "max_seconds": None}
+STANDALONE = {**TINY_CNN, "base": None}  # cnn without its default action_only base
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -50,6 +51,19 @@ def base(ds, split):
     return m
 
 
+def validation_loss(model, ds, rows):
+    """The training protocol's validation loss of a trained model: next-step MSE plus the
+    weighted span MSE (normalised, over the rows with a full span)."""
+    from egoframe.learn.span import span_targets
+
+    loss = np.mean((model.y_norm.apply(model.predict_rows(ds, rows)) - model.y_norm.apply(ds.motion[rows])) ** 2)
+    if model.span > 1:
+        target, valid = span_targets(ds, rows, model.span)
+        err = (model.s_norm.apply(model.predict_span_rows(ds, rows)) - model.s_norm.apply(target)) ** 2
+        loss += model.config.span_weight * np.mean(err[valid])
+    return loss
+
+
 def test_action_only_contract(ds):
     check_self_model(lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20)), lambda: ds)
 
@@ -58,13 +72,74 @@ def test_imu_ekf_contract(ds):
     check_self_model(lambda: ImuEkfModel(ImuEkfConfig(max_seconds=None, max_epochs=20)), lambda: ds)
 
 
-def test_cnn_contract(ds):
-    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **TINY_CNN)), lambda: ds)
+@pytest.fixture(scope="module")
+def action_base(ds, split):
+    m = ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20))
+    m.fit(ds, split.train, split.val, seed=0)
+    m.name = "action_only"
+    return m
+
+
+def test_cnn_standalone_contract(ds):
+    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **STANDALONE)), lambda: ds)
 
 
 def test_cnn_contract_pooled_input(ds):
     # 32² frames pooled to 16² in numpy before the encoder (the path of 128² data → 64² preset)
-    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **{**TINY_CNN, "input_size": 16})), lambda: ds)
+    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **{**STANDALONE, "input_size": 16})), lambda: ds)
+
+
+def test_cnn_default_is_residual_on_action_only_and_never_worse(ds, split, action_base, tmp_path):
+    assert CnnConfig().base == "action_only"
+
+    def factory():
+        m = CnnModel(CnnConfig(max_epochs=3, **TINY_CNN))
+        m.set_base(action_base)
+        return m
+
+    check_self_model(factory, lambda: ds)
+    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    assert m.residual
+    m.set_base(action_base)
+    rep = m.fit(ds, split.train, split.val, seed=1)
+    base_val = validation_loss(action_base, ds, split.val)
+    assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is action_only itself
+    assert rep.best_val_loss <= base_val + 1e-9
+    # the checkpoint is self-contained: the base travels inside it
+    m.save(tmp_path / "cnn.pt")
+    back = CnnModel.load(tmp_path / "cnn.pt")
+    assert type(back.base) is ActionOnlyModel
+    np.testing.assert_allclose(back.predict_rows(ds, split.test), m.predict_rows(ds, split.test), rtol=1e-6, atol=1e-9)
+
+
+def test_cnn_refuses_an_imu_base_and_standalone_takes_none(ds, split, base, action_base):
+    from egoframe.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="reads the IMU"):
+        CnnModel(CnnConfig(**TINY_CNN)).set_base(base)
+    with pytest.raises(ConfigError, match="standalone"):
+        CnnModel(CnnConfig(**STANDALONE)).set_base(action_base)
+    with pytest.raises(RuntimeError, match="no base model"):
+        CnnModel(CnnConfig(max_epochs=1, **TINY_CNN)).fit(ds, split.train, split.val, seed=0)  # residual, but no base given
+    cnn_imu = CnnImuModel(CnnImuConfig(**TINY_CNN))
+    cnn_imu.set_base(base)  # vision + IMU is cnn_imu's job
+    assert cnn_imu.base is base
+
+
+def test_cnn_checkpoint_without_base_option_loads_standalone(tmp_path, ds, split):
+    m = CnnModel(CnnConfig(max_epochs=1, **STANDALONE))
+    m.fit(ds, split.train, split.val, seed=0)
+    m.save(tmp_path / "m.pt")
+    blob = torch.load(tmp_path / "m.pt", weights_only=True)
+    import json
+
+    meta = json.loads(blob["meta"])
+    del meta["config"]["base"]  # as written before cnn had a base option
+    blob["meta"] = json.dumps(meta)
+    torch.save(blob, tmp_path / "old.pt")
+    old = CnnModel.load(tmp_path / "old.pt")
+    assert old.config.base is None and not old.residual
+    np.testing.assert_array_equal(old.predict_rows(ds, split.test), m.predict_rows(ds, split.test))
 
 
 def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
@@ -77,7 +152,7 @@ def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
     m = CnnImuModel(CnnImuConfig(max_epochs=1, **TINY_CNN))
     m.set_base(base)
     rep = m.fit(ds, split.train, split.val, seed=1)
-    base_val = np.mean((base.y_norm.apply(base.predict_rows(ds, split.val)) - base.y_norm.apply(ds.motion[split.val])) ** 2)
+    base_val = validation_loss(base, ds, split.val)
     assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is the base itself
     assert rep.best_val_loss <= base_val + 1e-9
 
@@ -85,11 +160,11 @@ def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
 def test_deterministic_under_seed(ds, split):
     preds = []
     for _ in range(2):
-        m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+        m = CnnModel(CnnConfig(max_epochs=1, **STANDALONE))
         m.fit(ds, split.train, split.val, seed=3)
         preds.append(m.predict_rows(ds, split.test))
     np.testing.assert_array_equal(preds[0], preds[1])
-    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    m = CnnModel(CnnConfig(max_epochs=1, **STANDALONE))
     m.fit(ds, split.train, split.val, seed=4)
     assert not np.array_equal(m.predict_rows(ds, split.test), preds[0])
 
@@ -122,7 +197,7 @@ def test_training_augmentation_applied_per_frame(ds, split):
             assert frame.ndim == 2 and frame.dtype == np.uint8
             return 255 - frame
 
-    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    m = CnnModel(CnnConfig(max_epochs=1, **STANDALONE))
     m.set_training_augmentation([Invert()])
     m.fit(ds, split.train, split.val, seed=0)
     # every training sample's 5 frames, once per epoch (plus the prefetched next batch)

@@ -77,7 +77,8 @@ def test_train_then_evaluate(tmp_path, collect_dir):
         "action_only": ("action_only", TINY),
         "imu_ekf": ("imu_ekf", TINY),
     })
-    assert train.training_order(sc.models) == ["imu_ekf", "cnn_imu", "cnn", "action_only"]
+    # ... and cnn's (action_only, its default base) before cnn
+    assert train.training_order(sc.models) == ["imu_ekf", "cnn_imu", "action_only", "cnn"]
     tdir = tmp_path / "train"
     train.run(_ctx(sc, reg, tdir, {"collect": collect_dir}))
     for key in sc.models:
@@ -87,6 +88,8 @@ def test_train_then_evaluate(tmp_path, collect_dir):
         assert fit["key"] == key and np.isfinite(fit["best_val_loss"])
     m = train.load_model(reg, sc, tdir, "cnn_imu")
     assert m.base is not None
+    c = train.load_model(reg, sc, tdir, "cnn")
+    assert c.base is not None and c.base.name == "action_only" and not c.base.uses_imu
     edir = tmp_path / "evaluate"
     evaluate.run(_ctx(sc, reg, edir, {"collect": collect_dir, "train": tdir}))
     pred = json.loads((edir / "prediction.json").read_text())
@@ -108,6 +111,8 @@ def test_train_then_evaluate(tmp_path, collect_dir):
     rows = test[np.asarray(ds.texture_id)[test] == ds.textures.index("grass")]
     a = train.load_model(reg, sc, tdir, "action_only")
     mm = metrics(a.predict_rows(ds, rows), ds.motion[rows])
+    # cnn's embedded base is the action_only model the stage trained and saved
+    np.testing.assert_array_equal(c.base.predict_rows(ds, rows), a.predict_rows(ds, rows))
     assert pred["prediction.grass.action_only.rmse.dy"] == pytest.approx(mm["rmse"]["dy"], rel=1e-6)
 
 

@@ -25,6 +25,11 @@ class CnnConfig(TrainFields):
     weight_decay: float = field(0.01, "AdamW decoupled weight decay", ge=0)
     max_seconds: float | None = field(360.0, "wall-clock training budget in seconds (None: epochs only)", gt=0)
     max_epochs: float = field(30.0, "epoch budget", gt=0)
+    base: str | None = field(
+        "action_only",
+        "key (in the scenario's `models:`) of the trained, frozen base model this visual model is a zero-initialised residual on "
+        "(default action_only: cnn = action_only + visual correction, no IMU); null: the standalone visual model",
+    )
 
     def resolved(self) -> tuple[int, tuple[int, ...], int, int]:
         size, ch, pd, ed = PRESETS[self.preset]
@@ -38,4 +43,4 @@ class CnnConfig(TrainFields):
 
 @attrs.frozen
 class CnnImuConfig(CnnConfig):
-    base: str = field("imu_ekf", "key (in the scenario's `models:`) of the trained base model this residual corrects")
+    base: str = field("imu_ekf", "key (in the scenario's `models:`) of the trained, frozen base model this residual corrects")

@@ -8,9 +8,15 @@ pair embeddings over time, FC → ``emb_dim``, dropout. The embedding joins the 
 branch and head (:mod:`egoframe.learn.nets`) and an auxiliary head that predicts the
 previous step's motion (loss weight ``aux_weight``, masked by ``prev_valid``).
 
-``cnn_imu`` — the same visual network fed the base model's normalised prediction as an
-extra input, whose zero-initialised output is *added* to that prediction. Checkpoint
-candidate 0 is the base itself, so on validation it is never worse than the base.
+By default (``base: action_only``) ``cnn`` is a *residual* on the trained, frozen
+``action_only`` model: the same visual network, fed the base's normalised prediction as an
+extra input, whose zero-initialised output is *added* to that prediction. It stays pure
+vision + actions (a base that reads the IMU is refused). ``base: null`` gives the standalone
+visual model.
+
+``cnn_imu`` — the same residual on a base that may read the IMU (default ``imu_ekf``).
+Checkpoint candidate 0 of a residual model is the base itself, so on validation it is never
+worse than its base.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from egoframe.errors import ConfigError
 from egoframe.learn.torch_model import TorchSelfModel
 
 from .config import CnnConfig, CnnImuConfig
@@ -66,12 +73,45 @@ class PairEncoder(nn.Module):
         return self.out(t.flatten(1))
 
 
+def _reads_imu(model) -> bool:
+    """Whether a self-model, or any base under it, reads the IMU."""
+    while model is not None:
+        if getattr(model, "uses_imu", False):
+            return True
+        model = getattr(model, "base", None)
+    return False
+
+
 class CnnModel(TorchSelfModel):
     """Egocentric visual self-model (see the module docstring)."""
 
     name = "cnn"
     uses_frames: ClassVar[bool] = True
     config_cls: ClassVar[type] = CnnConfig
+    #: whether the base may read the IMU (not for ``cnn``: it stays pure vision + actions)
+    imu_base_allowed: ClassVar[bool] = False
+
+    @property
+    def residual(self) -> bool:
+        """A residual on a frozen base model unless the config says ``base: null``."""
+        return getattr(self.config, "base", None) is not None
+
+    @classmethod
+    def _checkpoint_config(cls, config: dict) -> dict:
+        # a cnn checkpoint written before the `base` option existed is the standalone model
+        if cls.config_cls is CnnConfig and "base" not in config:
+            config = {**config, "base": None}
+        return config
+
+    def set_base(self, base) -> None:
+        if not self.residual:
+            raise ConfigError(f"{self.name or type(self).__name__}: base: null configures the standalone visual model; it takes no base model")
+        if not self.imu_base_allowed and _reads_imu(base):
+            raise ConfigError(
+                f"{self.name or type(self).__name__}: base model '{getattr(base, 'name', '?')}' reads the IMU; "
+                "cnn is the pure visual model (use cnn_imu for vision + IMU)"
+            )
+        super().set_base(base)
 
     def _prepare_frames(self, frames):
         """Average-pool to input_size² in numpy when the side is a multiple of it (the loader
@@ -94,5 +134,5 @@ class CnnImuModel(CnnModel):
     """Visual residual on a trained, frozen base model (``set_base``; embedded in the checkpoint)."""
 
     name = "cnn_imu"
-    residual: ClassVar[bool] = True
     config_cls: ClassVar[type] = CnnImuConfig
+    imu_base_allowed: ClassVar[bool] = True
