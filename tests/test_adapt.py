@@ -266,6 +266,10 @@ def test_adapt_stage_artifacts(adapt_run):
     assert data["adaptation.finetune_method"].startswith("torch")
     md = (out / "adapt.md").read_text()
     assert "| intact |" in md and "Recovered fraction" in md
+    groups = {k.split("/")[0] for k in np.load(out / "episodes.npz").files}
+    assert {"calibration", "intact", "damaged", "adapted"} <= groups
+    if data["adaptation.monitor"] == "open_loop":
+        assert {"monitor_intact", "monitor_damaged", "monitor_adapted"} <= groups
 
 
 def test_adapt_detects_damage_without_false_alarm(adapt_run):

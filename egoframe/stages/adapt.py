@@ -31,7 +31,9 @@ trained self-models). Steps (method and figures: docs/adaptation.md):
 Outputs in ``ctx.out``: ``adapt.json`` (flat ``adaptation.*`` keys), ``adapt.md`` (the report
 section), ``discrepancy.png`` (statistic over steps, intact vs damaged, threshold),
 ``odometry.npz`` (the odometry model), ``calibration.json``, ``episodes.npz`` (per-step
-predictions, odometry estimates and true motions of every episode) and ``adapted_model/``
+predictions, odometry estimates and true motions of every episode: ``<group>/<k>/<field>``,
+groups calibration, intact, damaged, adapted and, when monitoring runs open loop,
+monitor_intact, monitor_damaged, monitor_adapted) and ``adapted_model/``
 (the fine-tuned checkpoint).
 """
 
@@ -406,6 +408,7 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.recovered_fraction": float((sa[0] - sd[0]) / gap) if abs(gap) > 1e-12 else float("nan"),
         "adaptation.detection_delay_steps": float(np.mean(delays)) if delays else float("nan"),
         "adaptation.detection_delay_steps_max": float(np.max(delays)) if delays else float("nan"),
+        "adaptation.monitor": cfg.monitor,
         "adaptation.detected_fraction": float(len(delays) / max(len(dmg_m), 1)),
         "adaptation.false_alarm_rate": float(np.mean([a is not None for a in alarms_ok])),
         "adaptation.false_alarm_step_rate": _step_rate(stats_ok, calib.threshold),
@@ -449,7 +452,10 @@ def run(ctx) -> dict[str, Any]:
     (out / "finetune.json").write_text(json.dumps(ft, indent=1, default=float))
     (out / "adapt.json").write_text(json.dumps(metrics, indent=1, sort_keys=True, default=_nan_json))
     arrays = {}
-    for label, eps in (("calibration", cal), ("intact", ok), ("damaged", dmg), ("adapted", post)):
+    groups = [("calibration", cal), ("intact", ok), ("damaged", dmg), ("adapted", post)]
+    if open_loop:  # the monitored (open-loop) episodes that detection was measured on
+        groups += [("monitor_intact", ok_m), ("monitor_damaged", dmg_m), ("monitor_adapted", post_m)]
+    for label, eps in groups:
         for k, e in enumerate(eps):
             for field in ("predictions", "odometry", "truth"):
                 arrays[f"{label}/{k}/{field}"] = getattr(e, field)
