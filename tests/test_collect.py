@@ -136,8 +136,8 @@ def test_same_data_with_ray(reg, gait_dir, reference, tmp_path):
 
 
 def test_run_episode_ends_on_fall():
-    from tests import fakes
     from egoframe.rollout import run_episode
+    from tests import fakes
 
     sim = fakes.FakeSimulator(fakes.FakeSimConfig())
     obs, acts, rec = run_episode(sim, None, lambda t, o: np.full(12, 0.95 if t >= 3 else 0.0), seed=1, max_steps=50,

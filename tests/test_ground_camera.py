@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from egoframe.interfaces.texture import TextureImage
-from egoframe.sensors.ground_camera import GroundCamera, Placement, camera_rotation, checker
+from egoframe.sensors.ground_camera import (
+    GroundCamera,
+    Placement,
+    camera_rotation,
+    checker,
+)
 
 
 def _pose(rng):

@@ -20,6 +20,7 @@ row indices) and ``summary.json``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
@@ -193,7 +194,7 @@ def run(ctx) -> dict[str, Any]:
             (world_spec, gait, plans[lo:hi], float(cfg.sigma), int(cfg.max_steps), str(shard_root / f"shard-{k:04d}"), textures, provenance),
             key=f"collect-shard-{k}",
         )
-        for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+        for k, (lo, hi) in enumerate(itertools.pairwise(bounds))
         if hi > lo
     ]
     bar = ctx.progress(len(jobs), "collect: shards", unit="shard")
@@ -243,7 +244,7 @@ def run(ctx) -> dict[str, Any]:
         "executor": sc.executor.plugin,
         "seconds": seconds,
         "samples_per_s": rows / seconds if seconds > 0 else None,
-        "split": {k: int(len(getattr(split, k))) for k in ("train", "val", "test", "heldout_texture")},
+        "split": {k: len(getattr(split, k)) for k in ("train", "val", "test", "heldout_texture")},
         "provenance": provenance,
     }
     tmp = ctx.out / "summary.json.tmp"
