@@ -84,3 +84,35 @@ def test_score_function_objective_picks_the_prediction():
         make_score_fn(_SpanModel(), _Forward(), TaskState(), objective="far")
     with pytest.raises(ValueError, match="objective"):
         MPCController(_SpanModel(), None, _Forward(), objective="far")
+
+
+def test_visual_models_learn_the_span_half_too(tmp_path):
+    """The auxiliary previous-motion loss of a visual model must not replace the span loss."""
+    torch = pytest.importorskip("torch")
+    from egoframe.dataset import split_by_episode
+    from egoframe.testing.selfmodel import make_synthetic_dataset
+    from egoframe_cnn.config import CnnConfig
+    from egoframe_cnn.model import CnnModel
+
+    ds = make_synthetic_dataset(tmp_path / "data", episodes=8, steps=12)
+    split = split_by_episode(ds, val_fraction=0.25, test_fraction=0.0, seed=0)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        m = CnnModel(CnnConfig(input_size=32, channels=(4, 8, 8, 16), pair_dim=32, emb_dim=32, max_seconds=None, max_epochs=1, base=None))
+        start = m._build_net
+        m._build_net = lambda: _zero_span_rows(start())
+        m.fit(ds, split.train, split.val, seed=0)
+    finally:
+        torch.set_num_threads(n)
+    assert m.config.aux_weight > 0 and m.span == 3
+    assert float(m.net.head[-1].weight[6:].abs().max()) > 0, "the span outputs never trained"
+
+
+def _zero_span_rows(net):
+    import torch
+
+    with torch.no_grad():
+        net.head[-1].weight[6:] = 0.0
+        net.head[-1].bias[6:] = 0.0
+    return net

@@ -295,7 +295,7 @@ class TorchSelfModel(SelfModel):
                 if aux is not None:
                     m = self._t(tr_aux_m[pos])
                     aux_l = (((aux - self._t(tr_aux[pos])) ** 2).mean(dim=1) * m).sum() / m.sum().clamp(min=1.0)
-                    total_loss = loss + c.aux_weight * aux_l
+                    total_loss = total_loss + c.aux_weight * aux_l
                 opt.zero_grad(set_to_none=True)
                 total_loss.backward()
                 opt.step()
