@@ -46,4 +46,4 @@ executor:
 stages:
   gait: {generations: 4, rollout_steps: 200}
   collect: {episodes: 400, max_steps: 100, sigma: 0.2}
-  control: {episodes: 5, steps: 56}
+  control: {episodes: 20, steps: 56}   # 5 episodes leave a standard error (~1) as large as the differences between controllers
