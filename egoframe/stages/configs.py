@@ -59,7 +59,7 @@ class ControlStageConfig:
     objective: str = field(
         "span",
         "what MPC scores a candidate on: 'span' — the model's predicted motion over its span of steps starting with "
-        "the candidate (models.*.config.span; the next step when that is 1), 'step' — the next step only (the reference)",
+        "the candidate (`models.<key>.span`; the next step when that is 1), 'step' — the next step only (the reference)",
         choices=("span", "step"),
     )
 
