@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from egoframe.control import net_motion
 from egoframe.interfaces import TaskState
-from egoframe.pipeline import Pipeline
-from egoframe.records import motion_target
+from egoframe.pipeline import STAGES, Pipeline
 from egoframe.registry import default_registry
 from egoframe.scenario import load_scenario
 from egoframe.seeding import derive_seed, rng_for
@@ -100,11 +100,8 @@ def episode(sim, schedule, gait, task, texture, seed, steps, mode, args) -> dict
         if obs.done:
             fell = True
             break
-    d = motion_target(poses[0], poses[-1])
-    from egoframe.control import net_motion
-
     x, y, yaw = net_motion(np.stack(poses))
-    return {"score": task.score(x, y, yaw), "y": y, "fell": fell, "steps": len(poses) - 1, "dy_first_frame": float(d[1])}
+    return {"score": task.score(x, y, yaw), "y": y, "fell": fell, "steps": len(poses) - 1}
 
 
 def main() -> None:
@@ -122,7 +119,7 @@ def main() -> None:
     scn = load_scenario(args.scenario)
     reg = default_registry()
     pipe = Pipeline(scn, runs_root=Path(args.runs))
-    gait_stage = next(s for s in __import__("egoframe.pipeline", fromlist=["STAGES"]).STAGES if s.name == "gait")
+    gait_stage = next(s for s in STAGES if s.name == "gait")
     gait_dir = Path(args.runs) / ".cache" / f"gait-{pipe.stage_key(gait_stage)}"
     if not gait_dir.exists():
         sys.exit(f"no cached gait at {gait_dir}: run `egoframe run {args.scenario} --until gait` first")

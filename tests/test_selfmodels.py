@@ -51,6 +51,25 @@ def base(ds, split):
     return m
 
 
+def check_residual(make, base, ds, split):
+    """A residual model on ``base`` passes the contract (3 epochs) and, fitted for one epoch,
+    starts at the base (checkpoint candidate 0) and never ends worse on validation."""
+
+    def factory():
+        m = make(3)
+        m.set_base(base)
+        return m
+
+    check_self_model(factory, lambda: ds)
+    m = make(1)
+    m.set_base(base)
+    rep = m.fit(ds, split.train, split.val, seed=1)
+    base_val = validation_loss(base, ds, split.val)
+    assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is the base itself
+    assert rep.best_val_loss <= base_val + 1e-9
+    return m
+
+
 def validation_loss(model, ds, rows):
     """The training protocol's validation loss of a trained model: next-step MSE plus the
     weighted span MSE (normalised, over the rows with a full span)."""
@@ -92,19 +111,8 @@ def test_cnn_contract_pooled_input(ds):
 def test_cnn_default_is_residual_on_action_only_and_never_worse(ds, split, action_base, tmp_path):
     assert CnnConfig().base == "action_only"
 
-    def factory():
-        m = CnnModel(CnnConfig(max_epochs=3, **TINY_CNN))
-        m.set_base(action_base)
-        return m
-
-    check_self_model(factory, lambda: ds)
-    m = CnnModel(CnnConfig(max_epochs=1, **TINY_CNN))
+    m = check_residual(lambda epochs: CnnModel(CnnConfig(max_epochs=epochs, **TINY_CNN)), action_base, ds, split)
     assert m.residual
-    m.set_base(action_base)
-    rep = m.fit(ds, split.train, split.val, seed=1)
-    base_val = validation_loss(action_base, ds, split.val)
-    assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is action_only itself
-    assert rep.best_val_loss <= base_val + 1e-9
     # the checkpoint is self-contained: the base travels inside it
     m.save(tmp_path / "cnn.pt")
     back = CnnModel.load(tmp_path / "cnn.pt")
@@ -143,18 +151,7 @@ def test_cnn_checkpoint_without_base_option_loads_standalone(tmp_path, ds, split
 
 
 def test_cnn_imu_contract_and_never_worse_than_base(ds, split, base):
-    def factory():
-        m = CnnImuModel(CnnImuConfig(max_epochs=3, **TINY_CNN))
-        m.set_base(base)
-        return m
-
-    check_self_model(factory, lambda: ds)
-    m = CnnImuModel(CnnImuConfig(max_epochs=1, **TINY_CNN))
-    m.set_base(base)
-    rep = m.fit(ds, split.train, split.val, seed=1)
-    base_val = validation_loss(base, ds, split.val)
-    assert rep.curve[0][3] == pytest.approx(base_val, rel=1e-4)  # checkpoint candidate 0 is the base itself
-    assert rep.best_val_loss <= base_val + 1e-9
+    check_residual(lambda epochs: CnnImuModel(CnnImuConfig(max_epochs=epochs, **TINY_CNN)), base, ds, split)
 
 
 def test_deterministic_under_seed(ds, split):
