@@ -25,11 +25,19 @@ Persistence: numpy ``.npz`` without pickles (:meth:`Odometry.save` / :meth:`Odom
 Mismatch monitor (:class:`Calibration`, :func:`discrepancy_statistic`): the per-step error
 ``e_t = model prediction for the executed action − odometry estimate of the observed
 motion`` is standardised with the mean and std measured on intact calibration episodes,
-``z_t = (e_t − μ) / σ``; the statistic at step t is ``W · Σ_k (mean of z_{·,k} over the last
-W steps)²`` — a chi-square-like test (6 degrees of freedom under the intact hypothesis if the
-errors were independent) that grows with a *persistent* bias in any output while averaging
-out step-to-step noise. It is defined once W steps are available. The threshold is the
-``quantile`` of the intact calibration statistic times a safety ``margin``.
+``z_t = (e_t − μ) / σ``. Two running statistics over the last W steps, defined once W steps
+are available:
+
+* ``energy`` (the default): ``(1/W) · Σ_t Σ_k z_{t,k}²`` — the mean squared standardised error
+  per step (≈ 6 on the intact robot). It grows with a persistent bias *and* with a larger
+  spread of the errors: a damaged robot that rocks more than its model predicts raises the
+  spread of the pitch and roll errors while their mean stays near zero, which a mean test
+  misses (docs/adaptation.md measures both on the 50 %-shank robot).
+* ``mean``: ``W · Σ_k (mean of z_{·,k} over the last W steps)²`` — a chi-square-like test
+  (6 degrees of freedom under the intact hypothesis if the errors were independent) of a
+  *persistent bias* in any output; step-to-step noise averages out.
+
+The threshold is the ``quantile`` of the intact calibration statistic times a safety ``margin``.
 """
 
 from __future__ import annotations
@@ -325,9 +333,15 @@ class OnlineOdometry:
 
 
 # ----------------------------------------------------------------------------- the monitor
-def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int) -> np.ndarray:
-    """Running statistic (T,) of per-step errors (T, 6): ``W · Σ_k mean_W(z_k)²`` over the last
-    ``window`` steps; NaN before ``window`` steps are available."""
+STATISTICS = ("energy", "mean")
+
+
+def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int, kind: str = "energy") -> np.ndarray:
+    """Running statistic (T,) of per-step errors (T, 6) over the last ``window`` steps (NaN
+    before ``window`` steps are available): ``kind`` 'energy' — ``(1/W) Σ_t Σ_k z²``, or
+    'mean' — ``W · Σ_k mean_W(z_k)²`` (module docstring)."""
+    if kind not in STATISTICS:
+        raise ValueError(f"unknown discrepancy statistic {kind!r}: choose one of {', '.join(STATISTICS)}")
     e = np.asarray(errors, np.float64)
     T = len(e)
     out = np.full(T, np.nan)
@@ -335,8 +349,12 @@ def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
         return out
     z = (e - np.asarray(mu)) / np.asarray(sigma)
     z = np.where(np.isfinite(z), z, 0.0)
-    c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
     W = int(window)
+    if kind == "energy":
+        c = np.concatenate([[0.0], np.cumsum(np.sum(z**2, axis=1))])
+        out[W - 1 :] = (c[W:] - c[: T - W + 1]) / W
+        return out
+    c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
     for t in range(W - 1, T):
         m = (c[t + 1] - c[t + 1 - W]) / W
         out[t] = W * float(np.sum(m**2))
@@ -359,9 +377,10 @@ class Calibration:
     quantile_value: float
     threshold: float
     steps: int
+    kind: str = "energy"
 
     @classmethod
-    def from_episodes(cls, errors: Sequence[np.ndarray], *, window: int, quantile: float, margin: float) -> Calibration:
+    def from_episodes(cls, errors: Sequence[np.ndarray], *, window: int, quantile: float, margin: float, kind: str = "energy") -> Calibration:
         errs = [np.asarray(e, np.float64).reshape(-1, 6) for e in errors]
         allv = np.concatenate(errs) if errs else np.zeros((0, 6))
         if len(allv) < 2:
@@ -369,15 +388,15 @@ class Calibration:
         mu = allv.mean(axis=0)
         sigma = allv.std(axis=0)
         sigma = np.where(sigma > 1e-9, sigma, 1e-9)
-        stats = np.concatenate([discrepancy_statistic(e, mu, sigma, window) for e in errs])
+        stats = np.concatenate([discrepancy_statistic(e, mu, sigma, window, kind) for e in errs])
         stats = stats[np.isfinite(stats)]
         if stats.size == 0:
             raise ValueError(f"calibration episodes are shorter than the detection window ({window} steps)")
         q = float(np.quantile(stats, quantile))
-        return cls(tuple(map(float, mu)), tuple(map(float, sigma)), int(window), float(quantile), float(margin), q, q * margin, int(len(allv)))
+        return cls(tuple(map(float, mu)), tuple(map(float, sigma)), int(window), float(quantile), float(margin), q, q * margin, int(len(allv)), kind)
 
     def statistic(self, errors: np.ndarray) -> np.ndarray:
-        return discrepancy_statistic(errors, np.array(self.mu), np.array(self.sigma), self.window)
+        return discrepancy_statistic(errors, np.array(self.mu), np.array(self.sigma), self.window, self.kind)
 
     def to_json(self) -> dict[str, Any]:
         return attrs.asdict(self)

@@ -11,11 +11,14 @@ stages:
     damage:                 # merged into simulator: (dart's DamageConfig lives under its key 'damage')
       damage: {frozen_joint: 0}
     model: cnn
-    episodes: 5
+    episodes: 20             # per condition (calibration, intact, damaged, adapted), same seeds
     steps: 56
     detect_window: 8        # one gait period (8 control steps)
+    statistic: energy       # mean squared standardised error: catches a bias and a wider spread
     calibration_quantile: 1.0
     threshold_margin: 1.5
+    regait_generations: 6   # re-optimise the gait on the damaged robot before collecting its new data
+    regait_fitness: odometry  # the gait objective on the robot's own odometry (privileged: the upper bound)
     adapt_episodes: 20
     heldout_episodes: 4
     labels: odometry

@@ -45,9 +45,11 @@ def _episodes(rng, n, T, bias=None, start=0):
     return out
 
 
-def test_statistic_flags_mismatch_not_match():
+@pytest.mark.parametrize("kind", ["energy", "mean"])
+def test_statistic_flags_mismatch_not_match(kind):
     rng = np.random.default_rng(0)
-    cal = Calibration.from_episodes(_episodes(rng, 10, 56), window=5, quantile=0.999, margin=1.5)
+    cal = Calibration.from_episodes(_episodes(rng, 10, 56), window=5, quantile=0.999, margin=1.5, kind=kind)
+    assert cal.kind == kind
     assert cal.threshold > cal.quantile_value > 0
     matching = _episodes(rng, 10, 56)
     assert all(first_alarm(cal.statistic(e), cal.threshold) is None for e in matching)
@@ -63,11 +65,40 @@ def test_statistic_flags_mismatch_not_match():
 def test_statistic_is_a_windowed_mean():
     e = np.zeros((10, 6))
     e[:, 1] = 1.0
-    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4)
+    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "mean")
     assert np.allclose(s[3:], 4.0)  # W · mean(z)² = 4 · 1
     e[6:, 1] = -1.0  # a sign flip averages out inside the window
-    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4)
+    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "mean")
     assert s[7] == pytest.approx(0.0)
+
+
+def test_energy_statistic_is_the_windowed_mean_square():
+    e = np.zeros((10, 6))
+    e[:, 1] = 1.0
+    e[6:, 1] = -1.0  # a sign flip does not cancel in the energy
+    e[:, 4] = 2.0
+    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "energy")
+    assert np.all(np.isnan(s[:3]))
+    assert np.allclose(s[3:], 1.0 + 4.0)
+    with pytest.raises(ValueError, match="energy, mean"):
+        discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "cusum")
+
+
+def test_energy_flags_a_wider_spread_that_the_mean_test_misses():
+    """A damaged robot that rocks at the gait period (8 steps): its pitch error oscillates with
+    4× the intact spread and averages to zero over a gait period, as on the 50 %-shank robot."""
+    rng = np.random.default_rng(3)
+    cal_eps = _episodes(rng, 10, 56)
+    rocking = []
+    for e in _episodes(rng, 10, 56):
+        e[:, 4] += 4 * 0.05 * np.sqrt(2) * np.sin(2 * np.pi * np.arange(56) / 8)
+        rocking.append(e)
+    found = {}
+    for kind in ("energy", "mean"):
+        cal = Calibration.from_episodes(cal_eps, window=8, quantile=1.0, margin=1.5, kind=kind)
+        found[kind] = [first_alarm(cal.statistic(e), cal.threshold) for e in rocking]
+    assert all(a is not None and a < 16 for a in found["energy"]), found
+    assert all(a is None for a in found["mean"]), found
 
 
 # ------------------------------------------------------------------ odometry
@@ -172,7 +203,7 @@ def _registry() -> Registry:
     return reg
 
 
-def _scenario(reg, damage: dict, monitor: str = "open_loop") -> Scenario:
+def _scenario(reg, damage: dict, monitor: str = "open_loop", regait: int = 0) -> Scenario:
     from egoframe.config import structure_or_raise
 
     # the point robot's step motion depends on that step's action only: nothing for span targets to learn
@@ -182,7 +213,8 @@ def _scenario(reg, damage: dict, monitor: str = "open_loop") -> Scenario:
         collect=CollectStageConfig(episodes=24, max_steps=20, shards=2, texture_seeds=2, holdout_texture_seeds=0, holdout_episodes=0),
         control=ControlStageConfig(episodes=2, steps=10),
         adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", monitor=monitor, episodes=3, steps=24, detect_window=4,
-                               calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=300.0, finetune_epochs=20),
+                               calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=300.0, finetune_epochs=20,
+                               regait_generations=regait, regait_population=3, regait_steps=12),
     )
     return Scenario(
         name="fake_adapt",
@@ -234,12 +266,13 @@ def test_damage_key_errors_name_the_key():
         damaged_simulator(sc, reg, {"gain": 1.0})
 
 
-@pytest.fixture(scope="module", params=["open_loop", "mpc"])
+@pytest.fixture(scope="module", params=[("open_loop", 0), ("mpc", 2)], ids=["open_loop", "mpc-regait"])
 def adapt_run(tmp_path_factory, request):
     from egoframe.stages import adapt, collect, gait, train
 
     reg = _registry()
-    sc = _scenario(reg, {"gain": 0.3}, monitor=request.param)  # the damaged robot moves 30 % as far per step
+    monitor, regait = request.param
+    sc = _scenario(reg, {"gain": 0.3}, monitor=monitor, regait=regait)  # the damaged robot moves 30 % as far per step
     root = tmp_path_factory.mktemp("adapt")
     _run(gait, sc, reg, root / "gait", {}, "gait")
     _run(collect, sc, reg, root / "collect", {"gait": root / "gait"}, "collect")
@@ -282,3 +315,35 @@ def test_adapt_detects_damage_without_false_alarm(adapt_run):
     # the damage is real (it costs forward motion) and fine-tuning lowers the forward error
     assert m["adaptation.y.damaged"] < m["adaptation.y.intact"]
     assert m["adaptation.prediction_rmse_after.dy"] < m["adaptation.prediction_rmse_before.dy"]
+
+
+def test_adapt_regait_reoptimises_the_gait_on_the_damaged_robot(adapt_run):
+    out, m = adapt_run
+    if not m["adaptation.regait"]:
+        assert not (out / "adapted_gait.json").exists()
+        return
+    from egoframe.stages.gait import load_gait
+
+    reg = _registry()
+    gait = load_gait(out / "adapted_gait.json", reg, _scenario(reg, {"gain": 0.3}).gait)
+    assert np.allclose(gait.params, json.loads((out / "adapted_gait.json").read_text())["params"])
+    assert m["adaptation.regait.fitness"] == "odometry" and m["adaptation.regait.generations"] == 2
+    assert m["adaptation.regait.evaluations"] == 1 + 2 * 2  # the start point, then population − 1 per generation
+    # elitist: the optimised (self-sensed) fitness never drops; the truth is recorded beside it
+    assert m["adaptation.regait.odometry_after"] >= m["adaptation.regait.odometry_before"]
+    for k in ("privileged_before", "privileged_after", "forward_mm_per_step_after", "fitness_rank_correlation"):
+        assert f"adaptation.regait.{k}" in m
+    assert np.isfinite(m["adaptation.score.regait_only"]) and m["adaptation.regait_time_s"] > 0
+    assert "regait_only" in {k.split("/")[0] for k in np.load(out / "episodes.npz").files}
+    assert "new gait, adapted model" in (out / "adapt.md").read_text()
+
+
+def test_objective_of_motions_matches_the_gait_objective():
+    from egoframe.stages.regait import objective_of_motions
+
+    # two steps forward 1 cm, a quarter turn left, then 1 cm "forward" = 1 cm to the start frame's left
+    m = np.zeros((3, 6))
+    m[0, 1] = m[2, 1] = 0.01
+    m[1, 5] = np.pi / 2
+    assert objective_of_motions(m, "forward") == pytest.approx(100 * 0.01 - 50 * 0.01)
+    assert objective_of_motions(m, "turn_left") == pytest.approx(100 * np.pi / 2 - 50 * 0.02)

@@ -294,6 +294,7 @@ def run(ctx) -> dict[str, Any]:
     tspec = terrain_spec(ctx)
     terrain = None
     texture = None
+    tseed = 0
     if tspec is not None:
         terrain = texture_labels(scn.textures)[list(scn.textures).index(tspec)]
         tseed = derive_seed(ctx.seed, "adapt", "control-texture", terrain) % (2**31)
@@ -311,7 +312,8 @@ def run(ctx) -> dict[str, Any]:
     def monitor_planner():
         return GaitPlanner() if open_loop else ctx.build(scn.planner)
 
-    bar = ctx.progress((7 if open_loop else 4) * K * steps, "adapt: control", unit="step")
+    regait = cfg.regait_generations > 0
+    bar = ctx.progress(((7 if open_loop else 4) + regait) * K * steps, "adapt: control", unit="step")
     try:
         # calibration and intact (false-alarm) episodes, then the damaged robot, monitored
         cal = run_monitored(intact, texture, model, monitor_planner(), task, gait, odo, cal_seeds, steps, bar, objective)
@@ -326,13 +328,22 @@ def run(ctx) -> dict[str, Any]:
         else:
             ok, dmg = ok_m, dmg_m
 
-        # adaptation data on the damaged robot
+        # a new gait for the damaged body (optional), then adaptation data with it
         t_adapt = time.perf_counter()
+        new_gait, regait_info, regait_only = gait, None, None
+        if regait:
+            from .regait import reoptimize_gait
+
+            new_gait, regait_info = reoptimize_gait(ctx, cfg, damaged_ws, gait, odo, task,
+                                                    terrain, tseed, scn.stages.gait.objective, scn.stages.gait.fall_penalty)
+            ctx.log.info("adapt: new gait %s; true forward %.1f → %.1f mm/step in its rollouts", "found" if regait_info["changed"] else "not found",
+                         regait_info["forward_mm_per_step_before"], regait_info["forward_mm_per_step_after"])
+        t_regait = time.perf_counter()
         n_train = cfg.adapt_episodes
         n_held = cfg.heldout_episodes
         work = out / "_data"
         work.mkdir(exist_ok=True)
-        truth_ds = _collect_damaged(ctx, damaged_ws, gait, terrain, n_train, n_held, work / "damaged", damaged.sim.control_dt)
+        truth_ds = _collect_damaged(ctx, damaged_ws, new_gait, terrain, n_train, n_held, work / "damaged", damaged.sim.control_dt)
         t_collected = time.perf_counter()
         ep_of_row = np.asarray(truth_ds.episode)
         train_eps = list(range(n_train))
@@ -365,8 +376,10 @@ def run(ctx) -> dict[str, Any]:
         adapt_seconds = t_tuned - t_adapt
 
         # control again on the damaged robot
-        post = run_monitored(damaged, texture, adapted, ctx.build(scn.planner), task, gait, odo, seeds, steps, bar, objective)
-        post_m = run_monitored(damaged, texture, adapted, monitor_planner(), task, gait, odo, seeds, steps, bar, objective) if open_loop else post
+        post = run_monitored(damaged, texture, adapted, ctx.build(scn.planner), task, new_gait, odo, seeds, steps, bar, objective)
+        post_m = run_monitored(damaged, texture, adapted, monitor_planner(), task, new_gait, odo, seeds, steps, bar, objective) if open_loop else post
+        if regait:  # ablation: the new gait with the model before fine-tuning
+            regait_only = run_monitored(damaged, texture, model, ctx.build(scn.planner), task, new_gait, odo, seeds, steps, bar, objective)
     finally:
         bar.close()
         for w in (intact, damaged):
@@ -415,12 +428,14 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.alarm_rate_after_adaptation": float(np.mean([a is not None for a in alarms_post])),
         "adaptation.threshold": calib.threshold,
         "adaptation.detect_window": calib.window,
+        "adaptation.statistic": calib.kind,
         "adaptation.calibration_steps": calib.steps,
         "adaptation.data_steps": int(len(adapt_rows)),
         "adaptation.data_episodes": int(n_train),
         "adaptation.heldout_steps": int(len(held_rows)),
         "adaptation.wall_time_s": float(adapt_seconds),
-        "adaptation.collect_time_s": float(t_collected - t_adapt),
+        "adaptation.regait_time_s": float(t_regait - t_adapt),
+        "adaptation.collect_time_s": float(t_collected - t_regait),
         "adaptation.label_time_s": float(t_labelled - t_collected),
         "adaptation.finetune_time_s": float(t_tuned - t_labelled),
         "adaptation.finetune_method": ft.get("method", ""),
@@ -431,6 +446,15 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.y.damaged": float(np.mean([e.y for e in dmg])),
         "adaptation.y.adapted": float(np.mean([e.y for e in post])),
     }
+    metrics["adaptation.regait"] = bool(regait)
+    if regait_info is not None:
+        for k in ("fitness", "generations", "evaluations", "seconds", "changed", "odometry_before", "odometry_after", "privileged_before",
+                  "privileged_after", "forward_mm_per_step_before", "forward_mm_per_step_after", "falls_before", "falls_after",
+                  "fitness_rank_correlation"):
+            metrics[f"adaptation.regait.{k}"] = regait_info[k]
+        metrics["adaptation.score.regait_only"], metrics["adaptation.score.regait_only_std"] = scores(regait_only)
+        metrics["adaptation.falls.regait_only"] = int(sum(e.fell for e in regait_only))
+        metrics["adaptation.y.regait_only"] = float(np.mean([e.y for e in regait_only]))
     if len(held_rows):
         for n, b, a in zip(MOTION_NAMES, rmse_per_output(y_held, pred_before), rmse_per_output(y_held, pred_after), strict=True):
             metrics[f"adaptation.prediction_rmse_before.{n}"] = float(b)
@@ -450,9 +474,15 @@ def run(ctx) -> dict[str, Any]:
 
     (out / "calibration.json").write_text(json.dumps(calib.to_json(), indent=1))
     (out / "finetune.json").write_text(json.dumps(ft, indent=1, default=float))
+    if regait_info is not None:
+        gait_doc = {"plugin": scn.gait.plugin, "params": regait_info["params"], "regait": regait_info,
+                    "privileged": "only with regait_fitness: privileged does the optimisation read the simulator's truth"}
+        (out / "adapted_gait.json").write_text(json.dumps(gait_doc, indent=1))
     (out / "adapt.json").write_text(json.dumps(metrics, indent=1, sort_keys=True, default=_nan_json))
     arrays = {}
     groups = [("calibration", cal), ("intact", ok), ("damaged", dmg), ("adapted", post)]
+    if regait_only is not None:
+        groups.append(("regait_only", regait_only))
     if open_loop:  # the monitored (open-loop) episodes that detection was measured on
         groups += [("monitor_intact", ok_m), ("monitor_damaged", dmg_m), ("monitor_adapted", post_m)]
     for label, eps in groups:
@@ -461,7 +491,7 @@ def run(ctx) -> dict[str, Any]:
                 arrays[f"{label}/{k}/{field}"] = getattr(e, field)
     np.savez_compressed(out / "episodes.npz", **arrays)
     _plot(out / "discrepancy.png", stats_ok, stats_dmg, stats_post, calib.threshold, title=f"{scn.name}: {cfg.model}")
-    (out / "adapt.md").write_text(_markdown(metrics, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, scn))
+    (out / "adapt.md").write_text(_markdown(metrics, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, scn, regait_info))
     ctx.log.info("adapt: intact %.2f, damaged %.2f, adapted %.2f; delay %s; false alarms %.2f",
                  si[0], sd[0], sa[0], metrics["adaptation.detection_delay_steps"], metrics["adaptation.false_alarm_rate"])
     return metrics
@@ -473,7 +503,7 @@ def _calibrate(ctx, cal: list[MonitoredEpisode], cfg) -> Calibration:
     infinite (no detection is claimed) and the log says so."""
     try:
         return Calibration.from_episodes([e.errors for e in cal], window=cfg.detect_window, quantile=cfg.calibration_quantile,
-                                         margin=cfg.threshold_margin)
+                                         margin=cfg.threshold_margin, kind=cfg.statistic)
     except ValueError as exc:
         ctx.log.warning("adapt: calibration impossible (%s); detection disabled (threshold = inf)", exc)
         errs = [e.errors for e in cal if len(e.errors)]
@@ -482,7 +512,7 @@ def _calibrate(ctx, cal: list[MonitoredEpisode], cfg) -> Calibration:
         sd = allv.std(axis=0) if len(allv) > 1 else np.ones(6)
         sd = np.where(sd > 1e-9, sd, 1e-9)
         return Calibration(tuple(map(float, mu)), tuple(map(float, sd)), int(cfg.detect_window), float(cfg.calibration_quantile),
-                           float(cfg.threshold_margin), float("inf"), float("inf"), int(len(allv)))
+                           float(cfg.threshold_margin), float("inf"), float("inf"), int(len(allv)), cfg.statistic)
 
 
 def _r2(y, p):
@@ -538,7 +568,20 @@ def _f(v, digits=2) -> str:
     return "nan" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
 
-def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, scn) -> str:
+def _regait_lines(r) -> list[str]:
+    return [
+        f"New gait: {r['generations']} generations of hill climbing on the damaged robot ({r['evaluations']} rollouts of {r['steps']} steps, "
+        f"action noise σ {r['sigma']}, {r['seconds']:.0f} s), fitness `{r['fitness']}`"
+        + (" (the robot's own odometry; nothing privileged)" if r["fitness"] == "odometry" else " (the simulator's truth: an upper bound)")
+        + f". Fitness {_f(r[r['fitness'] + '_before'], 1)} → {_f(r[r['fitness'] + '_after'], 1)}; true forward motion in those rollouts "
+        f"{_f(r['forward_mm_per_step_before'], 1)} → {_f(r['forward_mm_per_step_after'], 1)} mm/step "
+        f"(falls {r['falls_before']} → {r['falls_after']}); rank correlation of the odometry fitness with the true one over all "
+        f"candidates {_f(r['fitness_rank_correlation'])}. The adaptation data below is collected with the new gait.",
+        "",
+    ]
+
+
+def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, scn, regait_info=None) -> str:
     lines = [
         f"Damage `{m['adaptation.damage']}` on simulator `{scn.simulator.plugin}`, present from step 0; task `{m['adaptation.task']}`, "
         f"monitored model `{cfg.model}`, {cfg.episodes} episodes × {cfg.steps} steps per condition on the same seeds.",
@@ -546,7 +589,12 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         "| condition | score (mean ± std) | forward y (m) | falls |",
         "|---|---|---|---|",
     ]
-    for k, name in (("intact", "intact"), ("damaged", "damaged, before adaptation"), ("adapted", "damaged, adapted model")):
+    rows = [("intact", "intact"), ("damaged", "damaged, before adaptation")]
+    if regait_info is not None:
+        rows += [("regait_only", "damaged, new gait, original model"), ("adapted", "damaged, new gait, adapted model")]
+    else:
+        rows += [("adapted", "damaged, adapted model")]
+    for k, name in rows:
         lines.append(f"| {name} | {_f(m[f'adaptation.score.{k}'])} ± {_f(m[f'adaptation.score.{k}_std'])} | "
                      f"{_f(m[f'adaptation.y.{k}'], 3)} | {m[f'adaptation.falls.{k}']} |")
     lines += [
@@ -554,7 +602,7 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"Recovered fraction of the gap (adapted − damaged)/(intact − damaged): **{_f(m['adaptation.recovered_fraction'])}**.",
         "",
         f"Detection (monitored under {'the open-loop gait' if cfg.monitor == 'open_loop' else 'the MPC'}; "
-        f"scores above from MPC episodes on the same seeds): statistic over a {calib.window}-step window, threshold {_f(calib.threshold)} "
+        f"scores above from MPC episodes on the same seeds): `{calib.kind}` statistic over a {calib.window}-step window, threshold {_f(calib.threshold)} "
         f"(quantile {calib.quantile} of {calib.steps} intact calibration steps = {_f(calib.quantile_value)}, × margin {calib.margin}). "
         f"Damaged episodes detected: {_f(m['adaptation.detected_fraction'])} "
         f"(first alarm after {', '.join('—' if a is None else str(a + 1) for a in alarms_dmg)} steps; "
@@ -568,6 +616,7 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         + "; on the damaged adaptation data: "
         + ", ".join(f"{n} {_f(odo_damaged.get('r2.' + n), 2)}" for n in MOTION_NAMES) + ".",
         "",
+        *(_regait_lines(regait_info) if regait_info is not None else []),
         f"Adaptation: {m['adaptation.data_episodes']} episodes, {m['adaptation.data_steps']} steps of the noisy gait on the damaged robot, "
         f"labels `{cfg.labels}`, fine-tuning `{cfg.finetune}` ({ft.get('method', '')}, {ft.get('epochs', '?')} epochs, "
         f"stopped by {ft.get('stopped_by', '?')}); time {_f(m['adaptation.wall_time_s'], 1)} s "

@@ -78,6 +78,12 @@ class AdaptStageConfig:
     episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1)
     steps: int = field(56, "steps per control episode", ge=1)
     detect_window: int = field(5, "steps in the running discrepancy statistic", ge=1)
+    statistic: str = field(
+        "energy",
+        "running discrepancy statistic: 'energy' — mean squared standardised error per step (bias and spread), "
+        "'mean' — squared windowed mean of the standardised errors (persistent bias only); docs/adaptation.md",
+        choices=("energy", "mean"),
+    )
     calibration_quantile: float = field(0.999, "quantile of the intact statistic used as the threshold", gt=0, le=1)
     adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1)
     labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
@@ -87,6 +93,16 @@ class AdaptStageConfig:
     finetune_lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
     threshold_margin: float = field(1.5, "safety factor on the calibrated threshold (threshold = quantile × margin)", ge=1)
     heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0)
+    regait_generations: int = field(
+        0, "hill-climbing generations re-optimising the gait on the damaged robot before its new data is collected (0: keep "
+        "the intact gait; egoframe/stages/regait.py)", ge=0)
+    regait_population: int = field(20, "candidates per generation of the gait re-optimisation", ge=2)
+    regait_steps: int = field(200, "steps per rollout of the gait re-optimisation", ge=1)
+    regait_episodes: int = field(1, "rollouts per candidate (seeds shared by every candidate)", ge=1)
+    regait_sigma: float = field(0.1, "action noise of the re-optimisation rollouts (robustness to the MPC's perturbations)", ge=0)
+    regait_fitness: str = field(
+        "odometry", "what the re-optimisation maximises: the gait objective on the robot's own odometry, or on the "
+        "simulator's truth (an upper bound)", choices=("odometry", "privileged"))
 
 
 @attrs.frozen

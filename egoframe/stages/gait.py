@@ -42,6 +42,20 @@ GAIT_FILE = "gait.json"
 
 
 # ---------------------------------------------------------------- per-episode measures
+def step_reward(objective: str, dx: float, dy: float, dyaw: float) -> float:
+    """One step's objective (module docstring) from its displacement (dx, dy) in the heading
+    frame of the episode's start and its yaw change."""
+    if objective == "forward":
+        return 100.0 * dy - 50.0 * abs(dx)
+    if objective == "backward":
+        return -100.0 * dy - 50.0 * abs(dx)
+    if objective == "turn_left":
+        return 100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
+    if objective == "turn_right":
+        return -100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
+    raise ValueError(f"unknown objective {objective!r}")
+
+
 class _Tracker:
     """Accumulates the objective and displacement in the start heading frame."""
 
@@ -61,17 +75,7 @@ class _Tracker:
         self.last = p
         dyaw = float(obs.motion[5])
         self.yaw += dyaw
-        o = self.objective
-        if o == "forward":
-            self.reward += 100.0 * dy - 50.0 * abs(dx)
-        elif o == "backward":
-            self.reward += -100.0 * dy - 50.0 * abs(dx)
-        elif o == "turn_left":
-            self.reward += 100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
-        elif o == "turn_right":
-            self.reward += -100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
-        else:  # pragma: no cover - validated by the stage config
-            raise ValueError(f"unknown objective {o!r}")
+        self.reward += step_reward(self.objective, float(dx), float(dy), dyaw)
 
     @property
     def displacement(self) -> np.ndarray:
