@@ -345,11 +345,11 @@ def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
     e = np.asarray(errors, np.float64)
     T = len(e)
     out = np.full(T, np.nan)
-    if T == 0:
+    W = int(window)
+    if T < W:  # an episode that ended (a fall) before one full window: no statistic
         return out
     z = (e - np.asarray(mu)) / np.asarray(sigma)
     z = np.where(np.isfinite(z), z, 0.0)
-    W = int(window)
     if kind == "energy":
         c = np.concatenate([[0.0], np.cumsum(np.sum(z**2, axis=1))])
         out[W - 1 :] = (c[W:] - c[: T - W + 1]) / W

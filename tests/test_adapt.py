@@ -80,6 +80,9 @@ def test_energy_statistic_is_the_windowed_mean_square():
     s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "energy")
     assert np.all(np.isnan(s[:3]))
     assert np.allclose(s[3:], 1.0 + 4.0)
+    for kind in ("energy", "mean"):  # an episode shorter than the window (a fall at step 2) has no statistic
+        assert np.all(np.isnan(discrepancy_statistic(e[:2], np.zeros(6), np.ones(6), 4, kind)))
+        assert discrepancy_statistic(e[:0], np.zeros(6), np.ones(6), 4, kind).shape == (0,)
     with pytest.raises(ValueError, match="energy, mean"):
         discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "cusum")
 
