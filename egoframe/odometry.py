@@ -25,18 +25,26 @@ Persistence: numpy ``.npz`` without pickles (:meth:`Odometry.save` / :meth:`Odom
 Mismatch monitor (:class:`Calibration`, :func:`discrepancy_statistic`): the per-step error
 ``e_t = model prediction for the executed action − odometry estimate of the observed
 motion`` is standardised with the mean and std measured on intact calibration episodes,
-``z_t = (e_t − μ) / σ``. Two running statistics over the last W steps, defined once W steps
-are available:
+``z_t = (e_t − μ) / σ``, and its energy is ``q_t = Σ_k z_{t,k}²`` (≈ 6 on average on the intact
+robot). Three running statistics:
 
-* ``energy`` (the default): ``(1/W) · Σ_t Σ_k z_{t,k}²`` — the mean squared standardised error
-  per step (≈ 6 on the intact robot). It grows with a persistent bias *and* with a larger
-  spread of the errors: a damaged robot that rocks more than its model predicts raises the
-  spread of the pitch and roll errors while their mean stays near zero, which a mean test
-  misses (docs/adaptation.md measures both on the 50 %-shank robot).
-* ``mean``: ``W · Σ_k (mean of z_{·,k} over the last W steps)²`` — a chi-square-like test
+* ``cusum`` (the default): Page's CUSUM of the energy, ``S_t = max(0, S_{t−1} + q_t − κ)``, with
+  ``κ = drift × mean intact q`` (drift 2: the sum grows only while steps are more than twice as
+  surprising as the intact robot's average). Defined from the first step; it accumulates
+  evidence for as long as the mismatch lasts, so it raises an alarm on a weak but lasting
+  mismatch that no fixed window catches, and forgets short intact bursts. Its threshold is
+  never below κ (on a short calibration whose intact CUSUM hardly left 0, quantile × margin
+  alone would alarm at the first step of excess).
+* ``energy``: ``(1/W) · Σ_t q_t`` over the last W steps, the mean energy per step. Like the CUSUM
+  it grows with a persistent bias *and* with a larger spread of the errors. A damaged robot that
+  rocks more than its model predicts widens the spread of its pitch and roll errors while their
+  mean stays near zero; a mean test misses that (docs/adaptation.md measures all three on the
+  50 %-shank robot).
+* ``mean``: ``W · Σ_k (mean of z_{·,k} over the last W steps)²``, a chi-square-like test
   (6 degrees of freedom under the intact hypothesis if the errors were independent) of a
   *persistent bias* in any output; step-to-step noise averages out.
 
+The windowed statistics are defined once W steps are available.
 The threshold is the ``quantile`` of the intact calibration statistic times a safety ``margin``.
 """
 
@@ -333,27 +341,43 @@ class OnlineOdometry:
 
 
 # ----------------------------------------------------------------------------- the monitor
-STATISTICS = ("energy", "mean")
+STATISTICS = ("cusum", "energy", "mean")
 
 
-def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int, kind: str = "energy") -> np.ndarray:
-    """Running statistic (T,) of per-step errors (T, 6) over the last ``window`` steps (NaN
-    before ``window`` steps are available): ``kind`` 'energy' — ``(1/W) Σ_t Σ_k z²``, or
-    'mean' — ``W · Σ_k mean_W(z_k)²`` (module docstring)."""
+def step_energy(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``q_t = Σ_k ((e_t,k − μ_k) / σ_k)²`` (T,) of per-step errors (T, 6); non-finite z count 0."""
+    z = (np.asarray(errors, np.float64).reshape(-1, len(mu)) - np.asarray(mu)) / np.asarray(sigma)
+    return np.sum(np.where(np.isfinite(z), z, 0.0) ** 2, axis=1)
+
+
+def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int, kind: str = "cusum",
+                          cusum_k: float | None = None) -> np.ndarray:
+    """Running statistic (T,) of per-step errors (T, 6) (module docstring): ``kind`` 'cusum' —
+    ``S_t = max(0, S_{t−1} + q_t − cusum_k)``, defined from the first step; 'energy' —
+    ``(1/W) Σ_t q_t`` and 'mean' — ``W · Σ_k mean_W(z_k)²`` over the last ``window`` steps
+    (NaN before ``window`` steps are available)."""
     if kind not in STATISTICS:
         raise ValueError(f"unknown discrepancy statistic {kind!r}: choose one of {', '.join(STATISTICS)}")
     e = np.asarray(errors, np.float64)
     T = len(e)
     out = np.full(T, np.nan)
+    if kind == "cusum":
+        if cusum_k is None:
+            raise ValueError("the cusum statistic needs its reference cusum_k (Calibration computes it)")
+        s = 0.0
+        for t, q in enumerate(step_energy(e, mu, sigma) if T else ()):
+            s = max(0.0, s + float(q) - float(cusum_k))
+            out[t] = s
+        return out
     W = int(window)
     if T < W:  # an episode that ended (a fall) before one full window: no statistic
         return out
-    z = (e - np.asarray(mu)) / np.asarray(sigma)
-    z = np.where(np.isfinite(z), z, 0.0)
     if kind == "energy":
-        c = np.concatenate([[0.0], np.cumsum(np.sum(z**2, axis=1))])
+        c = np.concatenate([[0.0], np.cumsum(step_energy(e, mu, sigma))])
         out[W - 1 :] = (c[W:] - c[: T - W + 1]) / W
         return out
+    z = (e - np.asarray(mu)) / np.asarray(sigma)
+    z = np.where(np.isfinite(z), z, 0.0)
     c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
     for t in range(W - 1, T):
         m = (c[t + 1] - c[t + 1 - W]) / W
@@ -377,10 +401,14 @@ class Calibration:
     quantile_value: float
     threshold: float
     steps: int
-    kind: str = "energy"
+    kind: str = "cusum"
+    #: CUSUM reference κ = ``drift`` × the mean intact step energy (NaN for the windowed statistics)
+    drift: float = float("nan")
+    cusum_k: float = float("nan")
 
     @classmethod
-    def from_episodes(cls, errors: Sequence[np.ndarray], *, window: int, quantile: float, margin: float, kind: str = "energy") -> Calibration:
+    def from_episodes(cls, errors: Sequence[np.ndarray], *, window: int, quantile: float, margin: float, kind: str = "cusum",
+                      drift: float = 2.0) -> Calibration:
         errs = [np.asarray(e, np.float64).reshape(-1, 6) for e in errors]
         allv = np.concatenate(errs) if errs else np.zeros((0, 6))
         if len(allv) < 2:
@@ -388,15 +416,21 @@ class Calibration:
         mu = allv.mean(axis=0)
         sigma = allv.std(axis=0)
         sigma = np.where(sigma > 1e-9, sigma, 1e-9)
-        stats = np.concatenate([discrepancy_statistic(e, mu, sigma, window, kind) for e in errs])
+        k = float(drift) * float(np.mean(step_energy(allv, mu, sigma))) if kind == "cusum" else None
+        stats = np.concatenate([discrepancy_statistic(e, mu, sigma, window, kind, k) for e in errs])
         stats = stats[np.isfinite(stats)]
         if stats.size == 0:
             raise ValueError(f"calibration episodes are shorter than the detection window ({window} steps)")
         q = float(np.quantile(stats, quantile))
-        return cls(tuple(map(float, mu)), tuple(map(float, sigma)), int(window), float(quantile), float(margin), q, q * margin, int(len(allv)), kind)
+        threshold = q * margin
+        if k is not None:  # never below κ: an alarm takes more than one step at twice the reference, or an accumulation
+            threshold = max(threshold, k)
+        return cls(tuple(map(float, mu)), tuple(map(float, sigma)), int(window), float(quantile), float(margin), q, threshold, int(len(allv)), kind,
+                   float(drift) if k is not None else float("nan"), k if k is not None else float("nan"))
 
     def statistic(self, errors: np.ndarray) -> np.ndarray:
-        return discrepancy_statistic(errors, np.array(self.mu), np.array(self.sigma), self.window, self.kind)
+        return discrepancy_statistic(errors, np.array(self.mu), np.array(self.sigma), self.window, self.kind,
+                                     self.cusum_k if self.kind == "cusum" else None)
 
     def to_json(self) -> dict[str, Any]:
         return attrs.asdict(self)

@@ -14,7 +14,7 @@ stages:
     episodes: 20             # per condition (calibration, intact, damaged, adapted), same seeds
     steps: 56
     detect_window: 8        # one gait period (8 control steps)
-    statistic: energy       # mean squared standardised error: catches a bias and a wider spread
+    statistic: cusum        # CUSUM of the squared standardised error: catches a bias and a wider spread
     calibration_quantile: 1.0
     threshold_margin: 1.5
     regait_generations: 6   # re-optimise the gait on the damaged robot before collecting its new data

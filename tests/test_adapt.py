@@ -45,7 +45,7 @@ def _episodes(rng, n, T, bias=None, start=0):
     return out
 
 
-@pytest.mark.parametrize("kind", ["energy", "mean"])
+@pytest.mark.parametrize("kind", ["cusum", "energy", "mean"])
 def test_statistic_flags_mismatch_not_match(kind):
     rng = np.random.default_rng(0)
     cal = Calibration.from_episodes(_episodes(rng, 10, 56), window=5, quantile=0.999, margin=1.5, kind=kind)
@@ -59,7 +59,10 @@ def test_statistic_flags_mismatch_not_match(kind):
     assert all(a is not None and a < 15 for a in alarms), alarms
     # before the window is full there is no statistic (no alarm at step 0 on a tiny sample)
     s = cal.statistic(mismatched[0])
-    assert np.all(np.isnan(s[:4])) and np.all(np.isfinite(s[4:]))
+    if kind == "cusum":  # defined from the first step
+        assert np.all(np.isfinite(s)) and np.all(s >= 0)
+    else:
+        assert np.all(np.isnan(s[:4])) and np.all(np.isfinite(s[4:]))
 
 
 def test_statistic_is_a_windowed_mean():
@@ -83,8 +86,23 @@ def test_energy_statistic_is_the_windowed_mean_square():
     for kind in ("energy", "mean"):  # an episode shorter than the window (a fall at step 2) has no statistic
         assert np.all(np.isnan(discrepancy_statistic(e[:2], np.zeros(6), np.ones(6), 4, kind)))
         assert discrepancy_statistic(e[:0], np.zeros(6), np.ones(6), 4, kind).shape == (0,)
-    with pytest.raises(ValueError, match="energy, mean"):
+    with pytest.raises(ValueError, match="cusum, energy, mean"):
+        discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "page")
+
+
+def test_cusum_accumulates_the_excess_energy_and_forgets():
+    e = np.zeros((8, 6))
+    e[:3, 0] = 2.0  # energy 4 on three steps, then 0
+    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "cusum", cusum_k=1.0)
+    assert np.allclose(s, [3, 6, 9, 8, 7, 6, 5, 4])  # S_t = max(0, S_t-1 + q_t − k); defined from step 1
+    s = discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "cusum", cusum_k=5.0)
+    assert np.allclose(s, 0.0)
+    with pytest.raises(ValueError, match="cusum_k"):
         discrepancy_statistic(e, np.zeros(6), np.ones(6), 4, "cusum")
+    # the calibrated reference is drift × the mean intact energy
+    rng = np.random.default_rng(4)
+    cal = Calibration.from_episodes(_episodes(rng, 4, 30), window=4, quantile=1.0, margin=1.5, kind="cusum", drift=2.0)
+    assert cal.cusum_k == pytest.approx(2.0 * 6.0) and cal.drift == 2.0
 
 
 def test_energy_flags_a_wider_spread_that_the_mean_test_misses():
@@ -97,10 +115,11 @@ def test_energy_flags_a_wider_spread_that_the_mean_test_misses():
         e[:, 4] += 4 * 0.05 * np.sqrt(2) * np.sin(2 * np.pi * np.arange(56) / 8)
         rocking.append(e)
     found = {}
-    for kind in ("energy", "mean"):
+    for kind in ("cusum", "energy", "mean"):
         cal = Calibration.from_episodes(cal_eps, window=8, quantile=1.0, margin=1.5, kind=kind)
         found[kind] = [first_alarm(cal.statistic(e), cal.threshold) for e in rocking]
     assert all(a is not None and a < 16 for a in found["energy"]), found
+    assert all(a is not None and a < 16 for a in found["cusum"]), found
     assert all(a is None for a in found["mean"]), found
 
 
@@ -314,7 +333,7 @@ def test_adapt_detects_damage_without_false_alarm(adapt_run):
     assert m["adaptation.odometry_r2_intact.dy"] > 0.8
     assert m["adaptation.false_alarm_rate"] == 0.0
     assert m["adaptation.detected_fraction"] == 1.0
-    assert 4 <= m["adaptation.detection_delay_steps"] <= 24
+    assert 1 <= m["adaptation.detection_delay_steps"] <= 24
     # the damage is real (it costs forward motion) and fine-tuning lowers the forward error
     assert m["adaptation.y.damaged"] < m["adaptation.y.intact"]
     assert m["adaptation.prediction_rmse_after.dy"] < m["adaptation.prediction_rmse_before.dy"]

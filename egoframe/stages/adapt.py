@@ -429,6 +429,7 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.threshold": calib.threshold,
         "adaptation.detect_window": calib.window,
         "adaptation.statistic": calib.kind,
+        "adaptation.cusum_drift": calib.drift,
         "adaptation.calibration_steps": calib.steps,
         "adaptation.data_steps": int(len(adapt_rows)),
         "adaptation.data_episodes": int(n_train),
@@ -503,7 +504,7 @@ def _calibrate(ctx, cal: list[MonitoredEpisode], cfg) -> Calibration:
     infinite (no detection is claimed) and the log says so."""
     try:
         return Calibration.from_episodes([e.errors for e in cal], window=cfg.detect_window, quantile=cfg.calibration_quantile,
-                                         margin=cfg.threshold_margin, kind=cfg.statistic)
+                                         margin=cfg.threshold_margin, kind=cfg.statistic, drift=cfg.cusum_drift)
     except ValueError as exc:
         ctx.log.warning("adapt: calibration impossible (%s); detection disabled (threshold = inf)", exc)
         errs = [e.errors for e in cal if len(e.errors)]
@@ -512,7 +513,8 @@ def _calibrate(ctx, cal: list[MonitoredEpisode], cfg) -> Calibration:
         sd = allv.std(axis=0) if len(allv) > 1 else np.ones(6)
         sd = np.where(sd > 1e-9, sd, 1e-9)
         return Calibration(tuple(map(float, mu)), tuple(map(float, sd)), int(cfg.detect_window), float(cfg.calibration_quantile),
-                           float(cfg.threshold_margin), float("inf"), float("inf"), int(len(allv)), cfg.statistic)
+                           float(cfg.threshold_margin), float("inf"), float("inf"), int(len(allv)), cfg.statistic, float(cfg.cusum_drift),
+                           float("inf"))
 
 
 def _r2(y, p):
@@ -568,6 +570,12 @@ def _f(v, digits=2) -> str:
     return "nan" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
 
+def _statistic_words(calib) -> str:
+    if calib.kind == "cusum":
+        return f"`cusum` statistic (CUSUM of the per-step squared standardised error, reference {_f(calib.cusum_k)} = {calib.drift:g} × the intact mean)"
+    return f"`{calib.kind}` statistic over a {calib.window}-step window"
+
+
 def _regait_lines(r) -> list[str]:
     return [
         f"New gait: {r['generations']} generations of hill climbing on the damaged robot ({r['evaluations']} rollouts of {r['steps']} steps, "
@@ -602,8 +610,9 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"Recovered fraction of the gap (adapted − damaged)/(intact − damaged): **{_f(m['adaptation.recovered_fraction'])}**.",
         "",
         f"Detection (monitored under {'the open-loop gait' if cfg.monitor == 'open_loop' else 'the MPC'}; "
-        f"scores above from MPC episodes on the same seeds): `{calib.kind}` statistic over a {calib.window}-step window, threshold {_f(calib.threshold)} "
-        f"(quantile {calib.quantile} of {calib.steps} intact calibration steps = {_f(calib.quantile_value)}, × margin {calib.margin}). "
+        f"scores above from MPC episodes on the same seeds): {_statistic_words(calib)}, threshold {_f(calib.threshold)} "
+        f"(quantile {calib.quantile} of {calib.steps} intact calibration steps = {_f(calib.quantile_value)}, × margin {calib.margin}"
+        f"{'; raised to the floor κ' if calib.kind == 'cusum' and calib.threshold > calib.quantile_value * calib.margin else ''}). "
         f"Damaged episodes detected: {_f(m['adaptation.detected_fraction'])} "
         f"(first alarm after {', '.join('—' if a is None else str(a + 1) for a in alarms_dmg)} steps; "
         f"mean {_f(m['adaptation.detection_delay_steps'], 1)}). "

@@ -77,13 +77,16 @@ class AdaptStageConfig:
     )
     episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1)
     steps: int = field(56, "steps per control episode", ge=1)
-    detect_window: int = field(5, "steps in the running discrepancy statistic", ge=1)
+    detect_window: int = field(5, "steps of the windowed discrepancy statistics (energy, mean; unused by cusum)", ge=1)
     statistic: str = field(
-        "energy",
-        "running discrepancy statistic: 'energy' — mean squared standardised error per step (bias and spread), "
-        "'mean' — squared windowed mean of the standardised errors (persistent bias only); docs/adaptation.md",
-        choices=("energy", "mean"),
+        "cusum",
+        "running discrepancy statistic: 'cusum' — Page's CUSUM of the per-step squared standardised error, "
+        "'energy' — its mean over the last `detect_window` steps, 'mean' — the squared windowed mean of the standardised "
+        "errors (a persistent bias only); docs/adaptation.md",
+        choices=("cusum", "energy", "mean"),
     )
+    cusum_drift: float = field(2.0, "CUSUM reference: a step adds to the sum what its squared standardised error exceeds "
+                               "this many times the intact mean", gt=0)
     calibration_quantile: float = field(0.999, "quantile of the intact statistic used as the threshold", gt=0, le=1)
     adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1)
     labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
