@@ -112,8 +112,8 @@ def test_damage_variants():
     assert m_s == pytest.approx(m_i - 0.5 * 0.07)
     shank = short._robot.skeleton.getBodyNode("right_hind_shank")
     # inertia of a 0.09 m x 0.025 m x 0.025 m box of 0.035 kg about its COM
-    I = shank.getInertia().getMoment()
-    assert I[0, 0] == pytest.approx(0.035 / 12 * (0.025**2 + 0.09**2))
+    inertia = shank.getInertia().getMoment()
+    assert inertia[0, 0] == pytest.approx(0.035 / 12 * (0.025**2 + 0.09**2))
     # the shortened right-hind foot no longer reaches the ground at the neutral pose
     short.step(np.zeros(12))
 
