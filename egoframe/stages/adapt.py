@@ -423,6 +423,10 @@ def run(ctx) -> dict[str, Any]:
         "adaptation.detection_delay_steps_max": float(np.max(delays)) if delays else float("nan"),
         "adaptation.monitor": cfg.monitor,
         "adaptation.detected_fraction": float(len(delays) / max(len(dmg_m), 1)),
+        # a monitored damaged episode that ended in a fall before any alarm (the fall itself is sensed)
+        "adaptation.fell_before_alarm_fraction": float(np.mean([e.fell and a is None for e, a in zip(dmg_m, alarms_dmg, strict=True)])) if dmg_m else float("nan"),
+        "adaptation.fell_before_alarm_steps_median": _median_steps([e for e, a in zip(dmg_m, alarms_dmg, strict=True) if e.fell and a is None]),
+        "adaptation.falls.monitor_intact": int(sum(e.fell for e in ok_m)),
         "adaptation.false_alarm_rate": float(np.mean([a is not None for a in alarms_ok])),
         "adaptation.false_alarm_step_rate": _step_rate(stats_ok, calib.threshold),
         "adaptation.alarm_rate_after_adaptation": float(np.mean([a is not None for a in alarms_post])),
@@ -523,6 +527,10 @@ def _r2(y, p):
     return r2_per_output(y, p) if len(y) else np.full(6, np.nan)
 
 
+def _median_steps(eps) -> float:
+    return float(np.median([e.steps for e in eps])) if eps else float("nan")
+
+
 def _step_rate(stats: list[np.ndarray], thr: float) -> float:
     vals = np.concatenate([s[np.isfinite(s)] for s in stats]) if stats else np.zeros(0)
     return float(np.mean(vals > thr)) if vals.size else float("nan")
@@ -618,7 +626,11 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"mean {_f(m['adaptation.detection_delay_steps'], 1)}). "
         f"False alarms on the intact robot: {sum(a is not None for a in alarms_ok)} of {len(alarms_ok)} episodes "
         f"(step rate {_f(m['adaptation.false_alarm_step_rate'], 3)}). "
-        f"Alarms with the adapted model: {_f(m['adaptation.alarm_rate_after_adaptation'])} of the episodes.",
+        f"Alarms with the adapted model: {_f(m['adaptation.alarm_rate_after_adaptation'])} of the episodes."
+        + (f" {_f(m['adaptation.fell_before_alarm_fraction'])} of the damaged monitored episodes ended in a fall before any alarm "
+           f"(median after {_f(m['adaptation.fell_before_alarm_steps_median'], 0)} steps; the fall itself is sensed; "
+           f"intact monitored episodes that fell: {m['adaptation.falls.monitor_intact']})."
+           if m["adaptation.fell_before_alarm_fraction"] > 0 else ""),
         "",
         "Odometry (ridge on frame-shift + IMU features) R² on the intact test split: "
         + ", ".join(f"{n} {_f(odo_test.get('r2.' + n), 2)}" for n in MOTION_NAMES)
