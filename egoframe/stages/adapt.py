@@ -14,8 +14,10 @@ trained self-models). Steps (method and figures: docs/adaptation.md):
    cache by every damage scenario that uses the same dataset.
 3. **Calibration.** ``episodes`` MPC episodes with the monitored model (``stages.adapt.model``)
    on the intact robot, on seeds of their own. Per executed step the monitor records
-   ``prediction for the executed action − odometry of the observed motion``; the threshold is
-   the ``calibration_quantile`` of the intact running statistic times ``threshold_margin``.
+   ``prediction for the executed action − odometry of the observed motion``; the running
+   statistic is ``stages.adapt.statistic`` (default: a CUSUM of the squared standardised
+   error; :mod:`egoframe.odometry`), the threshold the ``calibration_quantile`` of its intact
+   values times ``threshold_margin``.
 4. **Intact and damaged episodes.** ``episodes`` more MPC episodes on the intact robot (the
    false-alarm set and the intact score) and the same seeds on the damaged robot (detection
    delay and the damaged score before adaptation).
@@ -25,16 +27,19 @@ trained self-models). Steps (method and figures: docs/adaptation.md):
    80 % of the episodes train, 20 % validate (checkpoint selection on the same kind of
    labels). ``heldout_episodes`` more damaged episodes with true labels measure the
    prediction error before and after. The monitored model is fine-tuned from its trained
-   weights (:func:`fine_tune`).
-6. **Control again** on the damaged robot with the adapted model, same seeds.
+   weights (:func:`fine_tune`). With ``regait_generations > 0`` the gait is first re-optimised
+   on the damaged robot (:mod:`egoframe.stages.regait`, fitness from the robot's odometry or,
+   as an upper bound, the truth), and the new gait drives everything that follows.
+6. **Control again** on the damaged robot with the adapted model, same seeds (and, with a new
+   gait, once more with the unadapted model: ``adaptation.score.regait_only``).
 
 Outputs in ``ctx.out``: ``adapt.json`` (flat ``adaptation.*`` keys), ``adapt.md`` (the report
 section), ``discrepancy.png`` (statistic over steps, intact vs damaged, threshold),
-``odometry.npz`` (the odometry model), ``calibration.json``, ``episodes.npz`` (per-step
-predictions, odometry estimates and true motions of every episode: ``<group>/<k>/<field>``,
-groups calibration, intact, damaged, adapted and, when monitoring runs open loop,
-monitor_intact, monitor_damaged, monitor_adapted) and ``adapted_model/``
-(the fine-tuned checkpoint).
+``odometry.npz`` (the odometry model), ``calibration.json``, ``adapted_gait.json`` (with a new
+gait), ``episodes.npz`` (per-step predictions, odometry estimates and true motions of every
+episode: ``<group>/<k>/<field>``, groups calibration, intact, damaged, adapted, regait_only
+(with a new gait) and, when monitoring runs open loop, monitor_intact, monitor_damaged,
+monitor_adapted) and ``adapted_model/`` (the fine-tuned checkpoint).
 """
 
 from __future__ import annotations
@@ -641,7 +646,7 @@ def _markdown(m, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, s
         f"Adaptation: {m['adaptation.data_episodes']} episodes, {m['adaptation.data_steps']} steps of the noisy gait on the damaged robot, "
         f"labels `{cfg.labels}`, fine-tuning `{cfg.finetune}` ({ft.get('method', '')}, {ft.get('epochs', '?')} epochs, "
         f"stopped by {ft.get('stopped_by', '?')}); time {_f(m['adaptation.wall_time_s'], 1)} s "
-        f"(collect {_f(m['adaptation.collect_time_s'], 1)}, label {_f(m['adaptation.label_time_s'], 1)}, fine-tune {_f(m['adaptation.finetune_time_s'], 1)}).",
+        f"({'new gait ' + _f(m['adaptation.regait_time_s'], 1) + ', ' if m['adaptation.regait'] else ''}collect {_f(m['adaptation.collect_time_s'], 1)}, label {_f(m['adaptation.label_time_s'], 1)}, fine-tune {_f(m['adaptation.finetune_time_s'], 1)}).",
         "",
     ]
     if not math.isfinite(calib.threshold):
