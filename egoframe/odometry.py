@@ -344,10 +344,15 @@ class OnlineOdometry:
 STATISTICS = ("cusum", "energy", "mean")
 
 
-def step_energy(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """``q_t = Σ_k ((e_t,k − μ_k) / σ_k)²`` (T,) of per-step errors (T, 6); non-finite z count 0."""
+def _standardised(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``z = (e − μ) / σ`` (T, 6); non-finite entries count as 0."""
     z = (np.asarray(errors, np.float64).reshape(-1, len(mu)) - np.asarray(mu)) / np.asarray(sigma)
-    return np.sum(np.where(np.isfinite(z), z, 0.0) ** 2, axis=1)
+    return np.where(np.isfinite(z), z, 0.0)
+
+
+def step_energy(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``q_t = Σ_k z_{t,k}²`` (T,) of per-step errors (T, 6)."""
+    return np.sum(_standardised(errors, mu, sigma) ** 2, axis=1)
 
 
 def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray, window: int, kind: str = "cusum",
@@ -376,8 +381,7 @@ def discrepancy_statistic(errors: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
         c = np.concatenate([[0.0], np.cumsum(step_energy(e, mu, sigma))])
         out[W - 1 :] = (c[W:] - c[: T - W + 1]) / W
         return out
-    z = (e - np.asarray(mu)) / np.asarray(sigma)
-    z = np.where(np.isfinite(z), z, 0.0)
+    z = _standardised(e, mu, sigma)
     c = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
     for t in range(W - 1, T):
         m = (c[t + 1] - c[t + 1 - W]) / W

@@ -117,6 +117,12 @@ def motion_target(pose0: np.ndarray, pose1: np.ndarray) -> np.ndarray:
     return np.array([d[0], d[1], d[2], droll, dpitch, dyaw])
 
 
+def step_motions(poses: np.ndarray, steps: int | None = None) -> np.ndarray:
+    """Motion targets (n, 6) of consecutive torso poses (n + 1, 7); ``steps`` caps n."""
+    poses = np.asarray(poses, np.float64)
+    n = len(poses) - 1 if steps is None else min(int(steps), len(poses) - 1)
+    return np.array([motion_target(poses[t], poses[t + 1]) for t in range(max(n, 0))], np.float64).reshape(-1, 6)
+
 @attrs.frozen
 class RandomizerDraw:
     """One value drawn by a randomizer, kept in the episode record."""

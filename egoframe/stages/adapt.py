@@ -61,7 +61,7 @@ from ..dataset import Dataset, merge
 from ..errors import ArtifactError, ConfigError
 from ..interfaces import Job
 from ..odometry import FEATURE_VERSION, Calibration, Odometry, OnlineOdometry, dataset_features, first_alarm, rmse_per_output
-from ..records import MOTION_NAMES, motion_target
+from ..records import MOTION_NAMES, step_motions
 from ..scenario import damaged_simulator
 from ..seeding import derive_seed
 from ..world import WorldSpec, texture_labels
@@ -153,7 +153,7 @@ def run_monitored(world, texture, model, planner, task, gait, odometry, seeds, s
         n = len(ctrl.odometry)
         preds = np.asarray(ctrl.predictions[:n], np.float64).reshape(-1, 6)
         odo = np.asarray(ctrl.odometry, np.float64).reshape(-1, 6)
-        truth = np.array([motion_target(res.poses[t], res.poses[t + 1]) for t in range(n)]).reshape(-1, 6)
+        truth = step_motions(res.poses, n)
         out.append(MonitoredEpisode(int(seed), float(res.score), int(res.steps), bool(res.fell or res.unstable), preds, odo, truth,
                                     float(res.y), float(res.x), float(res.yaw)))
     return out

@@ -83,7 +83,7 @@ class AdaptStageConfig:
         "running discrepancy statistic: 'cusum' — Page's CUSUM of the per-step squared standardised error, "
         "'energy' — its mean over the last `detect_window` steps, 'mean' — the squared windowed mean of the standardised "
         "errors (a persistent bias only); docs/adaptation.md",
-        choices=("cusum", "energy", "mean"),
+        choices=("cusum", "energy", "mean"),  # egoframe.odometry.STATISTICS (not imported: keeps numpy out of start-up)
     )
     cusum_drift: float = field(2.0, "CUSUM reference: a step adds to the sum what its squared standardised error exceeds "
                                "this many times the intact mean", gt=0)

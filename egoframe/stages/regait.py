@@ -30,12 +30,9 @@ import numpy as np
 from ..control import Controller, run_control_episode
 from ..interfaces import Job
 from ..odometry import Odometry, OnlineOdometry
-from ..records import motion_target
+from ..records import step_motions
 from ..seeding import derive_seed, rng_for
 from .gait import step_reward
-
-FITNESSES = ("odometry", "privileged")
-
 
 class NoisyGaitController(Controller):
     """Executes the gait with N(0, σ) action noise and keeps the odometry estimate of every step."""
@@ -86,8 +83,8 @@ def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fal
     for seed in seeds:
         res = run_control_episode(world.sim, None, ctrl, g, seed=int(seed), steps=int(steps), task=task, texture=texture)
         fell = bool(res.fell or res.unstable)
-        n = len(res.poses) - 1
-        truth = np.array([motion_target(res.poses[t], res.poses[t + 1]) for t in range(n)]).reshape(-1, 6)
+        truth = step_motions(res.poses)
+        n = len(truth)
         est = np.asarray(ctrl.estimates, np.float64).reshape(-1, 6)
         penalty = fall_penalty if fell else 0.0
         fit["privileged"].append(objective_of_motions(truth, objective) - penalty)
@@ -111,8 +108,6 @@ def _spearman(a, b) -> float:
 
 def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture_seed, objective: str, fall_penalty: float):
     """Hill-climb ``gait`` on ``world_spec`` (the damaged robot). Returns (new gait, info)."""
-    if cfg.regait_fitness not in FITNESSES:  # pragma: no cover - validated by the stage config
-        raise ValueError(f"regait_fitness must be one of {FITNESSES}")
     ex = ctx.executor()
     seeds = [derive_seed(ctx.seed, "adapt", "regait", k) for k in range(cfg.regait_episodes)]
     g = copy.deepcopy(gait)
