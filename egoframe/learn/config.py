@@ -15,7 +15,12 @@ class TrainFields:
     lr_schedule: str = field("cosine", "learning-rate schedule over the budget", choices=("cosine", "constant"))
     weight_decay: float = field(0.0, "AdamW decoupled weight decay (0 = plain Adam)", ge=0)
     batch_size: int = field(128, "training batch size (Table 2: 128)", ge=1)
-    max_seconds: float | None = field(60.0, "wall-clock training budget in seconds (None: epochs only; deterministic)", gt=0)
+    max_seconds: float | None = field(
+        None,
+        "wall-clock cap on training in seconds; off (null) by default, because a run that hits it depends on the machine's "
+        "speed and load: its report says 'budget-limited: not reproducible'",
+        gt=0,
+    )
     max_epochs: float = field(50.0, "epoch budget (passes over the training rows)", gt=0)
     patience: int = field(8, "stop after this many validations without improvement", ge=1)
     eval_every_samples: int | None = field(None, "validate every this many training samples (None: once per epoch, at most every 20k)", ge=1)

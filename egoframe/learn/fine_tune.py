@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 
-def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float, epochs: float, seed: int, lr: float | None) -> dict[str, Any]:
+def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float | None, epochs: float, seed: int, lr: float | None) -> dict[str, Any]:
     """Continue training ``model`` (a TorchSelfModel) from its current weights.
 
     Adam from the current weights, the model's own normalisation kept, the model's batch
@@ -104,7 +104,7 @@ def fine_tune(model, dataset, train_rows, val_rows, *, mode: str, seconds: float
                 loss.backward()
                 opt.step()
                 seen += len(idx)
-                if time.perf_counter() - t0 >= seconds:
+                if seconds is not None and time.perf_counter() - t0 >= seconds:
                     stopped = "wall_clock"
                     break
             ep += 1

@@ -39,7 +39,9 @@ class CollectStageConfig:
 @attrs.frozen
 class TrainStageConfig:
     models: tuple[str, ...] | None = field(None, "names (keys of `models:`) to train; None: all")
-    threads: int | None = field(None, "torch threads (None: all cores)", ge=1)
+    threads: int | None = field(
+        None, "torch CPU threads (null: the machine's core count); results are bitwise reproducible for a fixed thread "
+        "count on one machine, and may differ in the last bits between thread counts", ge=1, le=512)
 
 
 @attrs.frozen
@@ -91,8 +93,8 @@ class AdaptStageConfig:
     adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1)
     labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
     finetune: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
-    finetune_seconds: float = field(120.0, "training budget for fine-tuning", gt=0)
-    finetune_epochs: float = field(30.0, "epoch cap of fine-tuning (whichever of seconds/epochs ends first)", gt=0)
+    finetune_seconds: float | None = field(None, "wall-clock cap on fine-tuning (null: none; a run that hits it is budget-limited, not reproducible)", gt=0)
+    finetune_epochs: float = field(30.0, "epoch budget of fine-tuning", gt=0)
     finetune_lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
     threshold_margin: float = field(1.5, "safety factor on the calibrated threshold (threshold = quantile × margin)", ge=1)
     heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0)

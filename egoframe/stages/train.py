@@ -93,12 +93,22 @@ def _augmenters(ctx) -> list[Any]:
     return out
 
 
+def set_determinism(threads: int | None) -> int:
+    """Fix torch's CPU thread count (``threads`` or the core count, never the environment's
+    OMP setting) and ask for deterministic kernels; returns the thread count."""
+    import os
+
+    import torch
+
+    n = int(threads or os.cpu_count() or 1)
+    torch.set_num_threads(n)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    return n
+
+
 def run(ctx) -> None:
     cfg = ctx.scenario.stages.train
-    if cfg.threads:
-        import torch
-
-        torch.set_num_threads(cfg.threads)
+    threads = set_determinism(cfg.threads)
     ds, split = load_split(ctx.inputs["collect"])
     order = training_order(ctx.scenario.models, cfg.models)
     aug = _augmenters(ctx) if ctx.scenario.randomizers else []
@@ -135,5 +145,7 @@ def run(ctx) -> None:
         fit.update({"key": key, "plugin": spec.plugin, "wall_seconds": time.perf_counter() - t0, "base": b})
         (out / "fit.json").write_text(json.dumps(fit, indent=1, default=float))
         summary[key] = {k: fit[k] for k in ("plugin", "best_val_loss", "epochs", "samples_seen", "train_seconds", "samples_per_s")}
+        summary[key]["budget_limited"] = report.info.get("stopped_by") == "wall_clock"
+        summary[key]["threads"] = threads
         ctx.log.info("%s: best validation loss %.4f after %.1f epochs (%.0f samples/s)", key, report.best_val_loss, report.epochs, report.samples_per_s)
     (Path(ctx.out) / "train.json").write_text(json.dumps(summary, indent=1))

@@ -10,8 +10,7 @@ from egoframe.learn.config import TrainFields
 
 @attrs.frozen
 class ActionOnlyConfig(TrainFields):
-    max_seconds: float | None = field(30.0, "wall-clock training budget in seconds (None: epochs only)", gt=0)
-    max_epochs: float = field(200.0, "epoch budget", gt=0)
+    max_epochs: float = field(40.0, "epoch budget (what 30 s bought on the idle 2-core machine, now counted)", gt=0)
     patience: int = field(10, "stop after this many validations without improvement", ge=1)
 
 
@@ -23,3 +22,8 @@ class ImuEkfConfig(ActionOnlyConfig):
     ekf_r_zv: float = field(0.15, "std of the zero-velocity pseudo-measurement (m/s)", gt=0)
     ekf_block: int = field(10, "IMU samples averaged per EKF propagation (10 at 240 Hz = 24 Hz)", ge=1)
     control_dt: float = field(0.25, "control period (s) when the dataset does not record it; IMU samples are evenly spaced over it", gt=0)
+
+
+@attrs.frozen
+class ProprioConfig(ActionOnlyConfig):
+    """The proprioceptive baseline: joint encoder readings (and their change) + actions."""

@@ -7,6 +7,9 @@ import attrs
 from egoframe.config import field
 from egoframe.learn.config import TrainFields
 
+#: the visual-input controls of :attr:`CnnConfig.frames`
+FRAME_MODES = ("real", "shuffled", "blank")
+
 #: preset → (input_size, channels, pair_dim, emb_dim)
 PRESETS = {
     "small": (64, (8, 16, 32, 64), 128, 256),
@@ -23,8 +26,15 @@ class CnnConfig(TrainFields):
     emb_dim: int | None = field(None, "visual embedding size after temporal fusion (None: the preset's)", ge=1)
     dropout: float = field(0.1, "dropout on the visual embedding", ge=0, lt=1)
     weight_decay: float = field(0.01, "AdamW decoupled weight decay", ge=0)
-    max_seconds: float | None = field(360.0, "wall-clock training budget in seconds (None: epochs only)", gt=0)
-    max_epochs: float = field(30.0, "epoch budget", gt=0)
+    max_epochs: float = field(6.0, "epoch budget (about what 360 s bought on the idle 2-core machine, now counted)", gt=0)
+    frames: str = field(
+        "real",
+        "what the encoder is shown, in training, validation and prediction alike: the recorded frames ('real'), frames of "
+        "another episode ('shuffled': an offline control, not usable online) or all-zero frames ('blank': the paper's "
+        "'only action' control); see docs/self_models.md",
+        choices=FRAME_MODES,
+    )
+    augment: bool = field(True, "apply the scenario's training-time frame augmentation (randomizers with `at: train`); false: the ablation")
     base: str | None = field(
         "action_only",
         "key (in the scenario's `models:`) of the trained, frozen base model this visual model is a zero-initialised residual on "
