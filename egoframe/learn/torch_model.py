@@ -6,6 +6,12 @@ A subclass chooses its inputs with class attributes and hooks:
 * ``uses_frames`` — the 5 context frames go through ``_make_encoder(frame_shape)``;
 * ``uses_imu`` — the step's IMU features (:mod:`egoframe.learn.imu_features`, 38 values,
   normalised and clipped to ±``clip_sigma``) join the actions in the action branch;
+* ``uses_joints`` — the context observation's joint encoder readings and their change since
+  the previous observation (zeros at a reset), normalised and clipped the same way, join the
+  branch too (the proprioceptive baseline);
+* ``frames`` (config) — the visual controls: ``real`` frames, frames ``shuffled`` across
+  episodes (offline only: a control for prediction accuracy) or ``blank`` (all-zero) frames,
+  in training, validation and prediction alike;
 * ``residual`` (a class attribute, or a property that reads the config) — a frozen base
   self-model (:meth:`set_base`) predicts first, its normalised prediction is fed to the
   branch and the network adds a zero-initialised correction.
@@ -16,7 +22,9 @@ auxiliary MSE on the previous step's motion masked by ``prev_valid``; Adam(W), b
 cosine or constant learning rate over the budget (epochs and/or wall-clock); validation at
 the start (candidate 0) and then every ``eval_every_samples``; the best validation
 checkpoint is kept; early stopping after ``patience`` validations without improvement.
-Deterministic on CPU for a given seed when the budget is in epochs (``max_seconds: null``).
+Deterministic on CPU for a given seed and thread count when the budget is in epochs
+(``max_seconds: null``, the default); a wall-clock cap makes the result depend on the
+machine's speed and load, and the fit report says ``stopped_by: wall_clock``.
 
 Span (``span = k > 1``, the default 3): the head has six more outputs, the motion over the
 next k steps (:mod:`egoframe.learn.span`), normalised on its own, trained with weight
@@ -54,6 +62,39 @@ from .span import span_targets
 PREDICT_CHUNK = 512
 
 
+def joint_features(joints: np.ndarray, obs_episode: np.ndarray) -> np.ndarray:
+    """(n_obs, 2J): joint readings and their change since the episode's previous observation
+    (zeros for an episode's first, reset, observation)."""
+    q = np.asarray(joints, np.float32)
+    dq = np.zeros_like(q)
+    if len(q) > 1:
+        same = np.asarray(obs_episode)[1:] == np.asarray(obs_episode)[:-1]
+        dq[1:] = np.where(same[:, None], q[1:] - q[:-1], 0.0)
+    return np.concatenate([q, dq], axis=1)
+
+
+def shuffled_partners(dataset) -> np.ndarray:
+    """For each row, the row whose context frames replace its own in the shuffled-frames control:
+    a row of another episode (episodes deranged by a fixed permutation), at the same step index
+    where that episode is long enough (else its last row). Fixed for a dataset, so training,
+    validation and test all see the same pairing."""
+    ep = np.asarray(dataset.episode, np.int64)
+    step = np.asarray(dataset.step, np.int64)
+    eps = np.unique(ep)
+    if len(eps) < 2:
+        raise ValueError("the shuffled-frames control needs a dataset of at least two episodes")
+    rng = np.random.default_rng(0x5348)
+    order = rng.permutation(eps)
+    partner_ep = dict(zip(order.tolist(), np.roll(order, 1).tolist()))  # a derangement: no episode keeps its own frames
+    first = {int(e): int(np.flatnonzero(ep == e)[0]) for e in eps}
+    length = {int(e): int(np.sum(ep == e)) for e in eps}
+    out = np.empty(len(ep), np.int64)
+    for r in range(len(ep)):
+        pe = partner_ep[int(ep[r])]
+        out[r] = first[pe] + min(int(step[r]), length[pe] - 1)
+    return out
+
+
 def pick_device(name: str) -> torch.device:
     if name == "cuda" or (name == "auto" and torch.cuda.is_available()):
         return torch.device("cuda")
@@ -63,6 +104,7 @@ def pick_device(name: str) -> torch.device:
 class TorchSelfModel(SelfModel):
     uses_frames: ClassVar[bool] = False
     uses_imu: ClassVar[bool] = False
+    uses_joints: ClassVar[bool] = False
     residual: ClassVar[bool] = False
     config_cls: ClassVar[type] = type(None)
 
@@ -110,8 +152,20 @@ class TorchSelfModel(SelfModel):
         self.base = base
 
     def set_training_augmentation(self, randomizers: list[Any]) -> None:
-        """Frame randomizers applied per frame to training batches (never at prediction)."""
+        """Frame randomizers applied per frame to training batches (never at prediction);
+        ignored when the config says ``augment: false`` (the augmentation ablation)."""
+        if not getattr(self.config, "augment", True):
+            self.augmentation = []
+            return
         self.augmentation = [r for r in randomizers if getattr(r, "moment", "frame") == "frame"]
+
+    @property
+    def frames_mode(self) -> str:
+        return str(getattr(self.config, "frames", "real"))
+
+    @property
+    def vec_dim(self) -> int:
+        return (N_FEATURES if self.uses_imu else 0) + (2 * self.n_joints if self.uses_joints else 0)
 
     # ------------------------------------------------------- net building
     def _build_net(self) -> SelfModelNet:
@@ -121,7 +175,7 @@ class TorchSelfModel(SelfModel):
         return SelfModelNet(
             encoder=enc,
             emb_dim=emb,
-            vec_dim=N_FEATURES if self.uses_imu else 0,
+            vec_dim=self.vec_dim,
             extra_dim=self.out_dim if self.residual else 0,
             n_joints=self.n_joints,
             aux=self.uses_frames and self.config.aux_weight > 0,
@@ -150,20 +204,32 @@ class TorchSelfModel(SelfModel):
         key = str(Path(dataset.path).resolve())
         reader = getattr(self, "_reader", None)
         if reader is None or reader[0] != key:
-            self._reader = (key, FrameReader(dataset))
+            self._reader = (key, FrameReader(dataset), None)
+        if self.frames_mode == "blank":
+            return np.zeros((len(rows), *self.frame_shape), np.uint8)
+        if self.frames_mode == "shuffled":
+            if self._reader[2] is None:
+                self._reader = (key, self._reader[1], shuffled_partners(dataset))
+            return self._reader[1](self._reader[2][np.asarray(rows, np.int64)])
         return self._reader[1](rows)
 
     def _obs_features(self, dataset) -> np.ndarray:
+        """Per-observation sensor features (IMU, then joints) before normalisation."""
         key = str(Path(dataset.path).resolve())
         if key not in self._feat_cache:
-            self._feat_cache = {key: dataset_obs_features(dataset, self.ekf_params(self._control_dt(dataset)))}
+            parts = []
+            if self.uses_imu:
+                parts.append(dataset_obs_features(dataset, self.ekf_params(self._control_dt(dataset))))
+            if self.uses_joints:
+                parts.append(joint_features(np.asarray(dataset.joints), np.asarray(dataset.obs_episode)))
+            self._feat_cache = {key: np.concatenate(parts, axis=1).astype(np.float32)}
         return self._feat_cache[key]
 
     def _row_inputs(self, dataset, rows: np.ndarray) -> dict[str, np.ndarray | None]:
         rows = np.asarray(rows, np.int64)
         act = np.concatenate([np.asarray(dataset.prev_action[rows]), np.asarray(dataset.action[rows])], axis=1).astype(np.float32)
         vec = None
-        if self.uses_imu:
+        if self.vec_dim:
             raw = self._obs_features(dataset)[np.asarray(dataset.row_obs[rows])]
             vec = self.v_norm.apply(raw) if self.v_norm is not None else raw
         extra = None
@@ -223,7 +289,7 @@ class TorchSelfModel(SelfModel):
         else:
             self.s_norm = None
             tr_s = tr_s_m = va_s = va_s_m = None
-        if self.uses_imu:
+        if self.vec_dim:
             self.v_norm = Normalizer.fit(self._obs_features(dataset)[np.asarray(dataset.row_obs[train_rows])], clip=c.clip_sigma)
         tr = self._row_inputs(dataset, train_rows)
         va = self._row_inputs(dataset, val_rows)
@@ -343,7 +409,7 @@ class TorchSelfModel(SelfModel):
             write_curve(Path(log_dir), curve, title=f"{self.name or type(self).__name__}")
         return report
 
-    def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float = 120.0, max_epochs: float = 30.0, seed: int = 0, lr: float | None = None) -> dict[str, Any]:
+    def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float | None = None, max_epochs: float = 30.0, seed: int = 0, lr: float | None = None) -> dict[str, Any]:
         """Continue training from the current weights on new rows; keeps the best validation
         checkpoint. ``mode``: "full" or "head" (the visual encoder frozen). See
         :func:`egoframe.learn.fine_tune.fine_tune`."""
@@ -414,6 +480,7 @@ class TorchSelfModel(SelfModel):
         self._vec: np.ndarray | None = None
         self._emb = None
         self._observed = False
+        self._prev_joints: np.ndarray | None = None
         if self.uses_imu:
             if self._online_imu is None:
                 self._online_imu = OnlineImuFeatures(self.ekf_params(getattr(self, "_online_dt", None)))
@@ -422,10 +489,25 @@ class TorchSelfModel(SelfModel):
             self.base.start_episode()
 
     def observe(self, obs: Observation, action: np.ndarray) -> None:
+        if self.frames_mode == "shuffled":
+            raise RuntimeError(
+                f"{self.name or type(self).__name__}: a model trained on shuffled frames is an offline control for prediction "
+                "accuracy; it cannot observe a live episode (leave it out of stages.control.controllers)"
+            )
         self._frames = np.asarray(obs.frames, np.uint8)
+        if self.frames_mode == "blank":
+            self._frames = np.zeros_like(self._frames)
         self._prev_action = np.asarray(action, np.float32).reshape(-1)
-        if self.uses_imu:
-            self._vec = self.v_norm.apply(self._online_imu.observe(obs.imu)[None])
+        if self.vec_dim:
+            parts = []
+            if self.uses_imu:
+                parts.append(self._online_imu.observe(obs.imu))
+            if self.uses_joints:
+                q = np.asarray(obs.joint_positions, np.float32).reshape(-1)
+                dq = np.zeros_like(q) if self._prev_joints is None else q - self._prev_joints
+                self._prev_joints = q
+                parts.append(np.concatenate([q, dq]))
+            self._vec = self.v_norm.apply(np.concatenate(parts).astype(np.float32)[None])
         self._emb = None
         self._observed = True
         if self.base is not None:

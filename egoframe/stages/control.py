@@ -59,7 +59,7 @@ def controller_names(ctx: StageContext) -> tuple[str, ...]:
     scn = ctx.scenario
     names = scn.stages.control.controllers
     if names is None:
-        names = ("open_loop",) + tuple(f"mpc+{k}" for k in scn.models)
+        names = ("open_loop",) + tuple(f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec))
     for n in names:
         try:
             kind, model = parse_controller(n)
@@ -71,6 +71,11 @@ def controller_names(ctx: StageContext) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ConfigError(f"stages.control.controllers: duplicate controller names in {list(names)}")
     return tuple(names)
+
+
+def offline_only(spec) -> bool:
+    """A model that cannot run in a live episode (the shuffled-frames control)."""
+    return getattr(spec.config, "frames", "real") == "shuffled"
 
 
 def task_names(ctx: StageContext) -> list[tuple[str, Any]]:

@@ -11,6 +11,10 @@ episodes for datasets). Process model: Euler-rate kinematics of roll/pitch from 
 (std ``ekf_r_acc``) and a weak zero-velocity pseudo-measurement (std ``ekf_r_zv``); process
 noise ``ekf_q_att``/``ekf_q_v`` per propagation at 24 Hz. Full equations:
 :mod:`egoframe.learn.imu_features`. Normalised features are clipped to ±``clip_sigma``.
+
+``proprio`` — the same network with the context observation's joint encoder readings and
+their change since the previous observation (2 × 12 values) appended to the branch input: a
+floor for what the robot's own joints tell without a camera or an IMU.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import ClassVar
 
 from egoframe.learn.torch_model import TorchSelfModel
 
-from .config import ActionOnlyConfig, ImuEkfConfig
+from .config import ActionOnlyConfig, ImuEkfConfig, ProprioConfig
 
 
 class ActionOnlyModel(TorchSelfModel):
@@ -31,3 +35,9 @@ class ImuEkfModel(TorchSelfModel):
     name = "imu_ekf"
     uses_imu: ClassVar[bool] = True
     config_cls: ClassVar[type] = ImuEkfConfig
+
+
+class ProprioModel(TorchSelfModel):
+    name = "proprio"
+    uses_joints: ClassVar[bool] = True
+    config_cls: ClassVar[type] = ProprioConfig

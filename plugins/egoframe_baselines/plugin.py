@@ -19,3 +19,17 @@ def egoframe_register(registrar):
         config="egoframe_baselines.config:ImuEkfConfig",
         description="filterpy EKF (roll, pitch, body velocity) + IMU chunk features + actions → the shared head",
     )
+    registrar.add(
+        "self_model",
+        "proprio",
+        "egoframe_baselines.model:ProprioModel",
+        config="egoframe_baselines.config:ProprioConfig",
+        description="joint encoder readings and their change + actions → the shared head (a proprioceptive floor)",
+    )
+    registrar.add(
+        "self_model",
+        "ridge",
+        "egoframe_baselines.ridge:RidgeModel",
+        config="egoframe_baselines.ridge:RidgeConfig",
+        description="closed-form ridge regression on actions, IMU features and joint readings (a linear floor)",
+    )
