@@ -11,6 +11,13 @@ A stage's key hashes the scenario sections it reads, the keys of its inputs and 
 version, never the scenario's name: two scenarios that agree on gait, data and models
 share those artifacts, and a second run (or a run after Ctrl-C / kill) reuses every
 artifact that is still valid and resumes at the first missing one.
+
+Replicates (``study.replicates: N``): replicate 0 is the plain run; replicates 1 … N−1 rerun
+the replicated stages (train, evaluate, control, and collect when ``study.share_dataset`` is
+false) with seeds of their own (:func:`egoframe.seeding.stage_seed`), each cached under a key
+that names its replicate, linked as ``replicates/r<k>/<stage>`` in the run folder. With
+``study.parallel`` they run as jobs of the scenario's executor (local processes or Ray);
+either way every replicate gives the same bytes. The report stage sees every replicate.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from .pipeline_context import StageContext
 from .registry import Registry, default_registry
 from .scenario import config_hash, scenario_to_data
 from .scenario_schema import Scenario
-from .seeding import derive_seed
+from .seeding import stage_seed
 
 #: bump when an artifact format changes incompatibly (invalidates every cached artifact)
 ARTIFACT_VERSION = 1
@@ -58,18 +65,21 @@ class StageDef:
         return True
 
 
+#: stages rerun by every replicate of a study (collect too when replicates do not share the dataset)
+REPLICATED = ("train", "evaluate", "control")
+
 #: simulator settings that change how fast a result is computed, never the result: left out of
 #: cache keys so that tuning them reuses artifacts
 NOT_RESULTS = ("-simulator.camera.pyramid_cache",)
 
 STAGES: tuple[StageDef, ...] = (
     # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
-    StageDef("gait", "egoframe.stages.gait", (), ("seed", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
-    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "stages.collect"), "collect the dataset"),
-    StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "models", "randomizers", "stages.train"), "train every self-model"),
+    StageDef("gait", "egoframe.stages.gait", (), ("seed", "study.seed_space", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
+    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "stages.collect"), "collect the dataset"),
+    StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "study.seed_space", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
-    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.control"), "MPC task control"),
-    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control"), "damage detection and adaptation"),
+    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.control"), "MPC task control"),
+    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control"), "damage detection and adaptation"),
     StageDef("report", "egoframe.stages.report", ("gait", "collect", "train", "evaluate", "control", "adapt"), ("*",), "metrics.json, report.md and plots"),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
@@ -123,6 +133,10 @@ class Pipeline:
         self.keys: dict[str, str] = {}
         self.paths: dict[str, Path] = {}
         self.timings: dict[str, dict[str, Any]] = {}
+        #: replicate k ≥ 1 → its stage keys, paths and timings (replicate 0 is keys/paths/timings)
+        self.replicate_keys: dict[int, dict[str, str]] = {}
+        self.replicate_paths: dict[int, dict[str, Path]] = {}
+        self.replicate_timings: dict[int, dict[str, dict[str, Any]]] = {}
 
     def _downstream(self, name: str) -> set[str]:
         out = {name}
@@ -135,7 +149,12 @@ class Pipeline:
                     changed = True
         return out
 
-    def stage_key(self, stage: StageDef) -> str:
+    def replicated(self) -> tuple[str, ...]:
+        """Names of the stages each replicate reruns."""
+        extra = () if self.scenario.study.share_dataset else ("collect",)
+        return extra + REPLICATED
+
+    def stage_key(self, stage: StageDef, replicate: int = 0, keys: dict[str, str] | None = None) -> str:
         if stage.reads == ("*",):
             reads = self.resolved
         else:
@@ -149,8 +168,12 @@ class Pipeline:
                         node = node.get(part) if isinstance(node, dict) else None
                     if isinstance(node, dict):
                         node.pop(last, None)
-        inputs = {i: self.keys.get(i) for i in stage.inputs}
-        return config_hash(stage.name, reads, inputs, __version__, ARTIFACT_VERSION)[:16]
+        keys = self.keys if keys is None else keys
+        inputs = {i: keys.get(i) for i in stage.inputs}
+        parts: tuple[Any, ...] = (stage.name, reads, inputs, __version__, ARTIFACT_VERSION)
+        if replicate:
+            parts += (("replicate", int(replicate)),)
+        return config_hash(*parts)[:16]
 
     # ------------------------------------------------------------------ run
     def run(self) -> Path:
@@ -164,6 +187,8 @@ class Pipeline:
             if not stage.enabled(self.scenario):
                 log.info("stage %s: disabled", stage.name)
                 continue
+            if stage.name == "report":
+                self._run_replicates(log)
             key = self.stage_key(stage)
             self.keys[stage.name] = key
             if stage.name == "report":
@@ -172,70 +197,142 @@ class Pipeline:
                 self._run_cached(stage, key, log)
             if self.until == stage.name:
                 log.info("stopping after stage %s (--until)", stage.name)
+                if stage.name != "report":
+                    self._run_replicates(log)
                 break
         self._write_stages_json()
         return self.run_dir
 
-    def _ctx(self, stage: StageDef, out: Path, log: logging.Logger) -> StageContext:
+    # ------------------------------------------------------------- replicates
+    def _run_replicates(self, log: logging.Logger) -> None:
+        """Replicates 1 … N−1 of the replicated stages that replicate 0 has run so far."""
+        n = self.scenario.study.replicates
+        if n <= 1 or self.replicate_keys:
+            return
+        todo = [s for s in STAGES if s.name in self.replicated() and s.name in self.keys]
+        if not todo:
+            return
+        if self.scenario.study.parallel and self.scenario.study.share_dataset:
+            self._run_replicates_parallel(todo, log)
+            return
+        for r in range(1, n):
+            self.run_replicate(r, todo, log)
+
+    def run_replicate(self, r: int, todo: Sequence[StageDef], log: logging.Logger) -> None:
+        """Run (or reuse) replicate ``r`` of the stages ``todo``, in order."""
+        keys = dict(self.keys)
+        paths = dict(self.paths)
+        self.replicate_timings[r] = {}
+        for stage in todo:
+            key = self.stage_key(stage, r, keys)
+            keys[stage.name] = key
+            paths[stage.name] = self._run_cached(
+                stage, key, log, replicate=r, inputs={i: paths[i] for i in stage.inputs if i in paths},
+                timings=self.replicate_timings[r], link=self.run_dir / "replicates" / f"r{r}" / stage.name,
+            )
+        self.replicate_keys[r] = {s.name: keys[s.name] for s in todo}
+        self.replicate_paths[r] = {s.name: paths[s.name] for s in todo}
+
+    def _run_replicates_parallel(self, todo: Sequence[StageDef], log: logging.Logger) -> None:
+        from .interfaces.executor import Job
+
+        n = self.scenario.study.replicates
+        payload = {
+            "data": self.scenario.raw, "source": self.scenario.source, "root": str(self.root), "run_id": self.run_id,
+            "force": sorted(self.forced), "keys": self.keys, "paths": {k: str(v) for k, v in self.paths.items()},
+            "todo": [s.name for s in todo],
+        }
+        jobs = [Job(run_replicate_job, (payload, r), key=f"replicate {r}") for r in range(1, n)]
+        self.echo(f"[replicates] {n - 1} replicates of {', '.join(payload['todo'])} on the {self.scenario.executor.plugin} executor ...")
+        executor = self.scenario.executor.build(self.registry)
+        try:
+            results = executor.map(jobs)
+        finally:
+            executor.close()
+        for r, res in zip(range(1, n), results):
+            self.replicate_keys[r] = res["keys"]
+            self.replicate_paths[r] = {k: Path(v) for k, v in res["paths"].items()}
+            self.replicate_timings[r] = res["timings"]
+            for name, path in self.replicate_paths[r].items():
+                self._link(path, self.run_dir / "replicates" / f"r{r}" / name)
+
+    def _ctx(self, stage: StageDef, out: Path, log: logging.Logger, replicate: int = 0, inputs: dict[str, Path] | None = None) -> StageContext:
+        inputs = self.paths if inputs is None else inputs
+        study = self.scenario.study
         return StageContext(
             scenario=self.scenario,
             registry=self.registry,
             out=out,
-            inputs={i: self.paths[i] for i in stage.inputs if i in self.paths},
-            seed=derive_seed(self.scenario.seed, "stage", stage.name),
-            log=log.getChild(stage.name),
+            inputs={i: inputs[i] for i in stage.inputs if i in inputs},
+            seed=stage_seed(self.scenario.seed, stage.name, space=study.seed_space, replicate=replicate),
+            log=log.getChild(stage.name if not replicate else f"{stage.name}.r{replicate}"),
             run_dir=self.run_dir,
+            replicate=replicate,
         )
 
-    def _run_cached(self, stage: StageDef, key: str, log: logging.Logger) -> None:
+    def _run_cached(
+        self, stage: StageDef, key: str, log: logging.Logger, *, replicate: int = 0, inputs: dict[str, Path] | None = None,
+        timings: dict[str, dict[str, Any]] | None = None, link: Path | None = None,
+    ) -> Path:
+        timings = self.timings if timings is None else timings
+        tag = stage.name if not replicate else f"{stage.name} r{replicate}"
         final = self.cache / f"{stage.name}-{key}"
         marker = final / "_stage.json"
         if final.exists() and marker.exists() and stage.name not in self.forced:
             info = json.loads(marker.read_text())
-            self.echo(f"[{stage.name}] reusing cached artifacts ({final.name}, made in {info.get('seconds', 0):.1f} s)")
-            log.info("stage %s: cached %s", stage.name, final)
-            self.timings[stage.name] = {"seconds": info.get("seconds", 0.0), "cached": True}
+            self.echo(f"[{tag}] reusing cached artifacts ({final.name}, made in {info.get('seconds', 0):.1f} s)")
+            log.info("stage %s: cached %s", tag, final)
+            timings[stage.name] = {"seconds": info.get("seconds", 0.0), "cached": True}
         else:
             tmp = self.cache / f"{stage.name}-{key}.tmp-{os.getpid()}"
             if tmp.exists():
                 shutil.rmtree(tmp)
             tmp.mkdir(parents=True)
-            self.echo(f"[{stage.name}] {stage.doc} ...")
-            log.info("stage %s: running into %s", stage.name, tmp)
-            ctx = self._ctx(stage, tmp, log)
+            self.echo(f"[{tag}] {stage.doc} ...")
+            log.info("stage %s: running into %s", tag, tmp)
+            ctx = self._ctx(stage, tmp, log, replicate, inputs)
             t0 = time.perf_counter()
             try:
                 module = importlib.import_module(stage.module)
                 module.run(ctx)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)
-                log.exception("stage %s failed", stage.name)
+                log.exception("stage %s failed", tag)
                 raise
             finally:
                 ctx.close()
             seconds = time.perf_counter() - t0
             write_atomic(
                 tmp / "_stage.json",
-                json.dumps({"stage": stage.name, "key": key, "seconds": seconds, "version": __version__, "inputs": {i: self.keys.get(i) for i in stage.inputs}}, indent=1),
+                json.dumps({"stage": stage.name, "key": key, "replicate": replicate, "seconds": seconds, "version": __version__,
+                            "inputs": {i: ctx.inputs[i].name for i in ctx.inputs}}, indent=1),
             )
             if final.exists():
                 shutil.rmtree(final)
             os.replace(tmp, final)
-            self.echo(f"[{stage.name}] done in {seconds:.1f} s")
-            log.info("stage %s: done in %.1f s", stage.name, seconds)
-            self.timings[stage.name] = {"seconds": seconds, "cached": False}
-        self.paths[stage.name] = final
-        link = self.run_dir / stage.name
+            self.echo(f"[{tag}] done in {seconds:.1f} s")
+            log.info("stage %s: done in %.1f s", tag, seconds)
+            timings[stage.name] = {"seconds": seconds, "cached": False}
+        if not replicate:
+            self.paths[stage.name] = final
+        self._link(final, link or self.run_dir / stage.name)
+        return final
+
+    def _link(self, target: Path, link: Path) -> None:
+        link.parent.mkdir(parents=True, exist_ok=True)
         if link.is_symlink() or link.exists():
             if link.is_dir() and not link.is_symlink():
                 shutil.rmtree(link)
             else:
                 link.unlink()
-        os.symlink(os.path.relpath(final, self.run_dir), link)
+        os.symlink(os.path.relpath(target, link.parent), link)
 
     def _run_report(self, stage: StageDef, log: logging.Logger) -> None:
         self.echo("[report] writing metrics.json and report.md ...")
         ctx = self._ctx(stage, self.run_dir, log)
+        ctx.replicates = tuple(
+            {**{k: v for k, v in self.paths.items()}, **self.replicate_paths.get(r, {})} for r in range(1 + len(self.replicate_paths))
+        )
         t0 = time.perf_counter()
         module = importlib.import_module(stage.module)
         module.run(ctx, timings=self.timings)
@@ -247,6 +344,11 @@ class Pipeline:
             for name in STAGE_NAMES
             if name in self.keys
         }
+        if self.replicate_keys:
+            data["replicates"] = {
+                str(r): {n: {"key": k, "path": str(self.replicate_paths[r][n]), **self.replicate_timings.get(r, {}).get(n, {})} for n, k in keys.items()}
+                for r, keys in sorted(self.replicate_keys.items())
+            }
         write_atomic(self.run_dir / "stages.json", json.dumps(data, indent=1))
 
     def _clean_stale_tmp(self) -> None:
@@ -267,6 +369,25 @@ class Pipeline:
             handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
             log.addHandler(handler)
         return log
+
+
+def run_replicate_job(payload: dict[str, Any], r: int) -> dict[str, Any]:
+    """Executor job: replicate ``r`` of a study's replicated stages (see ``Pipeline._run_replicates``)."""
+    from .scenario import build_scenario
+
+    scn = build_scenario(payload["data"], source=payload["source"])
+    pipe = Pipeline(scn, runs_root=Path(payload["root"]), run_id=payload["run_id"])
+    pipe.forced = set(payload["force"])
+    pipe.keys = dict(payload["keys"])
+    pipe.paths = {k: Path(v) for k, v in payload["paths"].items()}
+    log = pipe._logger()
+    todo = [s for s in STAGES if s.name in payload["todo"]]
+    pipe.run_replicate(r, todo, log)
+    return {
+        "keys": pipe.replicate_keys[r],
+        "paths": {k: str(v) for k, v in pipe.replicate_paths[r].items()},
+        "timings": pipe.replicate_timings[r],
+    }
 
 
 def _pid_alive(pid: int) -> bool:

@@ -27,6 +27,10 @@ class StageContext:
     seed: int
     log: logging.Logger
     run_dir: Path | None = None
+    #: which replicate of a study this stage computes (0: the plain run)
+    replicate: int = 0
+    #: for the report stage: every replicate's stage folders (index 0 is ``inputs``' own)
+    replicates: tuple[dict[str, Path], ...] = ()
     _executor: Any = None
 
     def build(self, spec: ComponentSpec) -> Any:

@@ -24,7 +24,7 @@ import yaml
 from .config import format_problems, structure, unstructure
 from .errors import ConfigError, PluginError
 from .registry import Registry, default_registry, unknown_message
-from .scenario_schema import TOP_LEVEL, ComponentSpec, Scenario
+from .scenario_schema import TOP_LEVEL, ComponentSpec, Scenario, StudyConfig
 from .stages.configs import StagesConfig
 
 MAX_BYTES = 1 << 20  # 1 MiB
@@ -295,6 +295,10 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
             for p, m in damage_problems(simulator, registry, stages.adapt.damage)[1]:
                 problems.add(p, m)
 
+    study, probs = structure(data.get("study", {}) or {}, StudyConfig, ("study",))
+    for p, m in probs:
+        problems.add(p, m)
+
     if problems.items:
         msgs = format_problems(problems.items, "", _flat_lines(lines, source))
         head = f"{source}: " if source else ""
@@ -312,6 +316,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
         tasks=tasks,
         executor=executor,
         stages=stages,
+        study=study,
         description=description,
         raw=canonical_data(data),
         source=source,
@@ -329,6 +334,10 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         if not c.startswith("mpc+") or c[4:] not in models:
             valid = ["open_loop", *(f"mpc+{n}" for n in names)]
             problems.add(("stages", "control", "controllers", i), unknown_message("controller", c, valid))
+        elif getattr(models[c[4:]].config, "frames", "real") == "shuffled":
+            problems.add(("stages", "control", "controllers", i),
+                         f"'{c}': model '{c[4:]}' sees shuffled frames, an offline control for prediction accuracy that cannot "
+                         "run in a live episode; leave it out of the controllers")
     terrain = stages.control.terrain
     if terrain is not None and terrain not in [t.plugin for t in textures]:
         problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")
@@ -413,6 +422,7 @@ def scenario_to_data(scn: Scenario) -> dict:
         "tasks": [comp(t) for t in scn.tasks],
         "executor": comp(scn.executor),
         "stages": unstructure(scn.stages),
+        "study": unstructure(scn.study),
     }
 
 

@@ -32,6 +32,27 @@ class ComponentSpec:
         return registry.build(self.kind, self.plugin, self.config)
 
 
+#: the two disjoint seed spaces: settings are chosen on ``tuning`` seeds, figures reported on ``confirmation`` seeds
+SEED_SPACES = ("confirmation", "tuning")  # = egoframe.seeding.SEED_SPACES (not imported: keeps numpy out of start-up)
+
+
+@attrs.frozen
+class StudyConfig:
+    """Replicates, seed space and the statistics of comparisons (the ``study:`` section)."""
+
+    replicates: int = field(
+        1, "independent replicates: each trains every model with its own seed and meets fresh control episodes; "
+        "they share the gait and (unless share_dataset is false) the dataset", ge=1, le=100)
+    seed_space: str = field(
+        "confirmation", "which seed space every stage draws its seeds from: 'tuning' for choosing settings (grids, "
+        "sweeps, calibration), 'confirmation' for reported figures; the two never share an episode seed", choices=SEED_SPACES)
+    share_dataset: bool = field(True, "replicates share the collected dataset (false: each collects its own)")
+    parallel: bool = field(False, "run replicates 1 … N−1 as jobs of the scenario's executor (local processes or Ray) instead of "
+                           "one after another; the results are the same bytes either way")
+    bootstrap: int = field(2000, "bootstrap resamples behind every interval", ge=100, le=100000)
+    level: float = field(0.95, "confidence level of the intervals", gt=0.5, lt=1)
+
+
 @attrs.frozen
 class Scenario:
     name: str
@@ -45,6 +66,7 @@ class Scenario:
     tasks: tuple[ComponentSpec, ...]
     executor: ComponentSpec
     stages: StagesConfig = field(factory=StagesConfig)
+    study: StudyConfig = field(factory=StudyConfig)
     description: str = ""
     #: the plain data the scenario was built from (after extends and --set), for hashing
     raw: dict = attrs.field(factory=dict, eq=False, repr=False)
@@ -66,4 +88,5 @@ TOP_LEVEL: dict[str, tuple[str | None, str, str]] = {
     "tasks": ("task", "required", "list of tasks evaluated in the control stage"),
     "executor": ("executor", "optional", "where independent jobs run (default: local)"),
     "stages": (None, "optional", "per-stage settings"),
+    "study": (None, "optional", "replicates, seed space (tuning / confirmation) and interval settings"),
 }

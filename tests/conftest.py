@@ -62,3 +62,25 @@ def example_path(plugin_site, monkeypatch) -> Path:
 
     importlib.invalidate_caches()
     return good
+
+
+@pytest.fixture
+def fake_stages(monkeypatch):
+    """Stand-in stage modules (tests/pipeline_fake_stages.py) in place of the real ones."""
+    import attrs
+
+    import egoframe.pipeline as pipeline_mod
+    from tests import pipeline_fake_stages as fake
+
+    fake.CALLS.clear()
+    fake.INTERRUPT_AT.clear()
+    stages = tuple(
+        s if s.name == "report" else attrs.evolve(s, module="tests.pipeline_fake_stages_" + s.name) for s in pipeline_mod.STAGES
+    )
+    for s in stages:
+        if s.name != "report":
+            mod = type(sys)("tests.pipeline_fake_stages_" + s.name)
+            mod.run = getattr(fake, s.name)
+            monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    monkeypatch.setattr(pipeline_mod, "STAGES", stages)
+    return fake

@@ -4,32 +4,13 @@ atomic stage folders, --force and --until. Stage bodies are stand-ins (tests/pip
 from __future__ import annotations
 
 import json
-import sys
 
-import attrs
 import pytest
 
-import egoframe.pipeline as pipeline_mod
 from egoframe.pipeline import Pipeline
 from egoframe.scenario import apply_overrides, build_scenario
 from tests import fake_components
 from tests import pipeline_fake_stages as fake
-
-
-@pytest.fixture
-def fake_stages(monkeypatch):
-    fake.CALLS.clear()
-    fake.INTERRUPT_AT.clear()
-    stages = tuple(
-        s if s.name == "report" else attrs.evolve(s, module="tests.pipeline_fake_stages_" + s.name) for s in pipeline_mod.STAGES
-    )
-    for s in stages:
-        if s.name != "report":
-            mod = type(sys)("tests.pipeline_fake_stages_" + s.name)
-            mod.run = getattr(fake, s.name)
-            monkeypatch.setitem(sys.modules, mod.__name__, mod)
-    monkeypatch.setattr(pipeline_mod, "STAGES", stages)
-    return fake
 
 
 def _run(tmp_path, *overrides, **kw):

@@ -63,7 +63,7 @@ from ..interfaces import Job
 from ..odometry import FEATURE_VERSION, Calibration, Odometry, OnlineOdometry, dataset_features, first_alarm, rmse_per_output
 from ..records import MOTION_NAMES, step_motions
 from ..scenario import damaged_simulator
-from ..seeding import derive_seed
+from ..seeding import derive_seed, stage_seed
 from ..world import WorldSpec, texture_labels
 
 #: share of the adaptation episodes used for training (the rest validates)
@@ -309,7 +309,9 @@ def run(ctx) -> dict[str, Any]:
     model = load_model(ctx.registry, scn, train_dir, cfg.model)
     task = ctx.build(task_spec)
     K, steps = cfg.episodes, cfg.steps
-    cal_seeds = [derive_seed(ctx.seed, "adapt", "calibration", k) for k in range(K)]
+    # the detector's threshold is calibrated on episodes of the tuning seed space, never on the reported ones
+    cal_root = stage_seed(ctx.scenario.seed, "adapt", space="tuning", replicate=ctx.replicate)
+    cal_seeds = [derive_seed(cal_root, "adapt", "calibration", k) for k in range(K)]
     seeds = [derive_seed(ctx.seed, "adapt", "episode", k) for k in range(K)]
     open_loop = cfg.monitor == "open_loop"
     objective = scn.stages.control.objective
