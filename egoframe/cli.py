@@ -23,6 +23,7 @@ examples:
   egoframe plugins --kind texture                    what is installed
   egoframe describe simulator dart                   a plugin's configuration fields
   egoframe render scenarios/forward_grass.yaml --steps 40 --out /tmp/view
+  egoframe compare runs/forward_grass/a runs/forward_grass/b   paired tables of two runs
 
 environment:
   EGOFRAME_STRICT_PLUGINS=1           a plugin that fails to load is an error
@@ -72,6 +73,16 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--out", required=True, metavar="DIR", help="output folder")
     rd.add_argument("--gait", default=None, metavar="FILE", help="gait.json from a run (default: the gait plugin's initial parameters)")
     rd.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    c = sub.add_parser(
+        "compare", help="paired comparison of runs that share their test rows and episode seeds",
+        description="Compare the same-named self-models (prediction on the same test rows) and controllers (scores on the "
+        "same episode seeds) of two or more finished runs, replicate by replicate: the difference, its bootstrap interval and "
+        "a verdict (better / worse / no detectable difference). Runs that do not share their rows or seeds are refused.",
+    )
+    c.add_argument("runs", nargs="+", metavar="RUN", help="run folders, e.g. runs/forward_grass/<run-id>")
+    c.add_argument("--terrain", default="all", help="terrain of the prediction table (a texture name, heldout_texture or all)")
+    c.add_argument("--bootstrap", type=int, default=2000, metavar="N", help="bootstrap resamples (default 2000)")
+    c.add_argument("--level", type=float, default=0.95, help="confidence level (default 0.95)")
     return p
 
 
@@ -102,6 +113,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _cmd_run(args)
     if args.command == "render":
         return _cmd_render(args)
+    if args.command == "compare":
+        return _cmd_compare(args)
     raise AssertionError(args.command)
 
 
@@ -182,6 +195,20 @@ def _cmd_run(args) -> int:
     for name in ("report.md", "metrics.json"):
         if (run_dir / name).exists():
             print(f"  {run_dir / name}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .comparisons import compare_runs
+
+    if not 100 <= args.bootstrap <= 100000:
+        raise EgoframeError("--bootstrap must be between 100 and 100000")
+    if not 0.5 < args.level < 1:
+        raise EgoframeError("--level must be between 0.5 and 1 (e.g. 0.95)")
+    for run in args.runs:
+        if not Path(run).is_dir():
+            raise EgoframeError(f"{run}: no such run folder")
+    print(compare_runs([Path(r) for r in args.runs], n_boot=args.bootstrap, level=args.level, terrain=args.terrain), end="")
     return 0
 
 

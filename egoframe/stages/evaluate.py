@@ -8,6 +8,9 @@ output. Writes into ``ctx.out``:
 * ``prediction.json`` — flat keys ``prediction.<terrain>.<model>.rmse.<output>`` and
   ``prediction.<terrain>.<model>.r2.<output>``, ``<terrain>`` being a texture name,
   ``heldout_texture`` or ``all``; outputs ``dx dy dz droll dpitch dyaw``;
+* ``predictions.npz`` — ``rows`` (test and held-out-texture rows, sorted), ``motion`` (their
+  targets), ``texture_id``, ``heldout`` (bool: held-out texture row) and ``pred/<model>`` (each
+  model's prediction): what paired comparisons between models, replicates and runs resample;
 * ``table.md`` — the same as markdown tables (RMSE in mm and degrees, R² in brackets);
 * ``fig2.png`` — supplement Fig. 2: predicted vs ground-truth lateral velocity, forward
   velocity and yaw rate (motion / control period) along a test trajectory, one row per
@@ -82,6 +85,11 @@ def run(ctx) -> None:
                     flat[f"prediction.{terrain}.{key}.{kind}.{o}"] = m[kind][o]
     out = Path(ctx.out)
     out.mkdir(parents=True, exist_ok=True)
+    heldout = np.isin(all_rows, np.asarray(split.heldout_texture, np.int64))
+    np.savez(
+        out / "predictions.npz", rows=all_rows, motion=y_all, texture_id=np.asarray(ds.texture_id)[all_rows], heldout=heldout,
+        textures=np.asarray(list(ds.textures)), **{f"pred/{k}": v for k, v in preds.items()},
+    )
     (out / "prediction.json").write_text(json.dumps(flat, indent=1, sort_keys=True))
     (out / "table.md").write_text(_table(flat, subsets, keys, y_all, all_rows))
     prov = ds.meta.get("provenance", {}) or {}

@@ -2,8 +2,13 @@
 
 ``metrics.json`` is flat: ``gait.*``, ``collect.*``, ``prediction.<terrain>.<model>.<rmse|r2>.<output>``,
 ``control.<task>.<controller>.<score_mean|score_std|episodes>``, ``adaptation.*`` and
-``timings_s.<stage>``. Every number comes from an artifact a stage measured; nothing is
-written by hand.
+``timings_s.<stage>``, and from every study (one replicate or more, :mod:`egoframe.comparisons`)
+``study.prediction.<terrain>.<model>.<rmse|r2>.<output>.<mean|lo|hi>``,
+``study.control.<task>.<controller>.score.<mean|lo|hi|iqm|episodes>`` and the paired comparisons
+``compare.prediction.<terrain>.<A>_vs_<B>.<rmse|r2>.<output>.<diff|lo|hi|verdict|n|replicates>`` and
+``compare.control.<task>.<A>_vs_<B>.<diff|lo|hi|verdict|p_improvement|…>``; ``budget_limited`` is
+true when any training stopped on a wall-clock cap (then the run is not reproducible).
+Every number comes from an artifact a stage measured; nothing is written by hand.
 """
 
 from __future__ import annotations
@@ -16,6 +21,16 @@ from typing import Any
 
 from ..pipeline_context import StageContext
 from ..scenario import scenario_to_data
+
+
+#: last key parts of metrics that measure time or speed: the only metrics that may differ between
+#: two runs of one scenario and seed on one machine (with epoch budgets, see docs/results.md)
+TIMING_PARTS = ("seconds", "samples_per_s", "plan_ms_mean", "generations_per_min", "wall_time_s")
+
+
+def is_timing(key: str) -> bool:
+    """Whether metrics.json entry ``key`` is a timing (excepted from reproducibility)."""
+    return key.startswith("timings_s.") or key.rsplit(".", 1)[-1] in TIMING_PARTS
 
 
 def _load(path: Path) -> dict[str, Any]:
@@ -54,6 +69,38 @@ def collect_metrics(inputs: dict[str, Path], timings: dict[str, dict]) -> dict[s
     return metrics
 
 
+def budget_limits(replicates: list[dict[str, Path]]) -> list[str]:
+    """'r<k> train <model>' for every training that stopped on its wall-clock cap."""
+    out = []
+    for r, inputs in enumerate(replicates):
+        if "train" in inputs:
+            for key, info in _load(inputs["train"] / "train.json").items():
+                if isinstance(info, dict) and info.get("budget_limited"):
+                    out.append(f"r{r} train {key}")
+    return out
+
+
+def study(ctx: StageContext, replicates: list[dict[str, Path]]) -> tuple[dict[str, Any], str]:
+    """The study's ``study.*`` / ``compare.*`` metrics and its markdown section."""
+    from .. import comparisons as cmp
+
+    cfg = ctx.scenario.study
+    pred_summary, pred_cmp, ctrl_summary, ctrl_cmp = {}, [], {}, []
+    models: list[str] = []
+    if all("evaluate" in r and (r["evaluate"] / "predictions.npz").is_file() for r in replicates):
+        preds = [cmp.load_predictions(r["evaluate"]) for r in replicates]
+        models = [m for m in ctx.scenario.models if all(m in p.preds for p in preds)]
+        if models:
+            pred_summary, pred_cmp = cmp.prediction_study(preds, models, n_boot=cfg.bootstrap, level=cfg.level, seed=ctx.seed)
+    if all("control" in r and (r["control"] / "control.json").is_file() for r in replicates):
+        scores = [cmp.load_scores(r["control"])[1] for r in replicates]
+        ctrl_summary, ctrl_cmp = cmp.control_study(scores, n_boot=cfg.bootstrap, level=cfg.level, seed=ctx.seed)
+    flat = cmp.flatten(pred_summary, pred_cmp, ctrl_summary, ctrl_cmp)
+    text = cmp.markdown(pred_summary, pred_cmp, ctrl_summary, ctrl_cmp, replicates=len(replicates), level=cfg.level,
+                        n_boot=cfg.bootstrap, models=models, space=cfg.seed_space)
+    return flat, text
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         if math.isnan(v):
@@ -66,6 +113,13 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     timings = dict(timings or {})
     run_dir = ctx.run_dir or ctx.out
     metrics = collect_metrics(ctx.inputs, timings)
+    replicates = list(ctx.replicates) or [dict(ctx.inputs)]
+    limited = budget_limits(replicates)
+    metrics["budget_limited"] = bool(limited)
+    metrics["study.replicates"] = len(replicates)
+    metrics["study.seed_space"] = ctx.scenario.study.seed_space
+    study_flat, study_md = study(ctx, replicates)
+    metrics.update(study_flat)
     plots = run_dir / "plots"
     plots.mkdir(exist_ok=True)
     copied: dict[str, list[str]] = {}
@@ -79,7 +133,8 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     from ..pipeline import write_atomic
 
     write_atomic(run_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
-    write_atomic(run_dir / "report.md", _report_md(ctx, metrics, copied, timings))
+    write_atomic(run_dir / "study.md", study_md)
+    write_atomic(run_dir / "report.md", _report_md(ctx, metrics, copied, timings, study_md, limited))
     ctx.log.info("report: %d metrics", len(metrics))
 
 
@@ -90,14 +145,21 @@ def _section_file(ctx: StageContext, stage: str, name: str) -> str:
     return (folder / name).read_text().strip()
 
 
-def _report_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], timings: dict[str, dict]) -> str:
+def _report_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], timings: dict[str, dict],
+               study_md: str = "", limited: list[str] | None = None) -> str:
     scn = ctx.scenario
     data = scenario_to_data(scn)
     lines = [f"# egoframe report: {scn.name}", ""]
     if scn.description:
         lines += [scn.description, ""]
+    if limited:
+        lines += [f"**Budget-limited: not reproducible.** These trainings stopped on a wall-clock cap, so their result depends "
+                  f"on the machine's speed and load: {', '.join(limited)}. Use epoch budgets (`max_seconds: null`).", ""]
+    if study_md.strip():
+        lines += ["## Comparisons with their uncertainty", "", study_md.strip(), ""]
     lines += ["## Configuration", ""]
-    lines.append(f"- scenario file: `{scn.source}`; seed {scn.seed}")
+    lines.append(f"- scenario file: `{scn.source}`; seed {scn.seed}; seed space {scn.study.seed_space}; "
+                 f"{scn.study.replicates} replicate{'s' if scn.study.replicates != 1 else ''}")
     lines.append(f"- simulator: `{scn.simulator.plugin}`; textures: {', '.join(t.plugin for t in scn.textures)}")
     lines.append(f"- randomizers: {', '.join(r.plugin for r in scn.randomizers) or 'none'}")
     lines.append(f"- gait: `{scn.gait.plugin}`; planner: `{scn.planner.plugin}`; tasks: {', '.join(t.plugin for t in scn.tasks)}")
