@@ -31,6 +31,14 @@ def main(run_dir: Path) -> int:
         for suffix in ("score_mean", "score_std", "episodes"):
             if f"control.forward.{ctrl}.{suffix}" not in metrics:
                 problems.append(f"no control.forward.{ctrl}.{suffix}")
+    if metrics.get("budget_limited") is not False:
+        problems.append("budget_limited is not false: a shipped scenario must train on epoch budgets")
+    for pair in ("action_only_vs_cnn", "imu_ekf_vs_cnn_imu"):  # A: the model listed first in `models:`
+        for field in ("diff", "lo", "hi", "verdict"):
+            if f"compare.prediction.all.{pair}.r2.dy.{field}" not in metrics:
+                problems.append(f"no compare.prediction.all.{pair}.r2.dy.{field}")
+    if not any(k.startswith("compare.control.forward.") and k.endswith(".verdict") for k in metrics):
+        problems.append("no compare.control.forward.*.verdict")
     for stage in ("gait", "collect", "train", "evaluate", "control"):
         if f"timings_s.{stage}" not in metrics:
             problems.append(f"no timings_s.{stage}")

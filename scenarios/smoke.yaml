@@ -3,11 +3,13 @@ extends: base.yaml
 name: smoke
 description: "Tiny end-to-end check of every stage"
 
-models:               # mappings merge with base.yaml's: only the budgets change
-  action_only: {max_seconds: 5}
-  imu_ekf: {max_seconds: 5}
-  cnn: {max_seconds: 20, max_epochs: 4}
-  cnn_imu: {max_seconds: 15, max_epochs: 3}
+models:               # mappings merge with base.yaml's: only the (epoch) budgets change
+  action_only: {max_epochs: 20}
+  imu_ekf: {max_epochs: 20}
+  cnn: {max_epochs: 2}
+  cnn_imu: {max_epochs: 2}
+
+study: {replicates: 2, bootstrap: 200}   # exercises replicates and the paired comparisons
 
 stages:
   gait: {generations: 1, population: 4, rollout_steps: 20, verify_episodes: 2, verify_steps: 12}
