@@ -28,7 +28,7 @@ from egoframe.interfaces import TaskState
 from egoframe.pipeline import STAGES, Pipeline
 from egoframe.registry import default_registry
 from egoframe.scenario import load_scenario
-from egoframe.seeding import derive_seed, rng_for
+from egoframe.seeding import derive_seed, rng_for, tuning_seeds
 from egoframe.world import WorldSpec, texture_labels
 
 
@@ -129,7 +129,7 @@ def main() -> None:
     labels = texture_labels(scn.textures)
     want = scn.stages.control.terrain
     label = want if want in labels else labels[0]
-    seed0 = derive_seed(scn.seed, "oracle")
+    seed0 = tuning_seeds(scn.seed, "oracle_mpc", 1)[0]  # a settings-choosing script: tuning seeds
     texture = world.texture_image(label, derive_seed(seed0, "texture") % 2**31)
     task = reg.build("task", scn.tasks[0].plugin, scn.tasks[0].config)
     steps = args.steps or scn.stages.control.steps

@@ -1,5 +1,5 @@
 """Noise-aware search for the dart robot's default trot (servo gain, joint speed, period and
-the cpg ``trot`` layout), as feasibility2 §1 did: random candidates × a few noisy episodes,
+the cpg ``trot`` layout), as the earlier feasibility trial did: random candidates × a few noisy episodes,
 then hill climbing with more episodes, every candidate scored WITH σ action noise on every
 joint and the Table-1 physics randomizers (friction U[0.5, 0.99], per-joint torque limit
 U[1.5, 2] N·m per step, joint position noise N(0, 0.05) rad per step).
@@ -26,6 +26,8 @@ import math
 import time
 
 import numpy as np
+
+from egoframe.seeding import tuning_seeds
 
 # searched: name, low, high
 SPACE = (
@@ -144,15 +146,18 @@ def main() -> None:
     t0 = time.time()
     starts = [np.asarray(v, float) for v in json.loads(args.start)] if args.start else []
     cands = starts + [rng.uniform(LOW, HIGH) for _ in range(args.random)]
-    seeds = [int(rng.integers(1 << 30)) for _ in range(args.noisy_episodes + 1)]
+    seeds = tuning_seeds(args.seed, "tune_gait", args.noisy_episodes + 1)
     res = pool.map(_job, [(c, seeds, args.sigma, 100, robot_over) for c in cands], chunksize=1)
     order = np.argsort([-r["score"] for r in res])
     print(f"random search {time.time() - t0:.0f} s", flush=True)
     for i in order[:6]:
         print(" ", {k: round(float(v), 3) for k, v in res[i].items()}, np.round(cands[i], 3).tolist(), flush=True)
     # re-score the top 4 with more episodes, then climb
+    calls = [0]
+
     def rescore(xs):
-        sd = [int(rng.integers(1 << 30)) for _ in range(args.climb_episodes + 1)]
+        calls[0] += 1
+        sd = tuning_seeds(args.seed, f"tune_gait.rescore{calls[0]}", args.climb_episodes + 1)
         return pool.map(_job, [(x, sd, args.sigma, 100, robot_over) for x in xs], chunksize=1)
 
     top = [cands[i] for i in order[: min(4, len(cands))]]

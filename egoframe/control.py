@@ -1,6 +1,6 @@
 """Closing the loop: controllers, the score function handed to a planner, and one control episode.
 
-What a controller may read (DESIGN.md §5): only what the robot senses — camera frames, IMU
+What a controller may read : only what the robot senses — camera frames, IMU
 samples, joint positions and the fall flags — and its own predictions. The loop hands
 controllers a :class:`SensedObservation`, which raises :class:`PrivilegedAccessError` when
 ``base_pose`` or ``motion`` is touched, so a controller (or a model inside it) that tries to

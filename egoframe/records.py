@@ -1,6 +1,6 @@
 """Shared records that flow between components: observations, motion targets, episodes.
 
-Conventions (see DESIGN.md §2): SI units and radians; images are uint8; actions are
+Conventions : SI units and radians; images are uint8; actions are
 normalised to [-1, 1]^n_joints everywhere (only a Simulator maps them to joint targets).
 """
 
@@ -86,7 +86,7 @@ def heading_of(R: np.ndarray, forward_axis: int = 1) -> float:
     """Heading (rad, about world z) of the body's forward axis projected on the ground.
 
     Heading 0 means the body's forward axis points along world +y. The robot's forward is
-    its body +y axis and its right is body +x (DESIGN.md §2: x lateral, y forward).
+    its body +y axis and its right is body +x (x lateral, y forward).
     """
     f = R[:, forward_axis]
     return float(np.arctan2(-f[0], f[1]))

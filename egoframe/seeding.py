@@ -50,5 +50,12 @@ def stage_seed(root: int, stage: str, *, space: str = "confirmation", replicate:
     return derive_seed(root, *labels)
 
 
+def tuning_seeds(root: int, label: str, n: int) -> list[int]:
+    """``n`` episode seeds of the tuning space for a script that chooses settings (``label``
+    names the script): never the seeds of a confirmation-space stage."""
+    base = derive_seed(root, "tuning", "script", label)
+    return [derive_seed(base, "episode", k) for k in range(n)]
+
+
 def rng_for(root: int, *labels: object) -> np.random.Generator:
     return np.random.default_rng(seed_sequence(root, *labels))

@@ -4,7 +4,7 @@
 body frame) are cut into 4 consecutive chunks; the chunk means (4 × 6 = 24) and the std of
 each channel over the whole step (6).
 
-**EKF (8 features)** — feasibility2 §2, unchanged in design:
+**EKF (8 features)** — the design of the project's earlier feasibility trial:
 
 * state ``x = [φ, θ, vx, vy, vz]``: roll φ about body x and pitch θ about body y of the
   Z-Y-X attitude (``R = Rz(ψ)·Ry(θ)·Rx(φ)``), and the body-frame velocity (m/s);
@@ -25,8 +25,8 @@ each channel over the whole step (6).
 * features of a step: the posterior at the step's end (5) and the mean posterior velocity
   over the step's blocks (3).
 
-Default noise settings are feasibility2's (q_att 0.02 rad, q_v 0.05 m/s, r_acc 1.5 m/s²,
-r_zv 0.15 m/s), which reproduced its R² within 0.005 in imu_sweep.md.
+Default noise settings are that trial's (q_att 0.02 rad, q_v 0.05 m/s, r_acc 1.5 m/s²,
+r_zv 0.15 m/s), which reproduced its R² within 0.005 in the earlier IMU-quality sweep.
 
 The online path (:class:`OnlineImuFeatures`) uses filterpy's ``ExtendedKalmanFilter`` step
 by step; datasets use :func:`dataset_obs_features`, the same filter vectorised over episodes

@@ -17,7 +17,7 @@ Error sources, in the order applied:
    Nyquist, consistent with the MPU-6050's 0.005 °/s/√Hz ↔ 0.05 °/s RMS at 100 Hz).
 4. **Range**: clip to ± full scale. 5. **Quantisation**: round to the LSB.
 
-Presets (:data:`PRESETS`; figures and sources from imu_sweep.md §2):
+Presets (:data:`PRESETS`; figures and sources from the earlier IMU-quality sweep):
 
 * ``mpu6050`` (default) — InvenSense MPU-6000/6050 datasheet PS-MPU-6000A-00 rev 3.4,
   typical values: gyro rate noise density 0.005 °/s/√Hz, accelerometer 400 µg/√Hz;
@@ -25,12 +25,12 @@ Presets (:data:`PRESETS`; figures and sources from imu_sweep.md §2):
   zero-rate offset (±20 °/s) is assumed removed by a stand-still calibration, leaving
   0.1 °/s; accelerometer offset 30 mg (datasheet zero-g ±50 mg X/Y, ±80 mg Z); bias walk
   0.002 °/s/√s and 0.1 mg/√s (assumptions, not in the datasheet). Sampled at fs.
-* ``mpu6050_practice`` — the same part as found on hobby boards (imu_sweep.md "mpu6050_pr",
+* ``mpu6050_practice`` — the same part as found on hobby boards (the earlier IMU-quality sweep, "mpu6050_pr",
   an assumption, not a datasheet): gyro noise 3× datasheet (0.015 °/s/√Hz), turn-on gyro
   bias left uncalibrated at σ 3 °/s, 50 mg accelerometer offset, bias walk 0.02 °/s/√s and
   0.5 mg/√s, read at 100 Hz.
 * ``hobby`` — ``mpu6050_practice`` read at 50 Hz through a 12-bit converter at ±2000 °/s and
-  ±16 g (LSB 1 °/s, 7.8 mg; ADXL345-like), bias walk 0.2 °/s/√s and 5 mg/√s (imu_sweep.md
+  ±16 g (LSB 1 °/s, 7.8 mg; ADXL345-like), bias walk 0.2 °/s/√s and 5 mg/√s (the earlier IMU-quality sweep,
   "worst_50hz_all" without its vibration term).
 * ``bmi088`` — Bosch BMI088 (BST-BMI088-DS001): gyro 0.014 °/s/√Hz, accelerometer
   175 µg/√Hz (commonly quoted figures, not re-verified against the datasheet's noise
@@ -79,12 +79,12 @@ _MPU_DS = ImuSpec(
     gyro_lsb=1000 * DEG / 65536, accel_lsb=16 * G0 / 65536,
     gyro_range=500 * DEG, accel_range=8 * G0,
     source="InvenSense PS-MPU-6000A-00 rev 3.4 (typical noise densities, 16-bit at ±500 °/s, ±8 g); "
-    "calibrated gyro bias and bias walks assumed (imu_sweep.md §2 mpu6050_ds)",
+    "calibrated gyro bias and bias walks assumed (the earlier IMU-quality sweep mpu6050_ds)",
 )
 _MPU_PR = attrs.evolve(
     _MPU_DS, rate_hz=100.0, gyro_noise_density=0.015 * DEG, gyro_bias_std=3 * DEG, accel_bias_std=50 * MG,
     gyro_bias_walk=0.02 * DEG, accel_bias_walk=0.5 * MG,
-    source="MPU-6050 as on hobby boards (imu_sweep.md §2 mpu6050_pr, an assumption): 3x datasheet gyro noise, "
+    source="MPU-6050 as on hobby boards (the earlier IMU-quality sweep mpu6050_pr, an assumption): 3x datasheet gyro noise, "
     "uncalibrated 3 °/s gyro bias, 50 mg accel offset, read at 100 Hz",
 )
 PRESETS: dict[str, ImuSpec] = {
@@ -95,7 +95,7 @@ PRESETS: dict[str, ImuSpec] = {
         _MPU_PR, rate_hz=50.0, gyro_bias_walk=0.2 * DEG, accel_bias_walk=5 * MG,
         gyro_lsb=1 * DEG, accel_lsb=7.8 * MG, gyro_range=2000 * DEG, accel_range=16 * G0,
         source="mpu6050_practice at 50 Hz, 12-bit (1 °/s, 7.8 mg LSB), ±2000 °/s, ±16 g, strong bias walk "
-        "(imu_sweep.md §2 worst_50hz_all without vibration)",
+        "(the earlier IMU-quality sweep worst_50hz_all without vibration)",
     ),
     "bmi088": ImuSpec(
         rate_hz=None,

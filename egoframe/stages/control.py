@@ -161,7 +161,7 @@ def run(ctx: StageContext) -> None:
                     eps.append(res)
                 results[(task_name, cname)] = eps
                 ctx.log.info(
-                    "control %s %s: score %.3f ± %.3f over %d episodes",
+                    "control %s %s: score %.3f ± %.3f (std) over %d episodes",
                     task_name, cname, np.mean([e.score for e in eps]), np.std([e.score for e in eps]), len(eps),
                 )
     finally:
@@ -204,7 +204,7 @@ def scores_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ..
         f"Terrain `{summary['control.terrain']}`; score mean ± std over episodes (same seeds for every controller); "
         "y, yaw: mean true net forward displacement (m) and heading change (rad).",
         "",
-        "| task | controller | score | episodes | falls | y (m) | yaw (rad) | plan ms/step |",
+        "| task | controller | score (mean ± std) | episodes | falls | y (m) | yaw (rad) | plan ms/step |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for t in tasks:

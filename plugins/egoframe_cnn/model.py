@@ -1,6 +1,6 @@
 """The visual self-models (torch).
 
-``cnn`` — feasibility2's ``d3_pair_aux``: each of the F−1 adjacent frame pairs of the context
+``cnn`` — the earlier feasibility trial's ``d3_pair_aux``: each of the F−1 adjacent frame pairs of the context
 step (frames average-pooled to ``input_size``², each stack normalised by its own mean/std)
 enters a shared encoder as two channels (frame_k, 3·(frame_{k+1} − frame_k)): 4 stride-2
 convs with BatchNorm+ReLU (5×5 then 3×3), FC → ``pair_dim``; a Conv1d (kernel 2) fuses the

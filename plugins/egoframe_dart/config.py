@@ -1,6 +1,6 @@
 """Configuration of the ``dart`` simulator (light module: no dartpy import).
 
-Conventions (DESIGN.md §2): body +y forward, +x right, +z up; SI units, radians (angles
+Conventions: body +y forward, +x right, +z up; SI units, radians (angles
 given in degrees say so in their name). Joints are in leg-major order: leg 0 left-hind,
 leg 1 left-front, leg 2 right-front, leg 3 right-hind; within a leg: inner (abduction),
 middle (hip pitch), outer (knee). Joint index = 3 * leg + k.
@@ -34,7 +34,7 @@ class RobotSpec:
     link_masses: tuple[float, float, float] = field((0.085, 0.085, 0.07), "hip, thigh, shank masses, kg", gt=0)
     link_width: float = field(0.025, "side of the square cross-section of the box links, m", gt=0)
     foot_radius: float = field(0.015, "radius of the sphere foot, m", gt=0)
-    neutral_abduction: float = field(0.17, "abduction at q=0: outward splay, rad (feasibility2: 0.17 helps roll)")
+    neutral_abduction: float = field(0.17, "abduction at q=0: outward splay, rad (the feasibility trial: 0.17 helps roll)")
     neutral_hip: float = field(1.0, "hip pitch at q=0 (thigh tilted forward), rad")
     neutral_knee: float = field(1.383, "knee bend at q=0, rad (with neutral_hip 1.0 the foot is right under the hip joint)")
     joint_limit: float = field(1.25, "symmetric joint limit around q=0, rad (actions reach ±π/3)", gt=0, le=3.1)

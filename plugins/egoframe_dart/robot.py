@@ -2,7 +2,7 @@
 
 Imported only when a simulator is built (it imports dartpy).
 
-Built-in robot (modelled on the reference V000_cam, DESIGN.md §4): a box torso, four legs
+Built-in robot (modelled on the reference system's V000_cam): a box torso, four legs
 each with a lateral hip link (inner joint, axis along body y = abduction), a thigh (middle
 joint, axis x = hip pitch) and a shank (outer joint, axis x = knee) ending in a sphere foot.
 All collision geometry is boxes and spheres, which every DART collision detector handles

@@ -1,0 +1,141 @@
+"""Write the study's tables into README.md and docs/results.md from a finished study run.
+
+    python experiments/study_tables.py runs/study_forward_grass/<run-id> [--main runs/forward_grass/<run-id>]
+
+Every figure comes from the run folders' metrics.json, study.md and stages.json; the blocks
+between ``<!-- study:begin -->`` and ``<!-- study:end -->`` (README.md) and
+``<!-- study-full:begin -->`` … ``<!-- study-full:end -->`` (docs/results.md) are replaced,
+nothing else is touched. The blocks name the command and the runs that made them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from egoframe.comparisons import HEADLINE_MODELS, OUTPUTS  # noqa: E402
+
+
+def _load(run: Path) -> tuple[dict, dict]:
+    metrics = json.loads((run / "metrics.json").read_text())
+    stages = json.loads((run / "stages.json").read_text()) if (run / "stages.json").is_file() else {}
+    return metrics, stages
+
+
+def _ci(m: dict, key: str, fmt: str = "{:.3f}") -> str:
+    return f"{fmt.format(m[key + '.mean'])} [{fmt.format(m[key + '.lo'])}, {fmt.format(m[key + '.hi'])}]"
+
+
+def _cmp(m: dict, group: str, a: str, b: str, tail: str, fmt: str = "{:+.3f}") -> str:
+    """A comparison cell, stated as a vs b whichever order the run stored it in."""
+    for x, y, sign in ((a, b, 1), (b, a, -1)):
+        k = f"compare.{group}.{x}_vs_{y}{tail}"
+        if f"{k}.diff" in m:
+            d, lo, hi = (sign * m[f"{k}.{f}"] + 0.0 for f in ("diff", "lo", "hi"))  # + 0.0: no "-0.00"
+            if sign < 0:
+                lo, hi = hi, lo
+            v = m[f"{k}.verdict"]
+            if sign < 0 and v in ("better", "worse"):
+                v = "worse" if v == "better" else "better"
+            word = f"**{v}**" if v in ("better", "worse") else "no detectable difference"
+            return f"{fmt.format(d)} [{fmt.format(lo)}, {fmt.format(hi)}] {word}"
+    return "—"
+
+
+def _minutes(s: float) -> str:
+    return f"{int(s // 60)} min {int(round(s % 60))} s"
+
+
+def _stage_seconds(stages: dict) -> float:
+    total = sum(v.get("seconds", 0.0) for k, v in stages.items() if isinstance(v, dict) and "key" in v and not v.get("cached"))
+    for rep in stages.get("replicates", {}).values():
+        total += sum(v.get("seconds", 0.0) for v in rep.values() if not v.get("cached"))
+    return total
+
+
+def readme_block(run: Path, m: dict, stages: dict, main: tuple[Path, dict, dict] | None, cmd: str) -> str:
+    R = m["study.replicates"]
+    import yaml
+
+    scn = yaml.safe_load((run / "scenario.yaml").read_text())
+    order = list(scn["models"])  # the scenario's order
+    models = [k for k in order if f"study.prediction.all.{k}.r2.dy.mean" in m]
+    lines = [
+        f"From `{cmd}` — run `{run.name}` of scenario `{scn['name']}`: {R} replicates (own training seeds and "
+        f"fresh control episodes each), seed space **{m['study.seed_space']}**, budget-limited: {'yes' if m['budget_limited'] else 'no'}. "
+        "Brackets: 95 % bootstrap interval (test rows and replicates resampled for prediction, episodes within replicates "
+        "and replicates for control); a verdict is better/worse only when the interval excludes zero.",
+        "",
+        "**Prediction** (held-out test episodes, all terrains; R² mean over replicates):",
+        "",
+        "| model | dx | dy | dyaw |",
+        "|---|---|---|---|",
+    ]
+    for k in models:
+        lines.append(f"| {k} | " + " | ".join(_ci(m, f"study.prediction.all.{k}.r2.{o}") for o in OUTPUTS) + " |")
+    lines += ["", "**Is vision worth anything?** R² difference A − B:", "", "| A vs B | question | dx | dy | dyaw |", "|---|---|---|---|---|"]
+    for a, b, q in HEADLINE_MODELS:
+        if a in models and b in models:
+            lines.append(f"| {a} vs {b} | {q} | " + " | ".join(_cmp(m, "prediction.all", a, b, f".r2.{o}") for o in OUTPUTS) + " |")
+    tasks = sorted({k.split(".")[2] for k in m if k.startswith("study.control.") and k.endswith(".score.mean")})
+    for task in tasks:
+        ctrls = [k.split(".")[3] for k in m if k.startswith(f"study.control.{task}.") and k.endswith(".score.mean")]
+        ctrls.sort(key=lambda c: (c != "open_loop", c))
+        lines += ["", f"**Control** ({task}, score = the task's reward over the episode; mean over every episode of every replicate):", "",
+                  "| controller | score | IQM | vs open loop | vs mpc+action_only |", "|---|---|---|---|---|"]
+        for c in ctrls:
+            p = f"study.control.{task}.{c}.score"
+            vs_ol = "—" if c == "open_loop" else _cmp(m, f"control.{task}", c, "open_loop", "", "{:+.2f}")
+            vs_ao = "—" if c in ("open_loop", "mpc+action_only") else _cmp(m, f"control.{task}", c, "mpc+action_only", "", "{:+.2f}")
+            lines.append(f"| {c} | {_ci(m, p, '{:.2f}')} | {m[p + '.iqm']:.2f} | {vs_ol} | {vs_ao} |")
+    res = stages.get("resources")
+    if res:
+        lines += ["", f"The study took {_minutes(res['wall_s'])} wall time on the 2-core machine (peak RSS {res['peak_rss_mib'] / 1024:.1f} GiB, "
+                  f"workers {res['peak_rss_workers_mib'] / 1024:.1f} GiB)."]
+    if main is not None:
+        mrun, mm, ms = main
+        res = ms.get("resources")
+        t = {s: mm.get(f"timings_s.{s}", 0.0) for s in ("gait", "collect", "train", "evaluate", "control")}
+        lines += ["", f"The main job (`egoframe run scenarios/forward_grass.yaml`, run `{mrun.name}`): "
+                  + (f"{_minutes(res['wall_s'])} wall time, peak RSS {res['peak_rss_mib'] / 1024:.1f} GiB; " if res else "")
+                  + "stages " + ", ".join(f"{s} {v:.0f} s" for s, v in t.items())
+                  + f"; budget-limited: {'yes' if mm.get('budget_limited') else 'no'}."]
+    return "\n".join(lines)
+
+
+def replace_block(path: Path, tag: str, body: str) -> None:
+    text = path.read_text()
+    begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
+    if begin not in text or end not in text:
+        raise SystemExit(f"{path}: no {begin} … {end} block to replace")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{begin}\n{body.strip()}\n{end}{tail}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study", type=Path, help="the study's run folder")
+    ap.add_argument("--main", type=Path, default=None, help="a main-job run folder (its wall time and stage times)")
+    ap.add_argument("--readme", type=Path, default=REPO / "README.md")
+    ap.add_argument("--results", type=Path, default=REPO / "docs" / "results.md")
+    args = ap.parse_args()
+    m, stages = _load(args.study)
+    main_run = (args.main, *_load(args.main)) if args.main else None
+    cmd = "python experiments/study_tables.py " + " ".join(a for a in sys.argv[1:])
+    replace_block(args.readme, "study", readme_block(args.study, m, stages, main_run, cmd))
+    full = (args.study / "study.md").read_text()
+    intro = (f"Generated by `{cmd}` from run `{args.study.name}` ({_minutes(_stage_seconds(stages))} of stage time"
+             f"{'' if not stages.get('resources') else ', ' + _minutes(stages['resources']['wall_s']) + ' wall'}).")
+    replace_block(args.results, "study-full", intro + "\n\n" + full)
+    print(f"wrote {args.readme} and {args.results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
