@@ -177,6 +177,7 @@ class Pipeline:
 
     # ------------------------------------------------------------------ run
     def run(self) -> Path:
+        self._t0 = time.perf_counter()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.cache.mkdir(parents=True, exist_ok=True)
         write_atomic(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
@@ -344,6 +345,7 @@ class Pipeline:
             for name in STAGE_NAMES
             if name in self.keys
         }
+        data["resources"] = _resources(time.perf_counter() - getattr(self, "_t0", time.perf_counter()))
         if self.replicate_keys:
             data["replicates"] = {
                 str(r): {n: {"key": k, "path": str(self.replicate_paths[r][n]), **self.replicate_timings.get(r, {}).get(n, {})} for n, k in keys.items()}
@@ -369,6 +371,16 @@ class Pipeline:
             handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
             log.addHandler(handler)
         return log
+
+
+def _resources(wall_s: float) -> dict[str, float]:
+    """This command's wall time and the peak resident memory of this process and of its
+    finished worker processes (MiB; Linux reports ru_maxrss in KiB)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return {"wall_s": round(wall_s, 1), "peak_rss_mib": round(own, 1), "peak_rss_workers_mib": round(children, 1)}
 
 
 def run_replicate_job(payload: dict[str, Any], r: int) -> dict[str, Any]:
