@@ -167,3 +167,18 @@ def test_compare_runs_pairs_same_named_models_and_refuses_runs_that_share_nothin
         cmp.compare_runs([a, other_seeds])
     with pytest.raises(EgoframeError, match="not a finished run folder"):
         cmp.compare_runs([a, tmp_path])
+
+
+def test_compare_command_prints_the_tables_and_refuses_unpaired_runs_with_exit_2(tmp_path):
+    from tests.conftest import run_cli
+
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=(200, 6))
+    a = _fake_run(tmp_path, "A", np.arange(200), y, {"m": y + 0.2 * rng.normal(size=y.shape)}, [1, 2, 3], {"mpc+m": np.ones(3)})
+    b = _fake_run(tmp_path, "B", np.arange(200), y, {"m": y + 0.9 * rng.normal(size=y.shape)}, [1, 2, 3], {"mpc+m": np.zeros(3)})
+    res = run_cli("compare", str(a), str(b), "--bootstrap", "200")
+    assert res.returncode == 0, res.stderr
+    assert "Prediction on `all`" in res.stdout and "**better**" in res.stdout
+    c = _fake_run(tmp_path, "C", np.arange(200), y, {"m": y}, [7, 8, 9], {"mpc+m": np.zeros(3)})
+    res = run_cli("compare", str(a), str(c))
+    assert res.returncode == 2 and "same episode seeds" in res.stderr and "Traceback" not in res.stderr
