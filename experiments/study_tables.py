@@ -79,9 +79,18 @@ def readme_block(run: Path, m: dict, stages: dict, main: tuple[Path, dict, dict]
     for k in models:
         lines.append(f"| {k} | " + " | ".join(_ci(m, f"study.prediction.all.{k}.r2.{o}") for o in OUTPUTS) + " |")
     lines += ["", "**Is vision worth anything?** R² difference A − B:", "", "| A vs B | question | dx | dy | dyaw |", "|---|---|---|---|---|"]
+    words = []
     for a, b, q in HEADLINE_MODELS:
         if a in models and b in models:
-            lines.append(f"| {a} vs {b} | {q} | " + " | ".join(_cmp(m, "prediction.all", a, b, f".r2.{o}") for o in OUTPUTS) + " |")
+            cells = [_cmp(m, "prediction.all", a, b, f".r2.{o}") for o in OUTPUTS]
+            lines.append(f"| {a} vs {b} | {q} | " + " | ".join(cells) + " |")
+            by: dict[str, list[str]] = {}
+            for o, c in zip(OUTPUTS, cells):
+                v = "better" if "**better**" in c else "worse" if "**worse**" in c else "no detectable difference"
+                by.setdefault(v, []).append(o)
+            words.append(f"{a} vs {b}: " + "; ".join(f"{v} on {', '.join(os_)}" for v, os_ in by.items()))
+    if words:
+        lines += ["", "In words (R², all terrains): " + ". ".join(words) + "."]
     tasks = sorted({k.split(".")[2] for k in m if k.startswith("study.control.") and k.endswith(".score.mean")})
     for task in tasks:
         ctrls = [k.split(".")[3] for k in m if k.startswith(f"study.control.{task}.") and k.endswith(".score.mean")]
