@@ -10,13 +10,21 @@ Plugins declare their configuration as a frozen attrs class whose fields use :fu
 
 :func:`structure` turns a mapping into such a class and reports *every* problem at once as
 ``(path, message)`` pairs: unknown keys, wrong types, out-of-range values, missing fields.
+A ``float`` field takes only finite numbers (no NaN, no infinity). Give every count an
+upper bound (``le=``): a scenario that validates should be one that can run.
+
+Checks that look beyond the values (a file exists and is a picture, a folder stays inside
+the project) do not belong in a validator, which runs whenever a config is built; a config
+class may define ``scenario_checks(self) -> [(key path, message)]``, which
+:mod:`egoframe.scenario` runs when a scenario is validated.
 """
 
 from __future__ import annotations
 
 import difflib
-import re
 import enum
+import math
+import re
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -88,7 +96,13 @@ def _make_converter() -> cattrs.Converter:
     def strict_float(value, _type):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise TypeError(f"expected a number, got {_describe(value)}")
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):  # YAML .nan / .inf / -.inf, 1e999, an integer beyond a float
+            raise TypeError(f"must be a finite number, got {_describe(value)}")
+        return number
 
     def strict_int(value, _type):
         if isinstance(value, bool) or not isinstance(value, int):

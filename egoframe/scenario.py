@@ -1,11 +1,17 @@
 """Loading scenarios: YAML → validated, frozen :class:`~egoframe.scenario_schema.Scenario`.
 
-* ``yaml.safe_load`` semantics only (no tags that construct objects); files over
-  :data:`MAX_BYTES` are refused; the text must be UTF-8.
+* ``yaml.safe_load`` semantics only (no tags that construct objects); the text must be
+  UTF-8. Hostile input is refused before it can cost memory or time: anything but a
+  regular file, more than :data:`MAX_BYTES`, more than :data:`MAX_NODES` nodes once
+  aliases are expanded (an alias bomb), nesting deeper than :data:`MAX_DEPTH`, a
+  recursive alias, a key twice in one mapping.
 * ``extends: other.yaml`` starts from another scenario (path relative to the file) and
   overrides its keys: mappings merge recursively, everything else (lists too) replaces.
+  A chain holds at most :data:`MAX_EXTENDS` files.
 * ``--set key.path=value`` overrides (value parsed as YAML; list items by index:
-  ``textures.0.size=256``).
+  ``textures.0.size=256``); ``extends`` cannot be overridden.
+* A component's config may define ``scenario_checks()`` → [(key path, message)]: checks
+  of the world outside its values (a file, a folder) run at validation.
 * Every problem of a file is reported at once, each as ``file:line: key.path: message``.
 """
 
@@ -15,7 +21,9 @@ import copy
 import difflib
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+import os
+import stat
+from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +36,11 @@ from .scenario_schema import TOP_LEVEL, ComponentSpec, Scenario, StudyConfig
 from .stages.configs import StagesConfig
 
 MAX_BYTES = 1 << 20  # 1 MiB
+MAX_NODES = 100_000  # YAML nodes of one file once aliases are expanded
+MAX_DEPTH = 50  # nesting levels of the YAML
+MAX_EXTENDS = 16  # files in an `extends` chain
+MAX_NAME = 100  # bytes (UTF-8) of the scenario name and of a model key: each names a folder
+SEED_LIMIT = 2**63  # 0 <= seed < 2^63
 
 #: (file, line) of every key path, for messages
 LineMap = dict[tuple, tuple[str, int]]
@@ -41,35 +54,184 @@ class _Problems:
         self.items.append((tuple(path), msg))
 
 
+def _read_bytes(path: Path, shown: str) -> bytes:
+    """The bytes of a regular file, at most MAX_BYTES + 1 of them: a FIFO, a device or a
+    /proc file (whose size says 0) neither blocks nor bypasses the size limit."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise ConfigError(f"{shown}: cannot read the file: {exc.strerror or exc}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        what = "a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device or special file"
+        raise ConfigError(f"{shown}: not a regular file ({what}); a scenario is a plain YAML file")
+    with os.fdopen(fd, "rb") as fh:
+        limit = f"a scenario may be at most {MAX_BYTES // 1024} KiB"
+        if st.st_size > MAX_BYTES:
+            raise ConfigError(f"{shown}: file is {st.st_size / 1e6:.1f} MB; {limit}")
+        raw = fh.read(MAX_BYTES + 1)
+    if len(raw) > MAX_BYTES:
+        raise ConfigError(f"{shown}: file holds more than {MAX_BYTES // 1024} KiB although its size says {st.st_size} bytes; {limit}")
+    return raw
+
+
+class _NotYaml(ConfigError):
+    """The text is not (safe) YAML: a syntax error, a tag, a forbidden character."""
+
+
+#: the event source: libyaml's parser when PyYAML has it (6× faster on a large file), else PyYAML's own
+_PARSER = (yaml.cyaml.CParser,) if getattr(yaml, "__with_libyaml__", False) else (yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser)
+
+
+class _Loader(yaml.composer.Composer, *_PARSER, yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
+    """``yaml.SafeLoader`` semantics with PyYAML's composer (never libyaml's, which recurses
+    in C) that refuses nesting deeper than :data:`MAX_DEPTH` while composing, long before
+    Python's recursion limit; a value that cannot be built (a date 2020-02-30, an integer
+    of 5000 digits) is a :class:`ConfigError`."""
+
+    def __init__(self, text: str, shown: str):
+        _PARSER[0].__init__(self, text)
+        for base in _PARSER[1:]:
+            base.__init__(self)
+        yaml.composer.Composer.__init__(self)
+        yaml.constructor.SafeConstructor.__init__(self)
+        yaml.resolver.Resolver.__init__(self)
+        self.shown = shown
+        self.depth = 0
+        self.paths: dict[int, tuple] = {}  # id(node) → key path, for messages (filled by _check_nodes)
+
+    def compose_node(self, parent, index):
+        self.depth += 1
+        try:
+            if self.depth > MAX_DEPTH:
+                line = self.peek_event().start_mark.line + 1
+                raise ConfigError(f"{self.shown}:{line}: YAML nested deeper than {MAX_DEPTH} levels; a scenario needs a handful")
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+    def construct_object(self, node, deep=False):
+        try:
+            return super().construct_object(node, deep)
+        except (ValueError, TypeError, OverflowError) as exc:
+            text = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+            where = f"{self.shown}:{node.start_mark.line + 1}"
+            if id(node) in self.paths:
+                where += f": {_dotted(self.paths[id(node)])}"
+            raise ConfigError(f"{where}: invalid YAML value {str(node.value)[:40]!r}: {text}") from None
+
+
+def parse_yaml(text: str, shown: str) -> tuple[Any, yaml.Node | None]:
+    """``yaml.safe_load`` of one document, refusing what would explode or loop later: more
+    than :data:`MAX_NODES` nodes once aliases are expanded, nesting deeper than
+    :data:`MAX_DEPTH`, recursive aliases; and duplicate keys. Returns (data, root node)."""
+    loader = None
+    try:
+        loader = _Loader(text, shown)
+        node = loader.get_single_node()
+        if node is None:
+            return None, None
+        _check_nodes(node, shown, loader)
+        return loader.construct_document(node), node
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = f":{mark.line + 1}" if mark is not None else ""
+        col = f" (column {mark.column + 1})" if mark is not None else ""
+        what = "; ".join(x for x in (exc.context, exc.problem) if x) or "invalid YAML"  # "found duplicate anchor 'x'; second occurrence"
+        if "maximum nesting depth" in what:  # libyaml's own limit (1000 levels), met before ours while scanning ahead
+            raise ConfigError(f"{shown}{line}: YAML nested deeper than {MAX_DEPTH} levels; a scenario needs a handful") from None
+        if isinstance(exc, yaml.constructor.ConstructorError):
+            if "tag" in what:
+                raise _NotYaml(f"{shown}{line}: unsupported YAML tag{col}: {what} (scenarios are plain data; tags that build objects are refused)") from None
+            raise _NotYaml(f"{shown}{line}: invalid YAML{col}: {what}") from None
+        raise _NotYaml(f"{shown}{line}: YAML syntax error{col}: {what}") from None
+    except yaml.reader.ReaderError as exc:
+        line = text[: exc.position].count("\n") + 1
+        char = f"#x{exc.character:04x}" if isinstance(exc.character, int) else repr(exc.character)
+        raise _NotYaml(f"{shown}:{line}: character {char} is not allowed in YAML ({exc.reason})") from None
+    except yaml.YAMLError as exc:
+        raise _NotYaml(f"{shown}: YAML error: {' '.join(str(exc).split())}") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
+def _check_nodes(root: yaml.Node, shown: str, loader: _Loader) -> None:
+    """Walk the composed node graph once (shared nodes, i.e. aliases, are memoised) and
+    refuse an alias bomb, deep nesting, a recursive alias or a duplicate key."""
+    done: dict[int, tuple[int, int]] = {}  # id(node) → (nodes, height) of its expanded tree
+    on_path: set[int] = set()
+
+    def where(node: yaml.Node, path: tuple) -> str:
+        return f"{shown}:{node.start_mark.line + 1}: {_dotted(path)}"
+
+    def visit(node: yaml.Node, path: tuple, depth: int) -> tuple[int, int]:
+        if id(node) in on_path:
+            raise ConfigError(f"{where(node, path)}: a YAML alias refers to its own anchor (a recursive structure); a scenario is a tree")
+        if depth > MAX_DEPTH:
+            raise ConfigError(f"{where(node, path)}: YAML nested deeper than {MAX_DEPTH} levels (with aliases expanded); a scenario needs a handful")
+        if id(node) not in done:
+            loader.paths.setdefault(id(node), path)
+            on_path.add(id(node))
+            size, height = 1, 0
+            for child_path, child in _child_nodes(node, path, shown, loader):
+                s, h = visit(child, child_path, depth + 1)
+                size, height = size + s, max(height, h + 1)
+                if size > MAX_NODES:
+                    raise ConfigError(f"{where(node, path)}: YAML aliases expand to more than {MAX_NODES} nodes (an alias bomb?); a scenario needs a few hundred")
+            on_path.discard(id(node))
+            done[id(node)] = (size, height)
+        size, height = done[id(node)]
+        if depth + height > MAX_DEPTH:
+            raise ConfigError(f"{where(node, path)}: YAML nested deeper than {MAX_DEPTH} levels (with aliases expanded); a scenario needs a handful")
+        return size, height
+
+    visit(root, (), 1)
+
+
+def _child_nodes(node: yaml.Node, path: tuple, shown: str, loader: _Loader):
+    """(key path, node) of a node's children; refuses a key that appears twice in a mapping
+    (YAML would silently keep the last one)."""
+    if isinstance(node, yaml.SequenceNode):
+        yield from (((*path, i), item) for i, item in enumerate(node.value))
+    elif isinstance(node, yaml.MappingNode):
+        first: dict[Any, int] = {}
+        for key_node, value_node in node.value:
+            if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+                loader.paths.setdefault(id(key_node), (*path, key_node.value))
+                key = loader.construct_object(key_node)
+                line = key_node.start_mark.line + 1
+                if isinstance(key, Hashable) and key in first:
+                    raise ConfigError(f"{shown}:{line}: {_dotted((*path, key_node.value))}: duplicate key '{key_node.value}' (first at line "
+                                      f"{first[key]}); a key may appear once per mapping")
+                if isinstance(key, Hashable):
+                    first[key] = line
+            yield (*path, key_node.value), key_node
+            yield (*path, key_node.value), value_node
+
+
+def _dotted(path: tuple) -> str:
+    return ".".join(str(p) for p in path) or "(top level)"
+
+
 def _read_yaml(path: Path, chain: tuple[Path, ...]) -> tuple[Any, LineMap]:
     shown = str(path)
     if not path.exists():
         where = f" (extended by {chain[-1]})" if chain else ""
         raise ConfigError(f"{shown}: scenario file not found{where}")
-    if not path.is_file():
-        raise ConfigError(f"{shown}: not a file")
-    size = path.stat().st_size
-    if size > MAX_BYTES:
-        raise ConfigError(f"{shown}: file is {size / 1e6:.1f} MB; a scenario may be at most {MAX_BYTES // 1024} KiB")
-    raw = path.read_bytes()
+    try:
+        raw = _read_bytes(path, shown)
+    except ConfigError as exc:
+        if not chain:
+            raise
+        raise ConfigError(f"{exc} (extended by {chain[-1]})") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise ConfigError(f"{shown}:{line}: the file is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506 - SafeLoader
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line = f":{mark.line + 1}" if mark is not None else ""
-        col = f" (column {mark.column + 1})" if mark is not None else ""
-        what = exc.problem or exc.context or "invalid YAML"
-        if isinstance(exc, yaml.constructor.ConstructorError):
-            raise ConfigError(f"{shown}{line}: unsupported YAML tag{col}: {what} (scenarios are plain data; tags that build objects are refused)") from None
-        raise ConfigError(f"{shown}{line}: YAML syntax error{col}: {what}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{shown}: YAML error: {exc}") from None
+    data, node = parse_yaml(text, shown)
     if data is None:
         raise ConfigError(f"{shown}: the scenario is empty; it needs at least `name:` (see scenarios/smoke.yaml)")
     if not isinstance(data, dict):
@@ -112,23 +274,36 @@ def _merge(base: Any, over: Any) -> Any:
     return copy.deepcopy(over)
 
 
-def _load_tree(path: Path, chain: tuple[Path, ...] = ()) -> tuple[dict, LineMap]:
-    path = path.resolve() if path.exists() else path
+def _resolve(path: Path, where: str) -> Path:
+    """``path`` resolved when it exists; a path the OS refuses (too long, a NUL byte, a
+    symlink loop) is a ConfigError naming ``where`` it came from."""
+    try:
+        return path.resolve() if path.exists() else path
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise ConfigError(f"{where}: cannot use the path {str(path)[:120]!r}: {exc}") from None
+
+
+def _load_tree(path: Path, chain: tuple[Path, ...] = (), via: str = "") -> tuple[dict, LineMap]:
+    """The file's data merged onto the files it extends; ``chain`` lists the extending
+    files, ``via`` is the ``file:line`` of the `extends` that named this one."""
+    path = _resolve(path, via or str(path))
     if path in chain:
         cycle = " → ".join(str(p) for p in (*chain, path))
-        raise ConfigError(f"{chain[-1]}: `extends` makes a cycle: {cycle}")
+        raise ConfigError(f"{via or chain[-1]}: `extends` makes a cycle: {cycle}")
+    if len(chain) >= MAX_EXTENDS:
+        raise ConfigError(f"{via}: extends: the chain of scenario files is longer than {MAX_EXTENDS} "
+                          f"({chain[0].name} → … → {path.name}); flatten some of them")
     data, lines = _read_yaml(path, chain)
     parent_ref = data.pop("extends", None)
     if parent_ref is None:
         return data, lines
+    src, line = lines.get(("extends",), (str(path), 1))
     if not isinstance(parent_ref, str):
-        src, line = lines.get(("extends",), (str(path), 1))
         raise ConfigError(f"{src}:{line}: extends: expected a file path, got {type(parent_ref).__name__}")
-    parent_path = (path.parent / parent_ref).resolve()
+    parent_path = _resolve(path.parent / parent_ref, f"{src}:{line}: extends")
     if not parent_path.exists():
-        src, line = lines.get(("extends",), (str(path), 1))
         raise ConfigError(f"{src}:{line}: extends: file not found: {parent_ref} (looked for {parent_path})")
-    parent, parent_lines = _load_tree(parent_path, (*chain, path))
+    parent, parent_lines = _load_tree(parent_path, (*chain, path), f"{src}:{line}")
     merged = _merge(parent, data)
     merged_lines = dict(parent_lines)
     merged_lines.update(lines)
@@ -136,7 +311,8 @@ def _load_tree(path: Path, chain: tuple[Path, ...] = ()) -> tuple[dict, LineMap]
 
 
 def parse_override(text: str) -> tuple[list[Any], Any]:
-    """``a.b.0.c=value`` → (["a", "b", 0, "c"], parsed value)."""
+    """``a.b.0.c=value`` → (["a", "b", 0, "c"], parsed value). ``extends`` cannot be set:
+    it is resolved when the file is read, before any override."""
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected KEY.PATH=VALUE, e.g. --set stages.collect.episodes=20")
     key, _, value = text.partition("=")
@@ -145,10 +321,13 @@ def parse_override(text: str) -> tuple[list[Any], Any]:
         if not part:
             raise ConfigError(f"--set {text!r}: empty key in path '{key}'")
         parts.append(int(part) if part.isdigit() else part)
+    if parts[0] == "extends":
+        raise ConfigError(f"--set {text!r}: `extends` cannot be overridden (it is resolved when the file is read); "
+                          "write a scenario file that extends the one you want instead")
     try:
-        parsed = yaml.safe_load(value) if value.strip() else ""
-    except yaml.YAMLError:
-        parsed = value
+        parsed = parse_yaml(value, f"--set {key}")[0] if value.strip() else ""
+    except _NotYaml:
+        parsed = value  # not YAML: the text itself
     return parts, parsed
 
 
@@ -215,9 +394,14 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
         return value
 
     name = scalar("name", (str,), "")
-    if "name" in data and isinstance(data["name"], str) and not _safe_name(data["name"]):
-        problems.add(("name",), "use letters, digits, '-', '_' and '.' only (it names a folder)")
+    if "name" in data and isinstance(data["name"], str):
+        if not _safe_name(data["name"]):
+            problems.add(("name",), "use letters, digits, '-', '_' and '.' only (it names a folder)")
+        elif _too_long(data["name"]):
+            problems.add(("name",), _too_long(data["name"]))
     seed = scalar("seed", (int,), 0)
+    if not 0 <= seed < SEED_LIMIT:
+        problems.add(("seed",), f"must be 0 <= seed < 2^63 ({SEED_LIMIT}), got {seed}")
     description = scalar("description", (str,), "")
 
     def component(value: Any, kind: str, path: tuple) -> ComponentSpec | None:
@@ -247,6 +431,8 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
                 problems.add(path, f"{kind} '{plugin}' takes no configuration, got keys: {', '.join(map(str, rest))}")
             return ComponentSpec(kind, plugin, None)
         cfg, probs = structure(rest, cfg_cls, path)
+        if cfg is not None:
+            probs += [(path + p, m) for p, m in _scenario_checks(cfg, plugin)]
         for p, m in probs:
             problems.add(p, m)
         return ComponentSpec(kind, plugin, cfg) if cfg is not None else None
@@ -281,6 +467,9 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
             for key, value in raw_models.items():
                 if not isinstance(key, str) or not _safe_name(key):
                     problems.add(("models", key), "model names use letters, digits, '-', '_' only")
+                    continue
+                if _too_long(key):
+                    problems.add(("models", key), _too_long(key))
                     continue
                 spec = component(value, "self_model", ("models", key))
                 if spec is not None:
@@ -379,6 +568,26 @@ def damaged_simulator(scenario: Scenario, registry: Registry, damage: Any) -> Co
 def _flat_lines(lines: LineMap, source: str) -> dict[tuple, str]:
     """Path → "file:line" labels for format_problems (which prefixes nothing itself)."""
     return {k: (f"{src}:{ln}" if ln else src) for k, (src, ln) in lines.items()}
+
+
+def _scenario_checks(cfg: Any, plugin: str) -> list[tuple[tuple, str]]:
+    """The problems a config's optional ``scenario_checks()`` finds, with paths relative to
+    its section: checks of the world outside the values (a file exists, a folder stays
+    inside the project) that run when a scenario is validated, not when a config is
+    structured (see :mod:`egoframe.config`)."""
+    check = getattr(cfg, "scenario_checks", None)
+    if not callable(check):
+        return []
+    try:
+        return [(tuple(p), str(m)) for p, m in check()]
+    except Exception as exc:  # noqa: BLE001 - a plugin's check is broken: report, don't crash
+        return [((), f"plugin '{plugin}': its scenario check failed: {type(exc).__name__}: {exc}")]
+
+
+def _too_long(name: str) -> str:
+    """'' or the problem of a name longer than :data:`MAX_NAME` bytes."""
+    n = len(name.encode("utf-8"))
+    return f"at most {MAX_NAME} characters (UTF-8 bytes) allowed, as it names a folder; got {n}" if n > MAX_NAME else ""
 
 
 def _safe_name(text: str) -> bool:

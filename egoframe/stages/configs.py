@@ -8,30 +8,41 @@ from ..config import field
 
 OBJECTIVES = ("forward", "backward", "turn_left", "turn_right")
 
+# Upper bounds of the counts: generous for any real study, small enough that a typo
+# (episodes: 1.0e+12) is refused at validation instead of spinning for ever.
+MAX_EPISODES = 100_000
+MAX_STEPS = 100_000  # control steps of one episode or rollout
+MAX_GENERATIONS = 10_000
+MAX_POPULATION = 10_000
+MAX_ROLLOUTS = 1_000  # rollouts averaged per gait candidate
+MAX_SHARDS = 10_000
+MAX_TEXTURE_SEEDS = 1_000
+MAX_EPOCHS = 10_000.0
+
 
 @attrs.frozen
 class GaitStageConfig:
-    generations: int = field(10, "hill-climbing generations (each evaluates a population)", ge=0)
-    population: int = field(20, "population per generation (supplement §3: 20)", ge=2)
-    rollout_steps: int = field(200, "control steps per candidate rollout (supplement §3: 200)", ge=1)
-    rollout_episodes: int = field(1, "rollouts (seeds) averaged per candidate", ge=1)
+    generations: int = field(10, "hill-climbing generations (each evaluates a population)", ge=0, le=MAX_GENERATIONS)
+    population: int = field(20, "population per generation (supplement §3: 20)", ge=2, le=MAX_POPULATION)
+    rollout_steps: int = field(200, "control steps per candidate rollout (supplement §3: 200)", ge=1, le=MAX_STEPS)
+    rollout_episodes: int = field(1, "rollouts (seeds) averaged per candidate", ge=1, le=MAX_ROLLOUTS)
     wall_time_s: float | None = field(None, "stop after this many seconds (None: no limit)", gt=0)
     objective: str = field("forward", "what the gait should do", choices=OBJECTIVES)
     fall_penalty: float = field(1000.0, "reward subtracted for a fall", ge=0)
-    verify_episodes: int = field(20, "seeded episodes measuring the final gait", ge=1)
-    verify_steps: int = field(56, "steps per verification episode (56 = 14 s)", ge=1)
+    verify_episodes: int = field(20, "seeded episodes measuring the final gait", ge=1, le=MAX_EPISODES)
+    verify_steps: int = field(56, "steps per verification episode (56 = 14 s)", ge=1, le=MAX_STEPS)
     initial: tuple[float, ...] | None = field(None, "start from these parameters instead of the plugin's default")
 
 
 @attrs.frozen
 class CollectStageConfig:
-    episodes: int = field(200, "episodes to collect (over all textures)", ge=1)
-    max_steps: int = field(100, "steps per episode at most (episodes end early on a fall)", ge=1)
+    episodes: int = field(200, "episodes to collect (over all textures)", ge=1, le=MAX_EPISODES)
+    max_steps: int = field(100, "steps per episode at most (episodes end early on a fall)", ge=1, le=MAX_STEPS)
     sigma: float = field(0.2, "std of the Gaussian action noise around the gait (eq. 3)", ge=0)
-    shards: int | None = field(None, "collection shards (default: 2 per worker)", ge=1)
-    texture_seeds: int = field(4, "texture variants (seeds) per texture used for training", ge=1)
-    holdout_texture_seeds: int = field(1, "extra texture seeds per texture kept out of training, for held-out evaluation", ge=0)
-    holdout_episodes: int = field(8, "episodes collected on the held-out texture seeds", ge=0)
+    shards: int | None = field(None, "collection shards (default: 2 per worker)", ge=1, le=MAX_SHARDS)
+    texture_seeds: int = field(4, "texture variants (seeds) per texture used for training", ge=1, le=MAX_TEXTURE_SEEDS)
+    holdout_texture_seeds: int = field(1, "extra texture seeds per texture kept out of training, for held-out evaluation", ge=0, le=MAX_TEXTURE_SEEDS)
+    holdout_episodes: int = field(8, "episodes collected on the held-out texture seeds", ge=0, le=MAX_EPISODES)
     val_fraction: float = field(0.1, "share of episodes for validation", ge=0, lt=1)
     test_fraction: float = field(0.2, "share of episodes for the test split", ge=0, lt=1)
 
@@ -46,14 +57,14 @@ class TrainStageConfig:
 
 @attrs.frozen
 class EvaluateStageConfig:
-    trajectory_steps: int = field(56, "steps of the test trajectory drawn in the Fig. 2 plot", ge=2)
+    trajectory_steps: int = field(56, "steps of the test trajectory drawn in the Fig. 2 plot", ge=2, le=MAX_STEPS)
 
 
 @attrs.frozen
 class ControlStageConfig:
     terrain: str | None = field(None, "texture plugin the robot is controlled on (None: the first of `textures:`)")
-    episodes: int = field(5, "episodes per task and controller", ge=1)
-    steps: int = field(56, "control steps per episode (56 = 14 s)", ge=1)
+    episodes: int = field(5, "episodes per task and controller", ge=1, le=MAX_EPISODES)
+    steps: int = field(56, "control steps per episode (56 = 14 s)", ge=1, le=MAX_STEPS)
     controllers: tuple[str, ...] | None = field(
         None, "controllers to compare: 'open_loop' and 'mpc+<model>'; None: open_loop and MPC with every model"
     )
@@ -77,9 +88,9 @@ class AdaptStageConfig:
         "every action the model predicts, or the MPC itself; task scores always come from MPC episodes",
         choices=("open_loop", "mpc"),
     )
-    episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1)
-    steps: int = field(56, "steps per control episode", ge=1)
-    detect_window: int = field(5, "steps of the windowed discrepancy statistics (energy, mean; unused by cusum)", ge=1)
+    episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1, le=MAX_EPISODES)
+    steps: int = field(56, "steps per control episode", ge=1, le=MAX_STEPS)
+    detect_window: int = field(5, "steps of the windowed discrepancy statistics (energy, mean; unused by cusum)", ge=1, le=MAX_STEPS)
     statistic: str = field(
         "cusum",
         "running discrepancy statistic: 'cusum' — Page's CUSUM of the per-step squared standardised error, "
@@ -90,20 +101,20 @@ class AdaptStageConfig:
     cusum_drift: float = field(2.0, "CUSUM reference: a step adds to the sum what its squared standardised error exceeds "
                                "this many times the intact mean", gt=0)
     calibration_quantile: float = field(0.999, "quantile of the intact statistic used as the threshold", gt=0, le=1)
-    adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1)
+    adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1, le=MAX_EPISODES)
     labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
     finetune: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
     finetune_seconds: float | None = field(None, "wall-clock cap on fine-tuning (null: none; a run that hits it is budget-limited, not reproducible)", gt=0)
-    finetune_epochs: float = field(30.0, "epoch budget of fine-tuning", gt=0)
+    finetune_epochs: float = field(30.0, "epoch budget of fine-tuning", gt=0, le=MAX_EPOCHS)
     finetune_lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
     threshold_margin: float = field(1.5, "safety factor on the calibrated threshold (threshold = quantile × margin)", ge=1)
-    heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0)
+    heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0, le=MAX_EPISODES)
     regait_generations: int = field(
         0, "hill-climbing generations re-optimising the gait on the damaged robot before its new data is collected (0: keep "
-        "the intact gait; egoframe/stages/regait.py)", ge=0)
-    regait_population: int = field(20, "candidates per generation of the gait re-optimisation", ge=2)
-    regait_steps: int = field(200, "steps per rollout of the gait re-optimisation", ge=1)
-    regait_episodes: int = field(1, "rollouts per candidate (seeds shared by every candidate)", ge=1)
+        "the intact gait; egoframe/stages/regait.py)", ge=0, le=MAX_GENERATIONS)
+    regait_population: int = field(20, "candidates per generation of the gait re-optimisation", ge=2, le=MAX_POPULATION)
+    regait_steps: int = field(200, "steps per rollout of the gait re-optimisation", ge=1, le=MAX_STEPS)
+    regait_episodes: int = field(1, "rollouts per candidate (seeds shared by every candidate)", ge=1, le=MAX_ROLLOUTS)
     regait_sigma: float = field(0.1, "action noise of the re-optimisation rollouts (robustness to the MPC's perturbations)", ge=0)
     regait_fitness: str = field(
         "odometry", "what the re-optimisation maximises: the gait objective on the robot's own odometry, or on the "
@@ -112,7 +123,7 @@ class AdaptStageConfig:
 
 @attrs.frozen
 class ReportStageConfig:
-    video_steps: int = field(56, "steps of the egocentric video", ge=1)
+    video_steps: int = field(56, "steps of the egocentric video", ge=1, le=MAX_STEPS)
 
 
 @attrs.frozen

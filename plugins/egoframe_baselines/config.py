@@ -10,8 +10,8 @@ from egoframe.learn.config import TrainFields
 
 @attrs.frozen
 class ActionOnlyConfig(TrainFields):
-    max_epochs: float = field(40.0, "epoch budget (what 30 s bought on the idle 2-core machine, now counted)", gt=0)
-    patience: int = field(10, "stop after this many validations without improvement", ge=1)
+    max_epochs: float = field(40.0, "epoch budget (what 30 s bought on the idle 2-core machine, now counted)", gt=0, le=10_000)
+    patience: int = field(10, "stop after this many validations without improvement", ge=1, le=100_000)
 
 
 @attrs.frozen
@@ -20,7 +20,7 @@ class ImuEkfConfig(ActionOnlyConfig):
     ekf_q_v: float = field(0.05, "EKF velocity process noise std per propagation (m/s)", gt=0)
     ekf_r_acc: float = field(1.5, "std of the accelerometer-as-gravity measurement (m/s²)", gt=0)
     ekf_r_zv: float = field(0.15, "std of the zero-velocity pseudo-measurement (m/s)", gt=0)
-    ekf_block: int = field(10, "IMU samples averaged per EKF propagation (10 at 240 Hz = 24 Hz)", ge=1)
+    ekf_block: int = field(10, "IMU samples averaged per EKF propagation (10 at 240 Hz = 24 Hz)", ge=1, le=10_000)
     control_dt: float = field(0.25, "control period (s) when the dataset does not record it; IMU samples are evenly spaced over it", gt=0)
 
 

@@ -20,13 +20,13 @@ PRESETS = {
 @attrs.frozen
 class CnnConfig(TrainFields):
     preset: str = field("small", "encoder size: small (64² input, 2-core CPU) or large (128² input, wider; for a GPU)", choices=tuple(PRESETS))
-    input_size: int | None = field(None, "frames are average-pooled to this side before the encoder (None: the preset's)", ge=8)
-    channels: tuple[int, ...] | None = field(None, "conv channels of the per-pair encoder (None: the preset's)", ge=1)
-    pair_dim: int | None = field(None, "embedding size of one frame pair (None: the preset's)", ge=1)
-    emb_dim: int | None = field(None, "visual embedding size after temporal fusion (None: the preset's)", ge=1)
+    input_size: int | None = field(None, "frames are average-pooled to this side before the encoder (None: the preset's)", ge=8, le=1024)
+    channels: tuple[int, ...] | None = field(None, "conv channels of the per-pair encoder (None: the preset's)", ge=1, le=4096)
+    pair_dim: int | None = field(None, "embedding size of one frame pair (None: the preset's)", ge=1, le=65_536)
+    emb_dim: int | None = field(None, "visual embedding size after temporal fusion (None: the preset's)", ge=1, le=65_536)
     dropout: float = field(0.1, "dropout on the visual embedding", ge=0, lt=1)
     weight_decay: float = field(0.01, "AdamW decoupled weight decay", ge=0)
-    max_epochs: float = field(6.0, "epoch budget (about what 360 s bought on the idle 2-core machine, now counted)", gt=0)
+    max_epochs: float = field(6.0, "epoch budget (about what 360 s bought on the idle 2-core machine, now counted)", gt=0, le=10_000)
     frames: str = field(
         "real",
         "what the encoder is shown, in training, validation and prediction alike: the recorded frames ('real'), frames of "

@@ -31,8 +31,8 @@ class CPGConfig:
     initial: tuple[float, ...] | None = field(
         None, "initial parameters (None: the layout's built-in hand-tuned gait)"
     )
-    population: int = field(20, "individuals per hill-climbing generation (supplement §3: 20)", ge=2)
-    from_scratch: int = field(4, "individuals drawn entirely from scratch each generation (supplement §3: 4)", ge=0)
+    population: int = field(20, "individuals per hill-climbing generation (supplement §3: 20)", ge=2, le=10_000)
+    from_scratch: int = field(4, "individuals drawn entirely from scratch each generation (supplement §3: 4)", ge=0, le=10_000)
     mutation: str = field(
         "redraw",
         "how a copy changes its one coefficient: 'redraw' uniformly from its range (supplement §3) or "
@@ -40,4 +40,4 @@ class CPGConfig:
         choices=("redraw", "gaussian"),
     )
     mutation_std: float = field(0.1, "relative std of a 'gaussian' mutation", gt=0)
-    mutate_coefficients: int = field(1, "coefficients re-drawn per copy (supplement §3: 1)", ge=1)
+    mutate_coefficients: int = field(1, "coefficients re-drawn per copy (supplement §3: 1)", ge=1, le=1000)

@@ -58,7 +58,7 @@ class CameraConfig:
     bands: int = field(8, "horizontal bands, each rendered at its own pyramid level", ge=1, le=64)
     pyramid_cache: int = field(
         24, "texture pyramids kept per simulator (least recently used dropped; ~5.6 MB per 2048² texture); "
-        "≥ the textures × texture seeds an episode cycle visits, else every episode rebuilds one", ge=1)
+        "≥ the textures × texture seeds an episode cycle visits, else every episode rebuilds one", ge=1, le=1024)
     enabled: bool = field(True, "render frames (False: frames are all zeros, physics-only runs)")
 
 
@@ -110,9 +110,9 @@ class DartConfig:
     dt: float = field(1.0 / 240.0, "physics time step, s", gt=0, le=0.05)
     substeps: int = field(60, "physics sub-steps per control step", ge=1, le=10000)
     frame_substeps: tuple[int, ...] = field(
-        (20, 30, 40, 50, 60), "sub-steps (1-based, within a control step) after which a frame is captured", ge=1
+        (20, 30, 40, 50, 60), "sub-steps (1-based, within a control step) after which a frame is captured", ge=1, le=10000
     )
-    settle_substeps: int = field(120, "sub-steps at the neutral pose after spawning, before the first observation", ge=0)
+    settle_substeps: int = field(120, "sub-steps at the neutral pose after spawning, before the first observation", ge=0, le=1_000_000)
     spawn_clearance: float = field(0.001, "gap between the lowest collision point and the ground at spawn, m", ge=0)
     collision_detector: str = field("dart", "collision detector", choices=("dart", "fcl", "bullet", "ode"))
     friction: float = field(0.9, "friction of ground and feet when the knob is unset (pair uses the min)", gt=0)

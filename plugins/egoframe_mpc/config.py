@@ -26,12 +26,12 @@ class MPCConfig:
     """
 
     mode: str = field("greedy", "planning mode", choices=MODES)
-    candidates: int = field(50, "candidates (action sequences) sampled per iteration (reference: 50)", ge=1)
+    candidates: int = field(50, "candidates (action sequences) sampled per iteration (reference: 50)", ge=1, le=100_000)
     sigma: float = field(0.2, "std of the Gaussian around the nominal action (reference: 0.2)", ge=0)
     include_nominal: bool = field(False, "also score the nominal (gait) action itself as one candidate")
-    horizon: int = field(1, "planning horizon in control steps (greedy: must be 1)", ge=1)
-    iterations: int = field(3, "CEM/MPPI iterations per control step", ge=1)
-    elites: int = field(5, "CEM elites refitted per iteration", ge=1)
+    horizon: int = field(1, "planning horizon in control steps (greedy: must be 1)", ge=1, le=1000)
+    iterations: int = field(3, "CEM/MPPI iterations per control step", ge=1, le=1000)
+    elites: int = field(5, "CEM elites refitted per iteration", ge=1, le=100_000)
     momentum: float = field(0.1, "CEM: share of the previous mean/std kept at each refit", ge=0, lt=1)
     min_sigma: float = field(0.02, "CEM: lower bound of the sampling std", ge=0)
     temperature: float = field(0.5, "MPPI temperature, relative to the std of the rewards", gt=0)

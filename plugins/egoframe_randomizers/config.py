@@ -80,8 +80,8 @@ class BrightnessConfig:
 @attrs.frozen
 class BlurConfig:
     probability: float = _p(0.5)
-    kernel_min: int = field(3, "smallest Gaussian kernel side (odd), px", ge=1)
-    kernel_max: int = field(41, "largest kernel side (odd), px; sides are uniform over the odd numbers in range", ge=1)
+    kernel_min: int = field(3, "smallest Gaussian kernel side (odd), px", ge=1, le=1025)
+    kernel_max: int = field(41, "largest kernel side (odd), px; sides are uniform over the odd numbers in range", ge=1, le=1025)
     sigma_min: float = field(0.1, "smallest Gaussian sigma, px", gt=0)
     sigma_max: float = field(5.0, "largest Gaussian sigma, px", gt=0)
     at: str = field("train", "'train': applied by model training (data stays clean); 'collect': baked into recorded frames", choices=("train", "collect"))
@@ -99,7 +99,7 @@ class TorqueLimitConfig:
     probability: float = _p(1.0)
     low: float = field(1.5, "smallest motor torque limit, N·m", gt=0)
     high: float = field(2.0, "largest motor torque limit, N·m", gt=0)
-    n_joints: int = field(12, "number of joints: one limit is drawn per joint (0: one limit shared by all)", ge=0)
+    n_joints: int = field(12, "number of joints: one limit is drawn per joint (0: one limit shared by all)", ge=0, le=1000)
 
     def __attrs_post_init__(self):
         _range_check()(self, None, None)

@@ -7,6 +7,8 @@ resolution, not the look at a given distance.
 
 from __future__ import annotations
 
+from pathlib import PurePath
+
 import attrs
 
 from egoframe.config import field
@@ -19,8 +21,22 @@ class ProceduralConfig:
     size: int = field(2048, "tile side in texels (the tile is square and repeats seamlessly)", ge=64, le=8192)
     texel_size: float = field(0.0025, "metres per texel (default tile: 2048 × 2.5 mm = 5.12 m)", gt=0)
     cache_dir: str | None = field(
-        None, "folder for an on-disk cache of generated tiles (default: $EGOFRAME_TEXTURE_CACHE, else none)"
+        None, "folder for an on-disk cache of generated tiles, relative to the working directory and inside it (no '..', "
+        "not absolute; default: $EGOFRAME_TEXTURE_CACHE, which may be anywhere, else none)"
     )
+
+    def scenario_checks(self) -> list[tuple[tuple, str]]:
+        """A scenario may not make egoframe write tiles anywhere: ``cache_dir`` stays
+        inside the working directory (a folder elsewhere is set by the machine's owner
+        with $EGOFRAME_TEXTURE_CACHE). Programs may still pass any folder."""
+        folder = self.cache_dir
+        if folder is None:
+            return []
+        parts = PurePath(folder).parts
+        if not folder.strip() or PurePath(folder).is_absolute() or folder.startswith(("/", "\\", "~")) or ".." in parts or "\0" in folder:
+            return [(("cache_dir",), f"must be a relative folder inside the working directory, without '..' (e.g. runs/.cache/tiles), "
+                                     f"got {folder[:100]!r}; set $EGOFRAME_TEXTURE_CACHE for a folder elsewhere")]
+        return []
 
 
 @attrs.frozen
@@ -63,7 +79,7 @@ class GrassConfig(ProceduralConfig):
 
 @attrs.frozen
 class ImageConfig:
-    path: str = field(help="picture file (PNG, JPEG, … anything OpenCV reads)")
+    path: str = field(help="picture file: PNG, JPEG, BMP, TIFF or WebP, 16 to 8192 px a side, at most 256 MiB")
     texel_size: float = field(0.0025, "metres per pixel of the picture", gt=0)
     grayscale: bool = field(False, "load as grayscale instead of RGB")
     tile: str = field(
@@ -73,5 +89,17 @@ class ImageConfig:
         choices=("repeat", "mirror"),
     )
     max_size: int = field(
-        4096, "pictures with a longer side are downscaled to it (texel_size grows to keep the metric size)", ge=16
+        4096, "pictures with a longer side are downscaled to it (texel_size grows to keep the metric size)", ge=16, le=8192
     )
+
+    def scenario_checks(self) -> list[tuple[tuple, str]]:
+        """The picture exists, is a regular file and a well-formed picture of a sane size
+        (its header is parsed and a PNG's pixel data inflated a few MiB at a time to check
+        its length; no image is decoded)."""
+        from .image import BadPicture, check_picture, picture_path
+
+        try:
+            check_picture(picture_path(self.path))
+        except BadPicture as exc:
+            return [(("path",), str(exc))]
+        return []
