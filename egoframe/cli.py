@@ -2,6 +2,11 @@
 
 Every user mistake (bad scenario, unknown plugin, missing file) exits with status 2 and one
 clear message; no traceback. Start-up imports neither torch nor dartpy.
+
+A reader that closes the pipe early (``egoframe plugins | head``) ends the command quietly:
+no ``BrokenPipeError`` traceback, exit status 141 (128 + SIGPIPE, what a shell reports for a
+writer killed by a closed pipe). A third-party plugin that hangs or ends the process at
+import cannot stall or kill a command (see :mod:`egoframe.registry`).
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ examples:
 environment:
   EGOFRAME_STRICT_PLUGINS=1           a plugin that fails to load is an error
   EGOFRAME_DISABLE_PLUGIN_AUTOLOAD=1  load only the built-in plugins
+  EGOFRAME_PLUGIN_TIMEOUT=SECONDS     time a third-party plugin may take to import in its check
+                                      subprocess (default 10; 0: import in-process, unchecked)
   EGOFRAME_PROGRESS=1|0               force progress bars on or off
 """
 
@@ -52,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scenario key (repeatable)")
     r.add_argument("--out", default="runs", metavar="DIR", help="runs root folder (default: ./runs)")
-    r.add_argument("--run-id", default=None, help="name of the run folder (default: a timestamp)")
+    r.add_argument("--run-id", default=None, help="name of the run folder: letters, digits, - _ . (default: a timestamp)")
     r.add_argument("--force", action="append", default=[], metavar="STAGE", help="recompute STAGE and every stage after it (repeatable)")
     r.add_argument("--until", default=None, metavar="STAGE", help="stop after STAGE")
 
@@ -86,7 +93,32 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+#: exit status after the reader of stdout went away (128 + SIGPIPE)
+EXIT_BROKEN_PIPE = 141
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit status (0 ok, 2 user error, 130 interrupted, 141 closed pipe).
+
+    Output is flushed before returning, so that a closed stdout is noticed here: stdout is
+    then pointed at /dev/null (as the Python documentation on SIGPIPE recommends, so that the
+    interpreter's final flush stays quiet too) and the status is :data:`EXIT_BROKEN_PIPE`.
+    """
+    try:
+        try:
+            return _main(argv)
+        finally:  # also after argparse's --help / --version (SystemExit)
+            sys.stdout.flush()
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout without a file descriptor (a test's capture)
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -185,9 +217,18 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .pipeline import Pipeline
+    from .pipeline import Pipeline, check_run_id, check_stage_name
     from .scenario import load_scenario
 
+    if args.run_id is not None:
+        check_run_id(args.run_id)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise EgoframeError(f"--out {args.out}: is a file, not a folder")
+    for f in args.force:
+        check_stage_name(f, "--force")
+    if args.until:
+        check_stage_name(args.until, "--until")
     scn = load_scenario(args.scenario, args.overrides)
     pipe = Pipeline(scn, runs_root=Path(args.out), run_id=args.run_id, force=args.force, until=args.until, echo=lambda m: print(m, flush=True))
     run_dir = pipe.run()

@@ -187,6 +187,11 @@ class Dataset:
                     arr = np.load(self.path / f"{name}.npy", mmap_mode="r")
                 except (OSError, ValueError) as exc:
                     raise ArtifactError(f"{self.path}: array '{name}' is missing or corrupt ({exc})") from exc
+                expected = self.meta.get("n_obs" if name in OBS_ARRAYS else "n_rows")
+                if expected is not None and (arr.ndim == 0 or len(arr) != int(expected)):
+                    raise ArtifactError(
+                        f"{self.path}: array '{name}' has {len(arr) if arr.ndim else 0} entries, meta.json says {expected} (truncated or mixed files?)"
+                    )
                 self._arrays[name] = arr
             return arr
         raise AttributeError(name)

@@ -18,17 +18,51 @@ false) with seeds of their own (:func:`egoframe.seeding.stage_seed`), each cache
 that names its replicate, linked as ``replicates/r<k>/<stage>`` in the run folder. With
 ``study.parallel`` they run as jobs of the scenario's executor (local processes or Ray);
 either way every replicate gives the same bytes. The report stage sees every replicate.
+
+Safety guarantees
+-----------------
+
+* **Paths.** A run id is letters, digits, ``-``, ``_`` and ``.``, not starting with ``.``, at most
+  100 characters (:func:`check_run_id`; the scenario name obeys the same rule). Every path the
+  pipeline writes is checked with ``Path.resolve()`` to lie inside the runs root (the cache's
+  paths inside ``<root>/.cache``, which may itself be a symbolic link to another disk). The
+  stage links of a run folder only ever replace a symbolic link that points into the cache
+  (one the pipeline made); a real file or folder in the way — or a link elsewhere — is never
+  deleted: the run stops with a message naming it. Links are swapped in atomically.
+* **Integrity.** A completed stage's ``_stage.json`` records the sha256 and size of each of its
+  files; a cached stage is verified when a run reuses it (:mod:`egoframe.artifacts` explains
+  the cost tiers) and a missing or changed file is an ArtifactError: "rerun with --force STAGE".
+* **Input files.** Stage keys hash the *content* of the files a configuration names in the
+  fields listed in :data:`FILE_FIELDS` (``path`` of an image texture, ``urdf`` of the dart
+  simulator), wherever such a field appears in the sections the stage reads: an edited image
+  reruns collect. Files a URDF itself refers to (meshes) are not followed. A plugin whose
+  configuration names an input file should call that field ``path`` (or add its name to
+  :data:`FILE_FIELDS`). Scenarios without such fields keep the keys they had.
+* **Concurrency.** A stage key is computed under an exclusive lock
+  (``.cache/<stage>-<key>.lock``, ``fcntl.flock``): a second run on the same cache waits for the
+  first and then reuses its result. A recomputed folder replaces the old one atomically (old
+  renamed aside, new renamed in, old deleted). One run folder is used by one process at a time
+  (``<run>/.run.lock``): the same run id twice at once is refused.
+* **Faults.** A failed stage closes its executor (waiting for its workers) *before* deleting its
+  temporary folder, so no worker re-creates it. A full disk (ENOSPC, also inside a worker's
+  error) is reported as "disk full at STAGE (needs ≈ N MB …, free M MB …)" with no temporary
+  folder left behind.
+* **Executors.** While a run is in progress ``$EGOFRAME_CACHE_DIR`` names its cache (absolute):
+  executors put their scratch files there (the Ray executor its ``_temp_dir``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime as _dt
 import importlib
 import json
 import logging
 import os
+import re
 import shutil
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -38,7 +72,8 @@ import attrs
 import yaml
 
 from . import __version__
-from .errors import ConfigError
+from .artifacts import MARKER, DiskFullError, FileLock, file_digest, folder_size, is_disk_full, read_marker, record_folder, verify_folder
+from .errors import ArtifactError, ConfigError, EgoframeError
 from .pipeline_context import StageContext
 from .registry import Registry, default_registry
 from .scenario import config_hash, scenario_to_data
@@ -84,6 +119,44 @@ STAGES: tuple[StageDef, ...] = (
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 
+#: configuration fields that name an input file: stage keys hash the file's content
+#: (see the module docstring, "Input files")
+FILE_FIELDS = ("path", "urdf")
+
+#: environment variable naming the cache folder of the run in progress (for executors' scratch files)
+CACHE_ENV = "EGOFRAME_CACHE_DIR"
+
+#: lock file of a run folder (present only while a process runs it)
+RUN_LOCK = ".run.lock"
+
+_RUN_ID = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}")
+
+
+def check_run_id(run_id: Any) -> str:
+    """``run_id`` if it is a safe folder name (letters, digits, - _ . ; not starting with '.';
+    at most 100 characters), else a ConfigError."""
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
+        shown = repr(run_id) if not isinstance(run_id, str) or len(run_id) <= 120 else repr(run_id[:120]) + "…"
+        raise ConfigError(
+            f"--run-id {shown}: a run id names a folder under the runs root: use letters, digits, '-', '_' and '.' "
+            "only, not starting with '.', at most 100 characters"
+        )
+    return run_id
+
+
+def _file_fields(node: Any, where: str, out: dict[str, str]) -> None:
+    """Content digests of the files named by :data:`FILE_FIELDS` anywhere in ``node``."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            at = f"{where}.{k}" if where else str(k)
+            if k in FILE_FIELDS and isinstance(v, str) and v:
+                out[at] = file_digest(v)
+            else:
+                _file_fields(v, at, out)
+    elif isinstance(node, list | tuple):
+        for i, v in enumerate(node):
+            _file_fields(v, f"{where}[{i}]", out)
+
 
 def _select(data: dict, dotted: str) -> Any:
     node: Any = data
@@ -120,7 +193,7 @@ class Pipeline:
         self.registry = registry or default_registry()
         self.root = Path(runs_root)
         self.cache = self.root / ".cache"
-        self.run_id = run_id or _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        self.run_id = check_run_id(run_id) if run_id is not None else _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         self.run_dir = self.root / scenario.name / self.run_id
         self.until = check_stage_name(until, "--until") if until else None
         forced = [check_stage_name(f, "--force") for f in force]
@@ -173,14 +246,37 @@ class Pipeline:
         parts: tuple[Any, ...] = (stage.name, reads, inputs, __version__, ARTIFACT_VERSION)
         if replicate:
             parts += (("replicate", int(replicate)),)
+        files: dict[str, str] = {}
+        _file_fields(reads, "", files)
+        if files:  # only then: scenarios without input files keep their keys
+            parts += (("files", files),)
         return config_hash(*parts)[:16]
 
     # ------------------------------------------------------------------ run
     def run(self) -> Path:
         self._t0 = time.perf_counter()
+        self._check_inside(self.run_dir, self.root)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.cache.mkdir(parents=True, exist_ok=True)
-        write_atomic(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
+        self._check_inside(self.run_dir, self.root)
+        run_lock = FileLock(self.run_dir / RUN_LOCK)
+        if not run_lock.acquire(wait=False):
+            raise ConfigError(
+                f"run '{self.run_id}' of scenario '{self.scenario.name}' ({self.run_dir}) is in use by another egoframe "
+                f"process (pid {run_lock.holder() or '?'}); wait for it to finish or choose another --run-id"
+            )
+        try:
+            with _cache_env(self.cache):
+                return self._run_stages()
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise DiskFullError(self._disk_full_message("the run folder", 0)) from exc
+            raise
+        finally:
+            run_lock.release()
+
+    def _run_stages(self) -> Path:
+        self._write(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
         log = self._logger()
         log.info("egoframe %s: scenario %s (%s), run %s", __version__, self.scenario.name, self.scenario.source, self.run_id)
         self._clean_stale_tmp()
@@ -278,14 +374,72 @@ class Pipeline:
         timings = self.timings if timings is None else timings
         tag = stage.name if not replicate else f"{stage.name} r{replicate}"
         final = self.cache / f"{stage.name}-{key}"
-        marker = final / "_stage.json"
-        if final.exists() and marker.exists() and stage.name not in self.forced:
-            info = json.loads(marker.read_text())
-            self.echo(f"[{tag}] reusing cached artifacts ({final.name}, made in {info.get('seconds', 0):.1f} s)")
-            log.info("stage %s: cached %s", tag, final)
-            timings[stage.name] = {"seconds": info.get("seconds", 0.0), "cached": True}
-        else:
-            tmp = self.cache / f"{stage.name}-{key}.tmp-{os.getpid()}"
+        self._check_inside(final, self.cache)
+        lock = FileLock(self.cache / f"{stage.name}-{key}.lock")
+
+        def waiting(holder: str) -> None:
+            self.echo(f"[{tag}] waiting for egoframe process {holder or '?'}, which is computing {final.name} ...")
+            log.info("stage %s: waiting for process %s (lock %s)", tag, holder or "?", lock.path)
+
+        try:
+            lock.acquire(on_wait=waiting)
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise DiskFullError(self._disk_full_message(tag, 0)) from exc
+            raise
+        try:
+            info = self._reusable(stage, final, tag, log)
+            if info is not None:
+                self.echo(f"[{tag}] reusing cached artifacts ({final.name}, made in {info.get('seconds', 0):.1f} s)")
+                log.info("stage %s: cached %s", tag, final)
+                timings[stage.name] = {"seconds": info.get("seconds", 0.0), "cached": True}
+            else:
+                seconds = self._compute(stage, key, final, tag, log, replicate, inputs)
+                timings[stage.name] = {"seconds": seconds, "cached": False}
+        finally:
+            lock.release()
+        if not replicate:
+            self.paths[stage.name] = final
+        self._link(final, link or self.run_dir / stage.name)
+        return final
+
+    def _reusable(self, stage: StageDef, final: Path, tag: str, log: logging.Logger) -> dict[str, Any] | None:
+        """The record of the cached folder ``final`` if it may be reused (verified against its
+        checksums), None when the stage must run; an ArtifactError when the folder is corrupt."""
+        marker = final / MARKER
+        if stage.name in self.forced or not marker.is_file():
+            return None
+        fix = f"rerun with --force {stage.name}"
+        try:
+            info = read_marker(marker)
+        except ArtifactError as exc:
+            raise ArtifactError(f"cached artifact {final.name} of stage {tag}: {exc}; {fix}") from exc
+        files = info.get("files")
+        t0 = time.perf_counter()
+        if not isinstance(files, dict):  # made before checksums: adopt it (nothing to compare with)
+            info["files"] = record_folder(final)
+            info["checksum"] = "sha256"
+            write_atomic(marker, json.dumps(info, indent=1))
+            log.info("stage %s: recorded checksums of %s (made before checksums) in %.2f s", tag, final, time.perf_counter() - t0)
+            return info
+        problems, refreshed = verify_folder(final, files)
+        if problems:
+            shown = "; ".join(problems[:5]) + (f"; … and {len(problems) - 5} more" if len(problems) > 5 else "")
+            log.error("stage %s: cached %s fails verification: %s", tag, final, shown)
+            raise ArtifactError(f"cached artifact {final} (stage {tag}) is corrupt or incomplete: {shown}; {fix}")
+        if refreshed:
+            write_atomic(marker, json.dumps(info, indent=1))
+        log.info("stage %s: verified %d files of %s in %.2f s", tag, len(files), final.name, time.perf_counter() - t0)
+        return info
+
+    def _compute(
+        self, stage: StageDef, key: str, final: Path, tag: str, log: logging.Logger, replicate: int, inputs: dict[str, Path] | None,
+    ) -> float:
+        """Run ``stage`` into a temporary folder, record its checksums and rename it to ``final``."""
+        tmp = self.cache / f"{stage.name}-{key}.tmp-{os.getpid()}"
+        self._check_inside(tmp, self.cache)
+        ctx: StageContext | None = None
+        try:
             if tmp.exists():
                 shutil.rmtree(tmp)
             tmp.mkdir(parents=True)
@@ -293,40 +447,113 @@ class Pipeline:
             log.info("stage %s: running into %s", tag, tmp)
             ctx = self._ctx(stage, tmp, log, replicate, inputs)
             t0 = time.perf_counter()
-            try:
-                module = importlib.import_module(stage.module)
-                module.run(ctx)
-            except BaseException:
-                shutil.rmtree(tmp, ignore_errors=True)
-                log.exception("stage %s failed", tag)
-                raise
-            finally:
-                ctx.close()
+            module = importlib.import_module(stage.module)
+            module.run(ctx)
+            ctx.close()  # the executor's workers are done before the folder is hashed and renamed
             seconds = time.perf_counter() - t0
+            th = time.perf_counter()
+            files = record_folder(tmp)
             write_atomic(
-                tmp / "_stage.json",
+                tmp / MARKER,
                 json.dumps({"stage": stage.name, "key": key, "replicate": replicate, "seconds": seconds, "version": __version__,
-                            "inputs": {i: ctx.inputs[i].name for i in ctx.inputs}}, indent=1),
+                            "inputs": {i: ctx.inputs[i].name for i in ctx.inputs}, "checksum": "sha256", "files": files}, indent=1),
             )
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(tmp, final)
-            self.echo(f"[{tag}] done in {seconds:.1f} s")
-            log.info("stage %s: done in %.1f s", tag, seconds)
-            timings[stage.name] = {"seconds": seconds, "cached": False}
-        if not replicate:
-            self.paths[stage.name] = final
-        self._link(final, link or self.run_dir / stage.name)
-        return final
+            log.info("stage %s: checksums of %d files (%.1f MB) in %.2f s", tag, len(files),
+                     sum(f.get("size", 0) for f in files.values()) / 1e6, time.perf_counter() - th)
+            self._replace(tmp, final)
+        except BaseException as exc:
+            if ctx is not None:
+                try:
+                    ctx.close()  # first: no worker may write into tmp after it is removed
+                except Exception:  # noqa: BLE001 - the stage's own error is the one to report
+                    log.exception("stage %s: closing its executor failed", tag)
+            partial = folder_size(tmp)
+            shutil.rmtree(tmp, ignore_errors=True)
+            log.exception("stage %s failed", tag)
+            if isinstance(exc, Exception) and is_disk_full(exc):
+                raise DiskFullError(self._disk_full_message(tag, partial)) from exc
+            raise
+        self.echo(f"[{tag}] done in {seconds:.1f} s")
+        log.info("stage %s: done in %.1f s", tag, seconds)
+        return seconds
+
+    def _replace(self, tmp: Path, final: Path) -> None:
+        """Put the complete folder ``tmp`` at ``final``: an old ``final`` is renamed aside first
+        (a rename onto a non-empty folder fails), then deleted."""
+        old = None
+        if final.exists() or final.is_symlink():
+            old = final.with_name(f"{final.name}.old.tmp-{os.getpid()}")
+            if old.is_symlink() or old.is_file():
+                old.unlink()
+            elif old.exists():
+                shutil.rmtree(old)
+            os.rename(final, old)
+        try:
+            os.rename(tmp, final)
+        except BaseException:
+            if old is not None and not final.exists():
+                os.rename(old, final)
+            raise
+        if old is not None:
+            if old.is_symlink():
+                old.unlink()
+            else:
+                shutil.rmtree(old, ignore_errors=True)
+
+    def _disk_full_message(self, tag: str, partial: int) -> str:
+        try:
+            free = shutil.disk_usage(self.cache if self.cache.exists() else self.root).free
+        except OSError:
+            free = 0
+        where = self.cache.resolve() if self.cache.exists() else self.root
+        need = (
+            f"needs ≈ {max(partial / 1e6, 1):.0f} MB or more — it had written {partial / 1e6:.0f} MB when the disk filled"
+            if partial else "needs a little more space"
+        )
+        return (
+            f"disk full at {tag} ({need}; free {free / 1e6:.0f} MB on {where} now); free some space or use --out on a "
+            "larger disk, then run the same command again (completed stages are cached)"
+        )
+
+    def _check_inside(self, path: Path, base: Path) -> None:
+        """Refuse to write ``path`` unless it resolves inside ``base`` (the runs root or the cache)."""
+        resolved = Path(path).resolve()
+        root = Path(base).resolve()
+        if not resolved.is_relative_to(root):
+            raise EgoframeError(f"refusing to write {path}: it resolves to {resolved}, outside the runs root {root} (a symbolic link on the way?)")
+
+    def _write(self, path: Path, text: str) -> None:
+        self._check_inside(path.parent, self.root)
+        if path.is_symlink():
+            raise EgoframeError(f"refusing to write {path}: it is a symbolic link (egoframe writes run files itself)")
+        write_atomic(path, text)
 
     def _link(self, target: Path, link: Path) -> None:
+        """Make ``link`` a relative symbolic link to ``target``. Only a symbolic link into the cache
+        (one egoframe made) is ever replaced; anything else in the way stops the run."""
+        self._check_inside(link.parent, self.root)
         link.parent.mkdir(parents=True, exist_ok=True)
-        if link.is_symlink() or link.exists():
-            if link.is_dir() and not link.is_symlink():
-                shutil.rmtree(link)
-            else:
-                link.unlink()
-        os.symlink(os.path.relpath(target, link.parent), link)
+        self._check_inside(link.parent, self.root)
+        rel = os.path.relpath(target, link.parent)
+        if link.is_symlink():
+            if os.readlink(link) == rel:
+                return
+            if not link.resolve().is_relative_to(self.cache.resolve()):
+                raise EgoframeError(
+                    f"{link} is a symbolic link to {os.readlink(link)}, not a stage link egoframe made; "
+                    "egoframe leaves it alone: move it away (or choose another --run-id) and run again"
+                )
+        elif link.exists():
+            kind = "folder" if link.is_dir() else "file"
+            raise EgoframeError(
+                f"{link} is a real {kind}, not a stage link egoframe made; egoframe never deletes it: "
+                "move it away (or choose another --run-id) and run again"
+            )
+        tmp = link.with_name(f".{link.name}.link-{os.getpid()}")
+        if tmp.is_symlink():
+            tmp.unlink()
+        os.symlink(rel, tmp)
+        os.replace(tmp, link)  # atomic: the old link (if any) is swapped, never deleted first
 
     def _run_report(self, stage: StageDef, log: logging.Logger) -> None:
         self.echo("[report] writing metrics.json and report.md ...")
@@ -351,7 +578,7 @@ class Pipeline:
                 str(r): {n: {"key": k, "path": str(self.replicate_paths[r][n]), **self.replicate_timings.get(r, {}).get(n, {})} for n, k in keys.items()}
                 for r, keys in sorted(self.replicate_keys.items())
             }
-        write_atomic(self.run_dir / "stages.json", json.dumps(data, indent=1))
+        self._write(self.run_dir / "stages.json", json.dumps(data, indent=1))
 
     def _clean_stale_tmp(self) -> None:
         for p in self.cache.glob("*.tmp-*"):
@@ -367,6 +594,7 @@ class Pipeline:
         log.setLevel(logging.INFO)
         log.propagate = False
         if not log.handlers:
+            self._check_inside(self.run_dir / "run.log", self.root)
             handler = logging.FileHandler(self.run_dir / "run.log")
             handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
             log.addHandler(handler)
@@ -394,12 +622,39 @@ def run_replicate_job(payload: dict[str, Any], r: int) -> dict[str, Any]:
     pipe.paths = {k: Path(v) for k, v in payload["paths"].items()}
     log = pipe._logger()
     todo = [s for s in STAGES if s.name in payload["todo"]]
-    pipe.run_replicate(r, todo, log)
+    with _cache_env(pipe.cache):
+        pipe.run_replicate(r, todo, log)
     return {
         "keys": pipe.replicate_keys[r],
         "paths": {k: str(v) for k, v in pipe.replicate_paths[r].items()},
         "timings": pipe.replicate_timings[r],
     }
+
+
+_ENV_LOCK = threading.Lock()
+_ENV_STATE: dict[str, Any] = {"depth": 0, "previous": None}
+
+
+@contextlib.contextmanager
+def _cache_env(cache: Path):
+    """``$EGOFRAME_CACHE_DIR`` = ``cache`` (absolute) while a run is in progress; the value from
+    before the first of overlapping runs (threads of one process) is put back after the last."""
+    with _ENV_LOCK:
+        if _ENV_STATE["depth"] == 0:
+            _ENV_STATE["previous"] = os.environ.get(CACHE_ENV)
+        _ENV_STATE["depth"] += 1
+        os.environ[CACHE_ENV] = str(Path(cache).resolve())
+    try:
+        yield
+    finally:
+        with _ENV_LOCK:
+            _ENV_STATE["depth"] -= 1
+            if _ENV_STATE["depth"] == 0:
+                previous = _ENV_STATE["previous"]
+                if previous is None:
+                    os.environ.pop(CACHE_ENV, None)
+                else:
+                    os.environ[CACHE_ENV] = previous
 
 
 def _pid_alive(pid: int) -> bool:
@@ -413,9 +668,14 @@ def _pid_alive(pid: int) -> bool:
 
 
 def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed over it (removed on failure)."""
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
-__all__ = ["Pipeline", "STAGES", "STAGE_NAMES", "StageDef", "write_atomic"]
+__all__ = ["FILE_FIELDS", "Pipeline", "STAGES", "STAGE_NAMES", "StageDef", "check_run_id", "write_atomic"]

@@ -31,6 +31,7 @@ def test_tiny_scenario_with_a_third_party_texture_and_task_runs_end_to_end(plugi
         "stages:\n"
         "  collect: {episodes: 6, max_steps: 8, holdout_episodes: 2}\n"
         "  control: {episodes: 1, steps: 4, terrain: stripes, video: false}\n"
+        "study: {replicates: 1}\n"
     )
     env = cli_env(plugin_site / "good")
     res = run_cli("run", str(scenario), "--out", str(tmp_path / "runs"), "--run-id", "a", env=env)

@@ -368,6 +368,8 @@ class TorchSelfModel(SelfModel):
                 train_time += time.perf_counter() - ts
                 seen += len(rows_b)
                 run_loss += float(loss.detach()) * len(rows_b)
+                if not math.isfinite(float(total_loss.detach())):
+                    raise ValueError(f"{type(self).__name__}: non-finite training loss at epoch {seen / max(n, 1):.2f} ({seen} samples seen); check the dataset's labels and the learning rate")
                 run_n += len(rows_b)
                 out_of_time = c.max_seconds is not None and time.perf_counter() - t0 >= c.max_seconds
                 if seen >= next_eval or seen >= total or out_of_time:

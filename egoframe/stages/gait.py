@@ -296,8 +296,10 @@ def load_gait(ctx_or_path, registry=None, spec=None) -> GaitGenerator:
     try:
         doc = json.loads(file.read_text())
         params = np.asarray(doc["params"], np.float64)
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ArtifactError(f"{file}: not a readable gait artifact ({exc})") from exc
+    if params.ndim != 1 or not np.all(np.isfinite(params)):
+        raise ArtifactError(f"{file}: gait parameters are not finite numbers ({params.tolist()}); rerun with --force gait")
     if doc.get("plugin") != spec.plugin:
         raise ArtifactError(f"{file}: gait was optimised with plugin '{doc.get('plugin')}', the scenario uses '{spec.plugin}'")
     gait = spec.build(registry)

@@ -24,11 +24,15 @@ from typing import Any
 import attrs
 import numpy as np
 
+from ..artifacts import check_finite
 from ..dataset import Dataset, Split
 from ..errors import ArtifactError, ConfigError
 from ..seeding import derive_seed
 
 CHECKPOINT = "model.pt"
+
+#: dataset arrays that must hold finite values when a stage reads them (labels and numeric inputs)
+FINITE_ARRAYS = ("motion", "prev_motion", "action", "prev_action", "joints", "imu")
 
 
 def load_split(collect_dir: Path) -> tuple[Dataset, Split]:
@@ -41,6 +45,13 @@ def load_split(collect_dir: Path) -> tuple[Dataset, Split]:
             parts["heldout_texture"] = np.asarray(z["heldout_texture"], np.int64) if "heldout_texture" in z.files else np.zeros(0, np.int64)
     except (OSError, KeyError, ValueError) as exc:
         raise ArtifactError(f"{p}: missing or corrupt split ({exc})") from exc
+    # a stage boundary: labels and numeric inputs must be finite (frames are uint8)
+    for name in FINITE_ARRAYS:
+        check_finite(getattr(ds, name), f"{ds.path}: array '{name}'", fix="rerun with --force collect")
+    n = len(ds)
+    for k, rows in parts.items():
+        if len(rows) and (rows.min() < 0 or rows.max() >= n):
+            raise ArtifactError(f"{p}: split '{k}' names rows outside the dataset's {n} rows; rerun with --force collect")
     return ds, Split(**parts)
 
 
