@@ -7,13 +7,34 @@
   ``egoframe`` distribution itself).
 * Two components claiming the same kind and name: the second is refused, the name is marked
   conflicting, and looking it up raises an error naming both distributions.
+
+**A third-party plugin can neither stall nor kill a command.** Built-in plugins are imported
+in this process. A third-party entry point whose module is not imported yet is first
+imported and registered in a *probe* subprocess (one for all of them, started while the
+built-ins load), each under a time limit of ``EGOFRAME_PLUGIN_TIMEOUT`` seconds (default
+10; ``0`` imports them in this process, unprobed, as before). An import that outlives the
+limit is reported as ``import timed out after 10 s``, one that ends the process
+(``os._exit``, a crash) as ``the process exited (os._exit(3)) while importing``: both are
+broken plugins, like one that raises, and the probe goes on with the others. A plugin that
+passed the probe is known by the components it registered there (``names``, ``components``
+and ``egoframe plugins`` need nothing more) and is imported in this process only when one of
+its components is looked up with :meth:`Registry.get` — so ``validate``, ``run`` and
+``describe`` import exactly the third-party plugins the scenario or command uses, each
+already checked by the probe.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import json
 import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
 import warnings
 from collections.abc import Callable, Iterable
 from importlib.metadata import EntryPoint, entry_points
@@ -28,10 +49,29 @@ from .interfaces import KINDS
 
 ENTRY_POINT_GROUP = "egoframe"
 BUILTIN_DISTRIBUTION = "egoframe"
+#: seconds a third-party plugin may take to import (and register) in the probe subprocess
+PLUGIN_TIMEOUT_ENV = "EGOFRAME_PLUGIN_TIMEOUT"
+DEFAULT_PLUGIN_TIMEOUT = 10.0
+#: seconds the probe subprocess may take to start (Python and egoframe's hook module)
+PROBE_STARTUP_TIMEOUT = 60.0
 
 
 def _truthy(name: str) -> bool:
     return os.environ.get(name, "").strip().lower() in {"1", "true", "yes", "on"}
+
+
+def plugin_timeout() -> float:
+    """``EGOFRAME_PLUGIN_TIMEOUT`` in seconds (default 10); ``0`` turns the probe off."""
+    raw = os.environ.get(PLUGIN_TIMEOUT_ENV, "").strip()
+    if not raw:
+        return DEFAULT_PLUGIN_TIMEOUT
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0 or value == float("inf"):
+        raise PluginError(f"{PLUGIN_TIMEOUT_ENV}={raw!r}: expected a number of seconds (0 imports plugins unprobed)")
+    return value
 
 
 def resolve(ref: Any) -> Any:
@@ -57,6 +97,9 @@ class Component:
     plugin: str  # entry-point name (or the name given to register_module)
     distribution: str
     version: str
+    #: known from the probe subprocess only: its plugin is imported here on ``Registry.get``
+    #: (``factory`` and ``config`` are then "module:attr" texts, for display)
+    deferred: bool = False
 
     def config_class(self) -> type | None:
         return None if self.config is None else resolve(self.config)
@@ -79,18 +122,19 @@ class PluginStatus:
 class Registrar:
     """The object handed to a plugin's ``egoframe_register`` hook."""
 
-    def __init__(self, registry: Registry, plugin: str, distribution: str, version: str):
+    def __init__(self, registry: Registry, plugin: str, distribution: str, version: str, *, deferred: bool = False):
         self._registry = registry
         self._plugin = plugin
         self._distribution = distribution
         self._version = version
+        self._deferred = deferred
 
     def add(self, kind: str, name: str, factory: Any, *, config: Any = None, description: str = "") -> None:
         if kind not in KINDS:
             raise PluginError(f"plugin '{self._plugin}' registers unknown kind '{kind}'; known kinds: {', '.join(KINDS)}")
         if not isinstance(name, str) or not name.isidentifier():
             raise PluginError(f"plugin '{self._plugin}': component name {name!r} must be an identifier")
-        comp = Component(kind, name, factory, config, description, self._plugin, self._distribution, self._version)
+        comp = Component(kind, name, factory, config, description, self._plugin, self._distribution, self._version, self._deferred)
         self._registry._add(comp)
 
 
@@ -103,24 +147,96 @@ class Registry:
         self._components: dict[tuple[str, str], Component] = {}
         self._conflicts: dict[tuple[str, str], list[Component]] = {}
         self.plugins: list[PluginStatus] = []
+        #: probed plugins not imported in this process yet: (plugin, distribution) → entry point
+        self._deferred: dict[tuple[str, str], EntryPoint] = {}
 
     # ------------------------------------------------------------------ loading
     @classmethod
-    def from_entry_points(cls, *, strict: bool | None = None, autoload: bool | None = None) -> Registry:
+    def from_entry_points(
+        cls, *, strict: bool | None = None, autoload: bool | None = None, timeout: float | None = None
+    ) -> Registry:
+        """The registry of the installed entry points (module docstring).
+
+        ``timeout``: seconds each third-party plugin may take in the probe subprocess
+        (default ``EGOFRAME_PLUGIN_TIMEOUT``, 10 s); ``0`` imports them here, unprobed."""
         reg = cls()
         strict = _truthy("EGOFRAME_STRICT_PLUGINS") if strict is None else strict
         autoload = not _truthy("EGOFRAME_DISABLE_PLUGIN_AUTOLOAD") if autoload is None else autoload
+        timeout = plugin_timeout() if timeout is None else float(timeout)
+        eps = []
         for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             dist = ep.dist.name if ep.dist is not None else "?"
             if not autoload and dist != BUILTIN_DISTRIBUTION:
                 continue
-            reg.load_entry_point(ep)
+            eps.append(ep)
+        probed = [ep for ep in eps if timeout > 0 and _needs_probe(ep)]
+        probe = PluginProbe(probed, timeout) if probed else None  # runs while the built-ins load
+        for ep in eps:
+            if probe is None or ep not in probed:
+                reg.load_entry_point(ep)
+        if probe is not None:
+            for ep, outcome in zip(probed, probe.outcomes(), strict=True):
+                reg._apply_probe(ep, outcome)
+        reg.plugins.sort(key=lambda p: (p.plugin, p.distribution))
         if strict:
             broken = [p for p in reg.plugins if p.status != "ok"]
             if broken:
                 lines = "; ".join(f"{p.plugin} ({p.distribution}): {p.error}" for p in broken)
                 raise PluginError(f"broken plugins (EGOFRAME_STRICT_PLUGINS is set): {lines}")
         return reg
+
+    def _apply_probe(self, ep: EntryPoint, outcome: dict[str, Any]) -> None:
+        """Record what the probe subprocess found for ``ep``: its components (deferred), or
+        why it is broken; an entry point the probe could not check is imported here."""
+        dist = ep.dist.name if ep.dist is not None else "?"
+        version = ep.dist.version if ep.dist is not None else "?"
+        if outcome["event"] == "unchecked":
+            self.load_entry_point(ep)
+            return
+        if outcome["event"] != "ok":
+            self.plugins.append(PluginStatus(ep.name, dist, version, "broken", outcome["error"]))
+            return
+        try:
+            _warn_api(outcome.get("api"), ep.name, dist)
+            registrar = Registrar(self, ep.name, dist, version, deferred=True)
+            for kind, name, factory, config, description in outcome["components"]:
+                registrar.add(kind, name, factory, config=config, description=description)
+        except Exception as exc:  # noqa: BLE001 - same isolation as an in-process registration
+            self._forget(ep.name, dist)  # no half-registered plugin
+            self.plugins.append(PluginStatus(ep.name, dist, version, "broken", f"{type(exc).__name__}: {exc}"))
+            return
+        self._deferred[(ep.name, dist)] = ep
+        self.plugins.append(PluginStatus(ep.name, dist, version, "ok"))
+
+    def _forget(self, plugin: str, distribution: str) -> None:
+        """Drop the deferred components and the status of a probed plugin."""
+        mine = lambda c: c.deferred and c.plugin == plugin and c.distribution == distribution  # noqa: E731
+        for key in [k for k, c in self._components.items() if mine(c)]:
+            del self._components[key]
+        for key, comps in list(self._conflicts.items()):
+            rest = [c for c in comps if not mine(c)]
+            if len(rest) == len(comps):
+                continue
+            del self._conflicts[key]
+            if len(rest) == 1:
+                self._components[key] = rest[0]
+            elif rest:
+                self._conflicts[key] = rest
+        self.plugins = [p for p in self.plugins if (p.plugin, p.distribution) != (plugin, distribution)]
+
+    def _materialize(self, plugin: str, distribution: str) -> None:
+        """Import a probed plugin in this process, replacing its deferred components."""
+        ep = self._deferred.pop((plugin, distribution), None)
+        if ep is None:
+            return
+        self._forget(plugin, distribution)
+        self.load_entry_point(ep)
+
+    def load_all(self) -> None:
+        """Import every probed plugin in this process (normally each is imported when one of
+        its components is looked up)."""
+        for plugin, distribution in list(self._deferred):
+            self._materialize(plugin, distribution)
 
     def load_entry_point(self, ep: EntryPoint) -> None:
         dist = ep.dist.name if ep.dist is not None else "?"
@@ -142,13 +258,7 @@ class Registry:
             self.plugins.append(PluginStatus(plugin, distribution, version, "broken", f"invalid hooks: {exc}"))
             return
         try:
-            api = self._call_one(module, "egoframe_api_version")
-            if api is not None and api != HOOK_API_VERSION:
-                warnings.warn(
-                    f"plugin '{plugin}' ({distribution}) was written for egoframe hook API {api}, "
-                    f"this egoframe provides {HOOK_API_VERSION}; it may not work",
-                    stacklevel=2,
-                )
+            _warn_api(self._call_one(module, "egoframe_api_version"), plugin, distribution)
             registrar = Registrar(self, plugin, distribution, version)
             before = set(self._components)
             try:
@@ -202,8 +312,16 @@ class Registry:
             who = " and ".join(f"'{c.plugin}' ({c.distribution} {c.version})" for c in self._conflicts[key])
             raise PluginError(f"{kind} '{name}' is registered by more than one plugin: {who}; uninstall or disable one")
         if key not in self._components:
-            raise PluginError(unknown_message(kind, name, self.names(kind)))
-        return self._components[key]
+            msg = unknown_message(kind, name, self.names(kind))
+            broken = [p for p in self.plugins if p.status != "ok"]
+            if broken:
+                msg += "; not loaded (broken): " + "; ".join(f"plugin '{p.plugin}' ({p.distribution}): {p.error}" for p in broken)
+            raise PluginError(msg)
+        comp = self._components[key]
+        if comp.deferred:  # probed in a subprocess: import its plugin here, now that it is needed
+            self._materialize(comp.plugin, comp.distribution)
+            return self.get(kind, name)
+        return comp
 
     def config_class(self, kind: str, name: str) -> type | None:
         return self.get(kind, name).config_class()
@@ -225,6 +343,15 @@ class Registry:
         return obj
 
 
+def _warn_api(api: Any, plugin: str, distribution: str) -> None:
+    if api is not None and api != HOOK_API_VERSION:
+        warnings.warn(
+            f"plugin '{plugin}' ({distribution}) was written for egoframe hook API {api}, "
+            f"this egoframe provides {HOOK_API_VERSION}; it may not work",
+            stacklevel=3,
+        )
+
+
 def unknown_message(kind: str, name: str, known: Iterable[str]) -> str:
     known = sorted(known)
     label = kind.replace("_", " ")
@@ -233,6 +360,232 @@ def unknown_message(kind: str, name: str, known: Iterable[str]) -> str:
     if close:
         msg += f"; did you mean '{close[0]}'?"
     return msg
+
+
+# ---------------------------------------------------------------------- the probe subprocess
+def _needs_probe(ep: EntryPoint) -> bool:
+    """A third-party entry point whose module is not imported in this process yet."""
+    dist = ep.dist.name if ep.dist is not None else "?"
+    return dist != BUILTIN_DISTRIBUTION and ep.module not in sys.modules
+
+
+# Runs in the probe subprocess (``python -c``). It imports only pluggy and egoframe's hook
+# module, then each entry point in turn, and reports on a private copy of stdout: one JSON
+# line per event ("ready", "start", "imported", "ok" | "error", "done"). File descriptor 1
+# points to /dev/null, so a plugin printing at import cannot garble the report.
+_PROBE_CODE = r"""
+import json, os, sys
+spec = json.loads(sys.argv[1])
+sys.path[:] = spec["path"]
+out = os.dup(1)
+null = os.open(os.devnull, os.O_RDWR)
+os.dup2(null, 0)
+os.dup2(null, 1)
+
+def send(**msg):
+    os.write(out, (json.dumps(msg) + "\n").encode())
+
+def ref(obj):
+    if obj is None or isinstance(obj, str):
+        return obj
+    module, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    if isinstance(module, str) and isinstance(qual, str):
+        return module + ":" + qual
+    return "<%s object>" % type(obj).__name__
+
+import importlib.metadata as md
+import pluggy
+from egoframe import hookspecs
+send(event="ready")
+for name, value in spec["eps"]:
+    send(event="start", name=name)
+    try:
+        module = md.EntryPoint(name, value, spec["group"]).load()
+    except BaseException as exc:
+        send(event="error", name=name, error="import failed: %s: %s" % (type(exc).__name__, exc))
+        continue
+    send(event="imported", name=name)
+    pm = pluggy.PluginManager("egoframe")
+    pm.add_hookspecs(hookspecs)
+    try:
+        pm.register(module, name=name)
+    except Exception as exc:
+        send(event="error", name=name, error="invalid hooks: %s" % (exc,))
+        continue
+    rows = []
+
+    class Recorder:
+        def add(self, kind, name, factory, *, config=None, description=""):
+            rows.append([kind, name, ref(factory), ref(config), str(description)])
+
+    try:
+        api = pm.hook.egoframe_api_version()
+        pm.hook.egoframe_register(registrar=Recorder())
+    except Exception as exc:
+        send(event="error", name=name, error="%s: %s" % (type(exc).__name__, exc))
+        continue
+    send(event="ok", name=name, api=api if api is None or isinstance(api, int) else repr(api), components=rows)
+send(event="done")
+os._exit(0)
+"""
+
+
+class PluginProbe:
+    """Imports and registers entry points in a subprocess, each under a time limit.
+
+    Started by the constructor (so the caller can do other work meanwhile); :meth:`outcomes`
+    waits and returns, per entry point, ``{"event": "ok", "api": ..., "components": [...]}``,
+    ``{"event": "error", "error": "..."}`` (raised, timed out, or the process ended while
+    importing or registering) or ``{"event": "unchecked"}`` (the probe itself could not
+    run: import that entry point here, as without a probe). A probe that hangs or dies is
+    killed and a fresh one goes on with the entry points after it.
+    """
+
+    def __init__(self, eps: list[EntryPoint], timeout: float):
+        self.eps = list(eps)
+        self.timeout = float(timeout)
+        self._results: dict[int, dict[str, Any]] = {}
+        self._proc: subprocess.Popen | None = None
+        self._lines: queue.Queue = queue.Queue()
+        self._todo: list[int] = list(range(len(self.eps)))
+        self._start()
+
+    def _start(self) -> None:
+        spec = {
+            "path": list(sys.path),
+            "group": ENTRY_POINT_GROUP,
+            "eps": [[self.eps[i].name, self.eps[i].value] for i in self._todo],
+        }
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", _PROBE_CODE, json.dumps(spec)],
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                start_new_session=hasattr(os, "setsid"),
+            )
+        except OSError:
+            self._proc = None
+            return
+        self._lines = queue.Queue()
+        threading.Thread(target=self._read, args=(self._proc.stdout, self._lines), daemon=True, name="egoframe-plugin-probe").start()
+
+    @staticmethod
+    def _read(stream, lines: queue.Queue) -> None:
+        try:
+            for raw in stream:
+                lines.put(raw)
+        finally:
+            lines.put(None)
+
+    def _kill(self) -> int | None:
+        proc = self._proc
+        self._proc = None
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            try:
+                if hasattr(os, "killpg"):
+                    os.killpg(proc.pid, signal.SIGKILL)  # its own session: the probe and anything it started
+                else:  # pragma: no cover - not POSIX
+                    proc.kill()
+            except OSError:
+                pass
+        try:
+            return proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover - unkillable
+            return None
+
+    def outcomes(self) -> list[dict[str, Any]]:
+        try:
+            while self._todo:
+                if self._proc is None:
+                    for i in self._todo:
+                        self._results[i] = {"event": "unchecked"}
+                    break
+                self._run_one_process()
+        finally:  # Ctrl-C while waiting: the probe (in its own session) must not outlive us
+            self._kill()
+        return [self._results[i] for i in range(len(self.eps))]
+
+    def _run_one_process(self) -> None:
+        """Follow the current probe until it is done, hangs or ends; record what it reported."""
+        current: int | None = None  # index into self.eps of the entry point being imported
+        phase = "importing"
+        ready = False
+        progressed = False  # an entry point got a result from this process
+        deadline = time.monotonic() + max(PROBE_STARTUP_TIMEOUT, self.timeout)
+        names = {self.eps[i].name: i for i in self._todo}
+        while True:
+            try:
+                raw = self._lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raw = "timeout"
+            if raw == "timeout" or raw is None:
+                ended = raw is None
+                code = self._kill()
+                if current is None:
+                    if not ready or not progressed:
+                        # the probe could not start (or could not get to the next entry point):
+                        # those left are imported here, as without a probe
+                        for i in self._todo:
+                            self._results[i] = {"event": "unchecked"}
+                        self._todo = []
+                    self._start_if_needed()  # (ended between two entry points: a fresh probe goes on)
+                    return
+                if ended:
+                    error = f"the process {_exit_text(code)} while {phase}"
+                else:
+                    error = f"{'import' if phase == 'importing' else 'registration'} timed out after {self.timeout:g} s"
+                self._done(current, {"event": "error", "error": error})
+                self._start_if_needed()
+                return
+            try:
+                msg = json.loads(raw)
+            except ValueError:
+                continue
+            event = msg.get("event")
+            if event == "ready":
+                ready = True
+                deadline = time.monotonic() + self.timeout
+            elif event == "start":
+                current = names.get(msg.get("name"))
+                phase = "importing"
+                deadline = time.monotonic() + self.timeout
+            elif event == "imported":
+                phase = "registering"
+            elif event in ("ok", "error"):
+                i = names.get(msg.get("name"))
+                if i is not None:
+                    self._done(i, msg)
+                    progressed = True
+                current = None
+                deadline = time.monotonic() + self.timeout
+            elif event == "done":
+                self._kill()
+                for i in self._todo:  # (none, unless the names were not unique)
+                    self._results[i] = {"event": "unchecked"}
+                self._todo = []
+                return
+
+    def _done(self, i: int, outcome: dict[str, Any]) -> None:
+        self._results[i] = outcome
+        if i in self._todo:
+            self._todo.remove(i)
+
+    def _start_if_needed(self) -> None:
+        self._proc = None
+        if self._todo:
+            self._start()
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "ended"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited (os._exit({code}))"
 
 
 _DEFAULT: Registry | None = None

@@ -28,10 +28,13 @@ def pip_install_target(src: Path, target: Path) -> None:
 
 @pytest.fixture(scope="session")
 def plugin_site(tmp_path_factory) -> Path:
-    """A folder where the example (and the broken) plugin distributions are pip-installed."""
+    """A folder where the example (and the broken) plugin distributions are pip-installed;
+    also ``hang`` (its import never returns) and ``exit`` (its import calls ``os._exit(3)``)."""
     target = tmp_path_factory.mktemp("site")
     pip_install_target(HERE / "example_plugin", target / "good")
     pip_install_target(HERE / "broken_plugin", target / "broken")
+    pip_install_target(HERE / "hang_plugin", target / "hang")
+    pip_install_target(HERE / "exit_plugin", target / "exit")
     return target
 
 

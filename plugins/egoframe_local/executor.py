@@ -1,14 +1,23 @@
 """A process-pool executor (``concurrent.futures`` with the *spawn* start method).
 
 * Results come back in job order.
-* A job that raises is retried up to ``retries`` times; after that a ``RuntimeError``
-  names the job's key and carries the last error as its cause.
+* A job that raises a deterministic error (an ``EgoframeError``, ``ValueError``,
+  ``TypeError``, any error that is not an infrastructure failure) is **not** retried: ``map``
+  stops the other jobs of the call (their workers are ended, the pool rebuilt on the next
+  call) and re-raises the same exception type, its message prefixed with the job's key and
+  the component it ran, e.g. ``collect-shard-3 (simulator 'dart'): ...`` (see
+  :mod:`egoframe.interfaces.executor`).
+* A job that fails with an infrastructure error (``OSError``, ``MemoryError``, …) is retried
+  up to ``retries`` times, each retry logged as a warning on ``egoframe.executor``; after
+  that a ``RuntimeError`` names the job's key and carries the last error as its cause.
 * A worker that dies (segfault, ``os._exit``, OOM kill) breaks the pool: the pool is
   rebuilt and every job that was in flight is retried (each such job is charged one
   attempt — at most ``workers`` jobs are ever in flight, so an innocent job is charged
   only for crashes that happened while it ran).
-* ``workers == 1`` runs the jobs inline in this process (same results, no pickling
-  round-trip) unless ``inline: false``.
+* Exceptions travel home in a picklable carrier (:class:`egoframe.interfaces.executor.JobFailure`),
+  so an exception that cannot be pickled or unpickled never breaks the pool.
+* ``workers == 1`` runs the jobs inline in this process (same results and the same failure
+  rules, no pickling round-trip) unless ``inline: false``.
 
 The pool is kept between ``map`` calls (a gait optimisation calls ``map`` once per
 generation; workers keep their per-process caches, e.g. built worlds) and released by
@@ -19,18 +28,20 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from egoframe.interfaces import Executor, Job
+from egoframe.interfaces.executor import JobFailure, call_job, describe_failure, is_retryable, job_error, job_label, job_plugin, log
 
 from .config import LocalConfig
 
 
 def _call(fn, args):
+    """The task function of egoframe before the failure contract (kept: a parent process
+    started with that version may still ship it to workers that import this one)."""
     return fn(*args)
 
 
@@ -74,8 +85,16 @@ class LocalExecutor(Executor):
             )
         return self._pool
 
-    def _drop_pool(self) -> None:
+    def _drop_pool(self, *, kill: bool = False) -> None:
+        """Release the pool; ``kill`` ends its workers first (jobs still running are abandoned:
+        jobs are idempotent, and a failed ``map`` must not wait for them)."""
         if self._pool is not None:
+            if kill:
+                for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+                    try:
+                        proc.terminate()
+                    except Exception:  # noqa: BLE001 - already gone
+                        pass
             try:
                 self._pool.shutdown(wait=True, cancel_futures=True)
             except Exception:  # noqa: BLE001 - a broken pool may complain; it is gone anyway
@@ -91,12 +110,32 @@ class LocalExecutor(Executor):
     def __setstate__(self, state):
         self.__init__(state["config"])
 
-    # ------------------------------------------------------------------ map
-    def _fail(self, job: Job, index: int, attempts: int, exc: BaseException):
-        key = job.key or f"#{index}"
-        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-        raise RuntimeError(f"job {key} failed after {attempts} attempt(s): {detail}") from exc
+    # ------------------------------------------------------------------ failures
+    def _retry_or_raise(self, jobs: Sequence[Job], i: int, exc: BaseException, busy: bool = True) -> None:
+        """Return when job ``i`` gets another attempt (logged); raise when it must not.
 
+        Deterministic errors raise at once with their own type (:func:`job_error`); an
+        infrastructure failure (``exc`` a worker death or :func:`is_retryable`) raises
+        ``RuntimeError`` once ``1 + retries`` attempts are spent. Before raising, the workers
+        are ended when other jobs are still running (``busy``): a failed ``map`` does not
+        wait for them."""
+        job, attempts = jobs[i], self.last_attempts[i]
+        worker_died = isinstance(exc, BrokenProcessPool)
+        if not worker_died and not is_retryable(exc):
+            if busy:
+                self._drop_pool(kill=True)
+            raise job_error(job, i, exc)
+        plugin = job.plugin or (exc.plugin if isinstance(exc, JobFailure) else "" if worker_died else job_plugin(exc, job))
+        label = job_label(job, i, plugin)
+        detail = "its worker process died" if worker_died else describe_failure(exc)
+        if attempts > self.retries:
+            if busy or worker_died:
+                self._drop_pool(kill=True)
+            cause = exc.rebuild() if isinstance(exc, JobFailure) else exc
+            raise RuntimeError(f"job {label} failed after {attempts} attempt(s): {detail}") from cause
+        log.warning("job %s: attempt %d of %d failed (%s); retrying", label, attempts, self.retries + 1, detail)
+
+    # ------------------------------------------------------------------ map
     def map(self, jobs: Sequence[Job], progress: Callable[[int, int], None] | None = None) -> list[Any]:
         jobs = list(jobs)
         n = len(jobs)
@@ -111,9 +150,8 @@ class LocalExecutor(Executor):
                     try:
                         results[i] = job.fn(*job.args)
                         break
-                    except Exception as exc:  # noqa: BLE001
-                        if self.last_attempts[i] > self.retries:
-                            self._fail(job, i, self.last_attempts[i], exc)
+                    except Exception as exc:  # noqa: BLE001 - classified: retried or raised
+                        self._retry_or_raise(jobs, i, exc, busy=False)
                 if progress is not None:
                     progress(i + 1, n)
             return results
@@ -128,7 +166,7 @@ class LocalExecutor(Executor):
                 i = pending.pop(0)
                 self.last_attempts[i] += 1
                 try:
-                    inflight[pool.submit(_call, jobs[i].fn, jobs[i].args)] = i
+                    inflight[pool.submit(call_job, jobs[i])] = i
                 except BrokenProcessPool:
                     self.last_attempts[i] -= 1
                     pending.insert(0, i)
@@ -136,20 +174,17 @@ class LocalExecutor(Executor):
                     break
             if not broken:
                 finished, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-                for fut in finished:
+                for fut in sorted(finished, key=lambda f: inflight[f]):
                     i = inflight.pop(fut)
                     try:
                         results[i] = fut.result()
                     except BrokenProcessPool as exc:
                         broken = True
-                        if self.last_attempts[i] > self.retries:
-                            self._drop_pool()
-                            self._fail(jobs[i], i, self.last_attempts[i], exc)
+                        self._retry_or_raise(jobs, i, exc)
                         pending.insert(0, i)
                         continue
-                    except Exception as exc:  # noqa: BLE001 - the job raised
-                        if self.last_attempts[i] > self.retries:
-                            self._fail(jobs[i], i, self.last_attempts[i], exc)
+                    except Exception as exc:  # noqa: BLE001 - the job raised (a JobFailure), or its pickling failed
+                        self._retry_or_raise(jobs, i, exc, busy=bool(inflight))
                         pending.insert(0, i)
                         continue
                     done += 1
@@ -157,16 +192,17 @@ class LocalExecutor(Executor):
                         progress(done, n)
             if broken:
                 # every job still in flight died with the pool: charge and resubmit it
-                for fut, i in list(inflight.items()):
+                for fut, i in sorted(inflight.items(), key=lambda kv: kv[1]):
                     try:
                         results[i] = fut.result(timeout=0)
                         done += 1
                         if progress is not None:
                             progress(done, n)
-                    except Exception as exc:  # noqa: BLE001
-                        if self.last_attempts[i] > self.retries:
-                            self._drop_pool()
-                            self._fail(jobs[i], i, self.last_attempts[i], exc)
+                    except BrokenProcessPool as exc:
+                        self._retry_or_raise(jobs, i, exc)
+                        pending.append(i)
+                    except Exception as exc:  # noqa: BLE001 - it finished with its own failure
+                        self._retry_or_raise(jobs, i, exc)
                         pending.append(i)
                 inflight.clear()
                 pending.sort()

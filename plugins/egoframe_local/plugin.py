@@ -10,5 +10,5 @@ def egoframe_register(registrar):
         "local",
         "egoframe_local.executor:LocalExecutor",
         config="egoframe_local.config:LocalConfig",
-        description="process pool on this machine (spawn context); retries jobs whose worker died or raised",
+        description="process pool on this machine (spawn context); retries jobs whose worker died or hit an infrastructure error",
     )

@@ -1,0 +1,1 @@
+"""A plugin whose import ends the process, for the tests."""

@@ -1,0 +1,1 @@
+"""A plugin whose import hangs, for the tests."""
