@@ -251,15 +251,10 @@ def _is_count(tp) -> bool:
 
 
 def test_every_count_has_an_upper_bound():
-    from egoframe.learn.config import TrainFields  # its own fields are bounded with that module, not here
-
-    shared = attrs.fields_dict(TrainFields)
     missing = []
     for cls in _config_classes():
         for f in attrs.fields(cls):
             if not _is_count(f.type) or {"le", "lt"} & set(f.metadata) or not {"ge", "gt"} & set(f.metadata):
-                continue
-            if f.name in shared and f.metadata == shared[f.name].metadata:  # TrainFields' own (ridge shares span)
                 continue
             missing.append(f"{cls.__module__}.{cls.__qualname__}.{f.name}")
     assert not missing, missing
