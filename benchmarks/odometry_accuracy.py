@@ -40,7 +40,7 @@ def collect(scn, reg, gait, damaged: bool, n: int, steps: int, out: Path) -> Dat
     texs = texture_labels(scn.textures)
     tag = "damaged" if damaged else "intact"
     plans = [EpisodePlan(i, texs[i % len(texs)], derive_seed(1, "bench-texture", i % 3), derive_seed(7, tag, i)) for i in range(n)]
-    collect_shard(ws, gait, plans, 0.2, steps, str(out), texs, {"control_dt": 0.25})
+    collect_shard(ws, gait, plans, 0.2, steps, str(out), texs, {})  # the simulator records its own timing
     return Dataset(out)
 
 
@@ -77,7 +77,7 @@ def main() -> None:
     print("| features | split | " + " | ".join(f"R² {n}" for n in MOTION_NAMES) + " |")
     print("|---|---|" + "---|" * 6)
     for name, cols in (("all", slice(None)), ("frames only", slice(0, nf)), ("IMU only", slice(nf, None))):
-        odo = Odometry.fit_features(X["train"][:, cols], Y["train"], X["val"][:, cols], Y["val"], n_frames=5, control_dt=0.25)
+        odo = Odometry.fit_features(X["train"][:, cols], Y["train"], X["val"][:, cols], Y["val"], n_frames=5, control_dt=ds.control_dt)
         for split, Xs, ys in (("intact test", X["test"][:, cols], Y["test"]), ("damaged", Xd[:, cols], yd)):
             r2 = r2_per_output(ys, odo.estimate_features(Xs))
             print(f"| {name} | {split} | " + " | ".join(f"{v:.3f}" for v in r2) + " |")

@@ -13,6 +13,23 @@ Plugins declare their configuration as a frozen attrs class whose fields use :fu
 A ``float`` field takes only finite numbers (no NaN, no infinity). Give every count an
 upper bound (``le=``): a scenario that validates should be one that can run.
 
+**Cross-field rules** — a rule between fields (``elites <= candidates``, every frame sub-step
+within ``substeps``, ``low <= high``) — go in the class's ``__attrs_post_init__``, which
+raises :class:`CrossFieldError` (through :func:`check_cross_fields`) with one
+``(key, message)`` per broken rule, keyed by the field a user should change::
+
+    def __attrs_post_init__(self):
+        check_cross_fields(
+            [("elites", f"must be <= candidates ({self.candidates}), got {self.elites}")] if self.elites > self.candidates else []
+        )
+
+It runs wherever a config is made — ``egoframe validate``, every run, a damage merged into a
+simulator's config, ``Registry.build`` of a mapping, a config constructed in Python — so a
+scenario that validates cannot fail on such a rule later inside a worker; :func:`structure`
+reports each problem at its key (``file:line: simulator.frame_substeps: …``). A plain
+``ValueError("'key' must …")`` from ``__attrs_post_init__`` works too (one problem, the key
+read from its message).
+
 Checks that look beyond the values (a file exists and is a picture, a folder stays inside
 the project) do not belong in a validator, which runs whenever a config is built; a config
 class may define ``scenario_checks(self) -> [(key path, message)]``, which
@@ -36,6 +53,30 @@ from cattrs.gen import make_dict_structure_fn
 from .errors import ConfigError
 
 _MISSING = attrs.NOTHING
+
+
+class CrossFieldError(ConfigError, ValueError):
+    """Rules between fields of one config that its values break (module docstring).
+
+    ``fields``: ``[(key path, message)]``, the key path relative to the config (a field name,
+    or a dotted / tuple path into a nested config); ``problems`` (as every ConfigError's): the
+    messages, each starting with its quoted key."""
+
+    def __init__(self, problems: Sequence[tuple[Any, str]]):
+        self.fields = [(tuple(k.split(".")) if isinstance(k, str) else tuple(k), str(m)) for k, m in problems]
+        msgs = [f"'{'.'.join(map(str, k))}' {m}" for k, m in self.fields]
+        super().__init__("; ".join(msgs), msgs)
+
+    def __reduce__(self):  # executors send errors back from worker processes
+        return (type(self), (self.fields,))
+
+
+def check_cross_fields(problems: Sequence[tuple[Any, str]]) -> None:
+    """Raise :class:`CrossFieldError` when ``problems`` (``[(key, message)]``) is not empty;
+    call it from a config class's ``__attrs_post_init__``."""
+    problems = list(problems)
+    if problems:
+        raise CrossFieldError(problems)
 
 
 def field(
@@ -223,6 +264,9 @@ def _collect(exc: BaseException, cls: Any, path: tuple, out: list, data: Any) ->
                 if name in fields:
                     sub_cls = fields[name].type
             _collect(sub, sub_cls, sub_path, out, data)
+        return
+    if isinstance(exc, CrossFieldError):
+        out.extend((path + k, m) for k, m in exc.fields)
         return
     if isinstance(exc, KeyError):
         out.append((path + (exc.args[0],) if exc.args else path, "required key is missing"))

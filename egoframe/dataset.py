@@ -22,6 +22,15 @@ Transition ``r`` goes from observation ``row_obs[r]`` (its frames and IMU are th
 context) with ``action[r]`` to observation ``row_obs[r] + 1``. Every episode stores its
 reset observation first, so ``row_obs`` of an episode's first transition is that reset.
 
+Sensor timing. ``meta["provenance"]`` records the timing of the sensors the data was taken
+with, from the simulator that collected it (:meth:`egoframe.interfaces.Simulator.sensor_timing`):
+``control_dt`` (s, the control period) and ``sensor_timing`` (``control_dt``,
+``frames_per_step``, ``imu_samples_per_step`` and, when the simulator knows them, ``substeps``,
+``physics_dt``, ``frame_times`` and ``imu_times``: seconds after the start of the step at
+which each frame / IMU sample is taken). Every reader takes the period from there
+(:func:`control_dt_of`); a dataset without it (collected before egoframe recorded it) is an
+:class:`~egoframe.errors.ArtifactError` asking to collect it again — never an assumed period.
+
 Writers stream episodes to disk (:class:`DatasetWriter`); :func:`merge` concatenates shard
 folders into one dataset in bounded memory. Folders are written under a temporary name and
 renamed when complete, so a crash never leaves a dataset that looks complete.
@@ -46,6 +55,30 @@ FORMAT_VERSION = 1
 
 OBS_ARRAYS = ("frames", "imu", "joints", "pose", "obs_episode")
 ROW_ARRAYS = ("row_obs", "action", "prev_action", "motion", "prev_motion", "prev_valid", "episode", "step", "texture_id")
+
+
+def control_dt_of(dataset: Any) -> float:
+    """The control period (s) the dataset was collected with (module docstring, "Sensor
+    timing"); an :class:`ArtifactError` when it does not record one."""
+    meta = getattr(dataset, "meta", None) or {}
+    prov = meta.get("provenance") or {}
+    dt = prov.get("control_dt")
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not np.isfinite(dt) or dt <= 0:
+        where = getattr(dataset, "path", "the dataset")
+        raise ArtifactError(
+            f"{where}: the dataset does not record the control period it was collected with (provenance.control_dt"
+            f"{'' if dt is None else f' = {dt!r}'}; datasets collected before egoframe recorded the sensor timing); "
+            "collect it again: rerun with --force collect"
+        )
+    return float(dt)
+
+
+def sensor_timing_of(dataset: Any) -> dict[str, Any]:
+    """The sensor timing the dataset was collected with (``control_dt`` checked as in
+    :func:`control_dt_of`; the other entries as far as the simulator reported them)."""
+    dt = control_dt_of(dataset)
+    prov = (getattr(dataset, "meta", None) or {}).get("provenance") or {}
+    return {**dict(prov.get("sensor_timing") or {}), "control_dt": dt}
 
 
 def episode_record_to_json(rec: EpisodeRecord) -> dict[str, Any]:
@@ -202,6 +235,15 @@ class Dataset:
     @property
     def textures(self) -> list[str]:
         return list(self.meta["textures"])
+
+    @property
+    def control_dt(self) -> float:
+        """The control period the data was collected with (:func:`control_dt_of`)."""
+        return control_dt_of(self)
+
+    @property
+    def sensor_timing(self) -> dict[str, Any]:
+        return sensor_timing_of(self)
 
     @property
     def episodes(self) -> list[dict[str, Any]]:

@@ -159,9 +159,12 @@ def feature_names(n_frames: int) -> list[str]:
     return names
 
 
-def control_dt_of(dataset, default: float = 0.25) -> float:
-    prov = dataset.meta.get("provenance", {}) or {}
-    return float(prov.get("control_dt", default))
+def control_dt_of(dataset) -> float:
+    """The dataset's recorded control period (:func:`egoframe.dataset.control_dt_of`; an
+    ArtifactError when it records none, never an assumed one)."""
+    from .dataset import control_dt_of as recorded
+
+    return recorded(dataset)
 
 
 def dataset_features(dataset, rows: np.ndarray, *, control_dt: float | None = None, progress=None) -> np.ndarray:

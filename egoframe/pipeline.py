@@ -7,10 +7,45 @@ Layout under the runs root (``--out``, default ``./runs``)::
                                        stages.json, <stage> → ../../.cache/<stage>-<key>,
                                        report.md, metrics.json, plots
 
-A stage's key hashes the scenario sections it reads, the keys of its inputs and the code
-version, never the scenario's name: two scenarios that agree on gait, data and models
-share those artifacts, and a second run (or a run after Ctrl-C / kill) reuses every
-artifact that is still valid and resumes at the first missing one.
+A stage's key hashes the scenario sections it reads, the keys of its inputs, the code
+version and the code of the plugins it uses, never the scenario's name: two scenarios that
+agree on gait, data and models share those artifacts, and a second run (or a run after
+Ctrl-C / kill) reuses every artifact that is still valid and resumes at the first missing one.
+
+Plugin code
+-----------
+
+Changing an installed plugin's code or version reruns exactly the stages that use it. For
+every component named in the sections a stage reads (``simulator``, ``textures``,
+``randomizers``, ``gait``, ``models``, ``planner``, ``tasks``, ``executor``: the section's
+registry kind and each entry's ``plugin``), the key holds the component's *code identity*
+(:meth:`Registry.code_identity`, :mod:`egoframe.code_identity`): the name and version of the
+distribution that registered it and, for egoframe's own built-in plugins (whose version is
+egoframe's and does not change with their code) and for third-party code installed from a
+local folder (editable or ``pip install ./dir``) or not installed at all, a sha256 of every
+``*.py`` file of the component's top-level package. A release installed from a package index
+is identified by its version alone. Stages downstream inherit the change through their
+inputs' keys (evaluate reruns after a model plugin changes because train did).
+
+The *core* (the ``egoframe`` package, which every stage runs) is deliberately not hashed:
+hashing it would invalidate every cache on every commit of the core. Its code is identified
+by ``egoframe.__version__`` and :data:`ARTIFACT_VERSION`: bump the version (or the artifact
+version) when a change of the core changes results. The computation imports nothing (a
+probed plugin stays deferred) and only calls ``stat`` on files already hashed in this process:
+computing all seven stage keys of the main scenario (``scenarios/forward_rug.yaml``) takes
+≈ 10 ms on the 2-core development machine (≈ 9 ms of it the code identities), 12–18 ms for
+the first computation in a process, which hashes the plugins' sources
+(``benchmarks/bench_stage_keys.py``).
+
+Declared reads
+--------------
+
+A stage sees only the scenario sections it declares in :attr:`StageDef.reads`: the
+:class:`~egoframe.pipeline_context.StageContext` the pipeline hands it carries a
+:class:`~egoframe.pipeline_context.ScenarioView` that raises
+:class:`~egoframe.pipeline_context.UndeclaredReadError` on any other section, so a setting
+that is not in the key can never change a result silently (the rules — dotted entries,
+``-`` exclusions, ``"*"`` — are in the view's docstring).
 
 Replicates (``study.replicates: N``): replicate 0 is the plain run; replicates 1 … N−1 rerun
 the replicated stages (train, evaluate, control, and collect when ``study.share_dataset`` is
@@ -77,7 +112,7 @@ from .errors import ArtifactError, ConfigError, EgoframeError
 from .pipeline_context import StageContext
 from .registry import Registry, default_registry
 from .scenario import config_hash, scenario_to_data
-from .scenario_schema import Scenario
+from .scenario_schema import TOP_LEVEL, Scenario
 from .seeding import stage_seed
 
 #: bump when an artifact format changes incompatibly (invalidates every cached artifact)
@@ -90,7 +125,8 @@ class StageDef:
     module: str  # module with run(ctx)
     inputs: tuple[str, ...]
     #: which parts of the resolved scenario the stage reads (top-level keys or dotted paths;
-    #: "-a.b" leaves a.b out of what an earlier entry selected)
+    #: "-a.b" leaves a.b out of what an earlier entry selected). They are hashed into the key,
+    #: and the stage's ``ctx.scenario`` hands out nothing else (``ScenarioView``)
     reads: tuple[str, ...]
     doc: str
 
@@ -110,14 +146,18 @@ NOT_RESULTS = ("-simulator.camera.pyramid_cache",)
 STAGES: tuple[StageDef, ...] = (
     # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
     StageDef("gait", "egoframe.stages.gait", (), ("seed", "study.seed_space", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
-    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "stages.collect"), "collect the dataset"),
+    # collect and control drive the gait generator (its plugin's code is part of their keys)
+    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "stages.collect"), "collect the dataset"),
     StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "study.seed_space", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
-    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.control"), "MPC task control"),
-    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control"), "damage detection and adaptation"),
+    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.control"), "MPC task control"),
+    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control", "stages.gait.objective", "stages.gait.fall_penalty"), "damage detection and adaptation"),
     StageDef("report", "egoframe.stages.report", ("gait", "collect", "train", "evaluate", "control", "adapt"), ("*",), "metrics.json, report.md and plots"),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
+
+#: scenario sections that name components → their registry kind
+COMPONENT_SECTIONS = {top: kind for top, (kind, _need, _help) in TOP_LEVEL.items() if kind is not None}
 
 #: configuration fields that name an input file: stage keys hash the file's content
 #: (see the module docstring, "Input files")
@@ -163,6 +203,24 @@ def _select(data: dict, dotted: str) -> Any:
     for part in dotted.split("."):
         node = node.get(part) if isinstance(node, dict) else None
     return node
+
+
+def components_read(stage: StageDef, resolved: dict) -> list[tuple[str, str]]:
+    """(registry kind, plugin name) of every component in the sections ``stage`` reads (a
+    component section counts whole, whatever sub-keys a ``-`` entry leaves out of the key)."""
+    if stage.reads == ("*",):
+        tops = list(COMPONENT_SECTIONS)
+    else:
+        tops = [r.split(".")[0] for r in stage.reads if not r.startswith("-")]
+    out: list[tuple[str, str]] = []
+    for top in dict.fromkeys(tops):
+        kind = COMPONENT_SECTIONS.get(top)
+        node = resolved.get(top)
+        if kind is None or node is None:
+            continue
+        items = node.values() if top == "models" and isinstance(node, dict) else node if isinstance(node, list) else [node]
+        out += [(kind, item["plugin"]) for item in items if isinstance(item, dict) and isinstance(item.get("plugin"), str)]
+    return out
 
 
 def check_stage_name(name: str, option: str) -> str:
@@ -243,7 +301,7 @@ class Pipeline:
                         node.pop(last, None)
         keys = self.keys if keys is None else keys
         inputs = {i: keys.get(i) for i in stage.inputs}
-        parts: tuple[Any, ...] = (stage.name, reads, inputs, __version__, ARTIFACT_VERSION)
+        parts: tuple[Any, ...] = (stage.name, reads, inputs, __version__, ARTIFACT_VERSION, ("code", self.code_identities(stage)))
         if replicate:
             parts += (("replicate", int(replicate)),)
         files: dict[str, str] = {}
@@ -251,6 +309,16 @@ class Pipeline:
         if files:  # only then: scenarios without input files keep their keys
             parts += (("files", files),)
         return config_hash(*parts)[:16]
+
+    def code_identities(self, stage: StageDef) -> dict[str, Any]:
+        """``"kind:name"`` → code identity (:meth:`Registry.code_identity`) of every component
+        named in the sections ``stage`` reads (module docstring, "Plugin code")."""
+        out: dict[str, Any] = {}
+        for kind, name in components_read(stage, self.resolved):
+            tag = f"{kind}:{name}"
+            if tag not in out:
+                out[tag] = self.registry.code_identity(kind, name)
+        return out
 
     # ------------------------------------------------------------------ run
     def run(self) -> Path:
@@ -353,7 +421,8 @@ class Pipeline:
             for name, path in self.replicate_paths[r].items():
                 self._link(path, self.run_dir / "replicates" / f"r{r}" / name)
 
-    def _ctx(self, stage: StageDef, out: Path, log: logging.Logger, replicate: int = 0, inputs: dict[str, Path] | None = None) -> StageContext:
+    def _ctx(self, stage: StageDef, out: Path, log: logging.Logger, replicate: int = 0, inputs: dict[str, Path] | None = None,
+             key: str | None = None) -> StageContext:
         inputs = self.paths if inputs is None else inputs
         study = self.scenario.study
         return StageContext(
@@ -365,6 +434,9 @@ class Pipeline:
             log=log.getChild(stage.name if not replicate else f"{stage.name}.r{replicate}"),
             run_dir=self.run_dir,
             replicate=replicate,
+            reads=stage.reads,
+            stage=stage.name,
+            key=key if key is not None else self.keys.get(stage.name),
         )
 
     def _run_cached(
@@ -445,7 +517,7 @@ class Pipeline:
             tmp.mkdir(parents=True)
             self.echo(f"[{tag}] {stage.doc} ...")
             log.info("stage %s: running into %s", tag, tmp)
-            ctx = self._ctx(stage, tmp, log, replicate, inputs)
+            ctx = self._ctx(stage, tmp, log, replicate, inputs, key)
             t0 = time.perf_counter()
             module = importlib.import_module(stage.module)
             module.run(ctx)

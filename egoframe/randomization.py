@@ -12,6 +12,7 @@ import attrs
 import numpy as np
 
 from .interfaces import Randomizer, Simulator
+from .interfaces.randomizer import apply_frame_at
 from .records import RandomizerDraw
 
 
@@ -76,5 +77,5 @@ class RandomizationSchedule:
     def _on_frame(self, frame: np.ndarray, step: int, index: int) -> np.ndarray:
         for i, values in self._frame_values.items():
             if values is not None:
-                frame = self.randomizers[i].apply_frame(frame, values)
+                frame = apply_frame_at(self.randomizers[i], frame, values, int(index))
         return frame

@@ -326,6 +326,18 @@ class Registry:
     def config_class(self, kind: str, name: str) -> type | None:
         return self.get(kind, name).config_class()
 
+    def code_identity(self, kind: str, name: str) -> dict[str, Any] | None:
+        """What identifies the code of ``kind``/``name`` in stage keys: its distribution, version
+        and (for built-in and locally installed plugins) a hash of its package's source files
+        (:mod:`egoframe.code_identity`). Imports nothing: a probed plugin stays deferred. None
+        for an unknown or conflicting name (the stage that builds it reports that)."""
+        from .code_identity import component_identity
+
+        comp = self._components.get((kind, name))
+        if comp is None:
+            return None
+        return component_identity(comp.distribution, comp.version, comp.factory, comp.config)
+
     def build(self, kind: str, name: str, config: Any = None) -> Any:
         """Instantiate a component; ``config`` is an instance of its config class, a mapping
         (structured and validated) or None (the defaults)."""

@@ -79,11 +79,15 @@ class WorldSpec:
     texture_cache: int = 24  # ≥ textures × texture seeds of a usual scenario (4 × 4 + held-out)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, registry: Registry, *, simulator: ComponentSpec | None = None) -> WorldSpec:
-        """Resolve the scenario's simulator (or ``simulator``), textures and randomizers."""
+    def from_scenario(cls, scenario: Scenario, registry: Registry, *, simulator: ComponentSpec | None = None,
+                      textures: bool = True) -> WorldSpec:
+        """Resolve the scenario's simulator (or ``simulator``), textures and randomizers
+        (``textures=False``: a world on the plain ground, which never reads ``textures:``)."""
         sim = resolve_spec(simulator or scenario.simulator, registry)
-        labels = texture_labels(scenario.textures)
-        tex = tuple(resolve_spec(s, registry, lab) for s, lab in zip(scenario.textures, labels, strict=True))
+        tex: tuple[BuiltSpec, ...] = ()
+        if textures:
+            labels = texture_labels(scenario.textures)
+            tex = tuple(resolve_spec(s, registry, lab) for s, lab in zip(scenario.textures, labels, strict=True))
         rnd = tuple(resolve_spec(s, registry) for s in scenario.randomizers)
         return cls(sim, tex, rnd)
 

@@ -80,7 +80,11 @@ def test_dataset_contents(reference, gait_dir):
     assert summary["rows"] == len(ds) and summary["shards"] == 4
     assert [e["episode"] for e in ds.episodes] == list(range(summary["episodes"]))
     assert set(summary["per_texture_episodes"]) == {"fake_noise", "fake_noise#2"}
-    assert ds.meta["provenance"]["seed"] == 7 and ds.meta["provenance"]["scenario_hash"]
+    prov = ds.meta["provenance"]
+    assert prov["seed"] == 7 and "scenario" not in prov  # shared by every scenario with these inputs: no name
+    # the simulator's own sensor timing, recorded at collection (FakeSimulator: 0.25 s, 2 frames, 4 IMU samples)
+    assert prov["control_dt"] == 0.25 == ds.control_dt
+    assert prov["sensor_timing"] == {"control_dt": 0.25, "frames_per_step": 2, "imu_samples_per_step": 4}
     # actions: exactly the executed, clipped, noisy gait actions
     acts = np.asarray(ds.action)
     assert acts.min() >= -1 and acts.max() <= 1 and acts.dtype == np.float32

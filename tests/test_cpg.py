@@ -75,7 +75,7 @@ def test_wall_time_budget_stops():
 def test_initial_length_checked():
     from egoframe.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="needs 10"):
+    with pytest.raises(ConfigError, match="must have 10 values"):  # a cross-field rule of the config
         CPGGait(CPGConfig(layout="trot", initial=(0.1, 0.2)))
 
 

@@ -81,7 +81,7 @@ def test_config_contract(capsys):
     # the EKF settings are imu_ekf's (one owner): same defaults
     from egoframe_baselines.config import ImuEkfConfig
 
-    for name in ("ekf_q_att", "ekf_q_v", "ekf_r_acc", "ekf_r_zv", "ekf_block", "control_dt"):
+    for name in ("ekf_q_att", "ekf_q_v", "ekf_r_acc", "ekf_r_zv", "ekf_block"):
         assert getattr(RidgeConfig(), name) == getattr(ImuEkfConfig(), name)
 
 

@@ -17,6 +17,32 @@ import numpy as np
 
 Moment = Literal["episode", "step", "frame"]
 
+_TAKES_INDEX: dict[type, bool] = {}
+
+
+def takes_frame_index(randomizer: Any) -> bool:
+    """Whether ``randomizer.apply_frame`` accepts ``index=`` (or ``**kwargs``); cached per class."""
+    cls = type(randomizer)
+    hit = _TAKES_INDEX.get(cls)
+    if hit is None:
+        import inspect
+
+        try:
+            params = inspect.signature(randomizer.apply_frame).parameters.values()
+        except (TypeError, ValueError):
+            params = ()
+        hit = any(p.name == "index" or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
+        _TAKES_INDEX[cls] = hit
+    return hit
+
+
+def apply_frame_at(randomizer: Any, frame: np.ndarray, values: dict[str, Any], index: int | None) -> np.ndarray:
+    """``randomizer.apply_frame(frame, values, index=index)``, or without ``index`` for a
+    randomizer whose ``apply_frame`` does not take one (written before it existed)."""
+    if takes_frame_index(randomizer):
+        return randomizer.apply_frame(frame, values, index=index)
+    return randomizer.apply_frame(frame, values)
+
 
 @attrs.define
 class WorldKnobs:
@@ -69,6 +95,15 @@ class Randomizer(abc.ABC):
         """Apply drawn values to the world (episode and step randomizers)."""
         raise NotImplementedError(f"{type(self).__name__} does not act on the world")
 
-    def apply_frame(self, frame: np.ndarray, values: dict[str, Any]) -> np.ndarray:
-        """Return a transformed copy of one uint8 (H, W) frame (frame randomizers)."""
+    def apply_frame(self, frame: np.ndarray, values: dict[str, Any], index: int | None = None) -> np.ndarray:
+        """Return a transformed copy of one uint8 (H, W) frame (frame randomizers).
+
+        ``values`` are the step's draw (the same for every frame of the step); ``index`` says
+        which frame of the control step this is (0 … ``frames_per_step`` − 1, in capture order),
+        so a randomizer may act differently on each frame (a flicker, a rolling exposure) —
+        never by counting calls. The result must depend only on ``frame``, ``values`` and
+        ``index``. ``index`` is None where no step is being captured. A randomizer written
+        before ``index`` existed (``apply_frame(self, frame, values)``) keeps working: egoframe
+        calls every randomizer through :func:`apply_frame_at`, which passes ``index`` only to
+        those that take it."""
         raise NotImplementedError(f"{type(self).__name__} does not act on frames")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+from typing import Any
 
 import numpy as np
 
@@ -56,6 +57,21 @@ class Simulator(abc.ABC):
     @abc.abstractmethod
     def step(self, action: np.ndarray) -> Observation:
         """Apply a normalised action in [-1, 1]^n_joints for one control step."""
+
+    def sensor_timing(self) -> dict[str, Any]:
+        """When the sensors sample, recorded in every dataset at collection time (readers take
+        the control period from there: :func:`egoframe.dataset.control_dt_of`).
+
+        Always ``control_dt`` (s), ``frames_per_step`` and ``imu_samples_per_step``; a
+        simulator that knows more adds ``substeps`` (physics steps per control step),
+        ``physics_dt`` (s), ``frame_times`` and ``imu_times`` (s after the start of the control
+        step at which each frame / IMU sample is taken; lists of F and S numbers). Values must
+        be plain JSON numbers. Override to add the optional entries (call ``super()``)."""
+        return {
+            "control_dt": float(self.control_dt),
+            "frames_per_step": int(self.frames_per_step),
+            "imu_samples_per_step": int(self.imu_samples_per_step),
+        }
 
     def close(self) -> None:  # noqa: B027 - optional
         """Release resources."""

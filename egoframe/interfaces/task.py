@@ -30,9 +30,24 @@ class TaskState:
 
 
 class Task(abc.ABC):
-    """Construct with the plugin's config: ``Task(config)``."""
+    """Construct with the plugin's config: ``Task(config)``.
+
+    A task declares which way it wants the robot to move, so the contract suite
+    (:func:`egoframe.testing.check_task`) can check its reward and score have that direction:
+
+    * ``reward_signs``: motion name (:data:`egoframe.records.MOTION_NAMES`: ``dx``, ``dy``,
+      ``dz``, ``droll``, ``dpitch``, ``dyaw``) → ``+1`` (the reward grows with it), ``-1`` (it
+      shrinks with it) or ``0`` (a step that way, either sign, is worse than none);
+    * ``score_signs``: ``x``, ``y`` or ``yaw`` (the episode's net displacement and heading
+      change) → the same signs for :meth:`score`.
+
+    E.g. walking forward: ``reward_signs = {"dy": 1, "dx": 0}``, ``score_signs = {"y": 1, "yaw": 0}``.
+    None (the default): undeclared, the suite cannot check the direction (and says so).
+    """
 
     name: str = ""
+    reward_signs: dict[str, float] | None = None
+    score_signs: dict[str, float] | None = None
 
     @abc.abstractmethod
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:

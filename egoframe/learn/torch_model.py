@@ -49,6 +49,7 @@ import numpy as np
 import torch
 
 from ..errors import ArtifactError
+from ..interfaces.randomizer import apply_frame_at
 from ..interfaces.selfmodel import FitReport, SelfModel
 from ..records import Observation
 from .batches import FrameReader, epoch_batches, evenly_spaced
@@ -141,10 +142,16 @@ class TorchSelfModel(SelfModel):
         thread during training (e.g. pooling); the same function serves every path."""
         return frames
 
-    def ekf_params(self, control_dt: float | None = None) -> EkfParams:
+    def ekf_params(self, control_dt: float) -> EkfParams:
+        """The EKF settings for IMU samples spread over ``control_dt`` seconds (the control
+        period the data was recorded with: never assumed)."""
         c = self.config
-        dt = control_dt or getattr(c, "control_dt", 0.25)
-        return EkfParams(c.ekf_q_att, c.ekf_q_v, c.ekf_r_acc, c.ekf_r_zv, c.ekf_block, dt)
+        if control_dt is None or not control_dt > 0:
+            raise ArtifactError(
+                f"{self.name or type(self).__name__}: no control period to integrate the IMU over (got {control_dt!r}): fit the "
+                "model on a dataset first, or — for a checkpoint made before models recorded it — retrain (--force train)"
+            )
+        return EkfParams(c.ekf_q_att, c.ekf_q_v, c.ekf_r_acc, c.ekf_r_zv, c.ekf_block, float(control_dt))
 
     # ---------------------------------------------------- wiring (stages)
     def set_base(self, base: SelfModel) -> None:
@@ -197,8 +204,10 @@ class TorchSelfModel(SelfModel):
 
     # ----------------------------------------------------- offline inputs
     def _control_dt(self, dataset) -> float:
-        prov = dataset.meta.get("provenance", {}) or {}
-        return float(prov.get("control_dt", getattr(self.config, "control_dt", 0.25)))
+        """The dataset's recorded control period (an ArtifactError when it records none)."""
+        from ..dataset import control_dt_of
+
+        return control_dt_of(dataset)
 
     def _read_frames(self, dataset, rows: np.ndarray) -> np.ndarray:
         key = str(Path(dataset.path).resolve())
@@ -259,7 +268,7 @@ class TorchSelfModel(SelfModel):
                 if rng.random() < getattr(r, "probability", 1.0):
                     values = r.sample(rng)
                     for k in range(frames.shape[1]):
-                        frames[i, k] = r.apply_frame(frames[i, k], values)
+                        frames[i, k] = apply_frame_at(r, frames[i, k], values, k)
         return frames
 
     # ---------------------------------------------------------------- fit
@@ -483,9 +492,9 @@ class TorchSelfModel(SelfModel):
         self._emb = None
         self._observed = False
         self._prev_joints: np.ndarray | None = None
-        if self.uses_imu:
+        if self.uses_imu and getattr(self, "_online_dt", None) is not None:  # (not yet fitted: observe() says so)
             if self._online_imu is None:
-                self._online_imu = OnlineImuFeatures(self.ekf_params(getattr(self, "_online_dt", None)))
+                self._online_imu = OnlineImuFeatures(self.ekf_params(self._online_dt))
             self._online_imu.reset()
         if self.base is not None:
             self.base.start_episode()
@@ -503,6 +512,8 @@ class TorchSelfModel(SelfModel):
         if self.vec_dim:
             parts = []
             if self.uses_imu:
+                if self._online_imu is None:
+                    self._online_imu = OnlineImuFeatures(self.ekf_params(self._online_dt))
                 parts.append(self._online_imu.observe(obs.imu))
             if self.uses_joints:
                 q = np.asarray(obs.joint_positions, np.float32).reshape(-1)
@@ -580,6 +591,8 @@ class TorchSelfModel(SelfModel):
             raise ArtifactError(f"{path}: checkpoint of a '{meta.get('model_class')}' model, not '{cls.__name__}'")
         stored = dict(meta.get("config", {}))
         stored.setdefault("span", 1)  # checkpoints from before span targets predict the next step only
+        if "control_dt" in stored and "control_dt" not in attrs.fields_dict(cls.config_cls):
+            stored.pop("control_dt")  # the old fallback setting: the period now comes from the data (meta "control_dt")
         cfg, problems = structure(cls._checkpoint_config(stored), cls.config_cls)
         if problems:
             raise ArtifactError(f"{path}: checkpoint configuration does not fit this version: {problems}")

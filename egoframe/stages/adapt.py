@@ -183,8 +183,8 @@ def fine_tune(model, dataset: Dataset, train_rows: np.ndarray, val_rows: np.ndar
 
 
 # ------------------------------------------------------------------ data
-def _collect_damaged(ctx, world_spec: WorldSpec, gait, terrain: str | None, n_train: int, n_heldout: int, out: Path, control_dt: float) -> Dataset:
-    from .collect import EpisodePlan, collect_shard, default_shards
+def _collect_damaged(ctx, world_spec: WorldSpec, gait, terrain: str | None, n_train: int, n_heldout: int, out: Path) -> Dataset:
+    from .collect import EpisodePlan, collect_shard, default_shards, merged_sensor
 
     scn = ctx.scenario
     cc = scn.stages.collect
@@ -200,12 +200,12 @@ def _collect_damaged(ctx, world_spec: WorldSpec, gait, terrain: str | None, n_tr
         shutil.rmtree(shard_root)
     shard_root.mkdir(parents=True)
     textures = texture_labels(scn.textures)
-    prov = {"scenario": scn.name, "egoframe_version": __version__, "damaged": True, "sigma": float(cc.sigma),
-            "max_steps": int(cc.max_steps), "control_dt": float(control_dt)}
+    prov = {"egoframe_version": __version__, "damaged": True, "sigma": float(cc.sigma), "max_steps": int(cc.max_steps)}
     jobs = [Job(collect_shard, (world_spec, gait, plans[lo:hi], float(cc.sigma), int(cc.max_steps), str(shard_root / f"shard-{k:04d}"), textures, prov),
                 key=f"adapt-collect-{k}")
             for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)) if hi > lo]
     results = ex.map(jobs)
+    prov.update(merged_sensor(results))  # the damaged simulator's own timing
     ds = merge([Path(r["path"]) for r in results], out, provenance=prov)
     shutil.rmtree(shard_root, ignore_errors=True)
     return ds
@@ -350,7 +350,7 @@ def run(ctx) -> dict[str, Any]:
         n_held = cfg.heldout_episodes
         work = out / "_data"
         work.mkdir(exist_ok=True)
-        truth_ds = _collect_damaged(ctx, damaged_ws, new_gait, terrain, n_train, n_held, work / "damaged", damaged.sim.control_dt)
+        truth_ds = _collect_damaged(ctx, damaged_ws, new_gait, terrain, n_train, n_held, work / "damaged")
         t_collected = time.perf_counter()
         ep_of_row = np.asarray(truth_ds.episode)
         train_eps = list(range(n_train))
@@ -502,7 +502,7 @@ def run(ctx) -> dict[str, Any]:
             for field in ("predictions", "odometry", "truth"):
                 arrays[f"{label}/{k}/{field}"] = getattr(e, field)
     np.savez_compressed(out / "episodes.npz", **arrays)
-    _plot(out / "discrepancy.png", stats_ok, stats_dmg, stats_post, calib.threshold, title=f"{scn.name}: {cfg.model}")
+    _plot(out / "discrepancy.png", stats_ok, stats_dmg, stats_post, calib.threshold, title=f"{cfg.model}, damage {metrics['adaptation.damage']}")
     (out / "adapt.md").write_text(_markdown(metrics, cfg, calib, odo_test, odo_damaged, ft, alarms_ok, alarms_dmg, scn, regait_info))
     ctx.log.info("adapt: intact %.2f, damaged %.2f, adapted %.2f; delay %s; false alarms %.2f",
                  si[0], sd[0], sa[0], metrics["adaptation.detection_delay_steps"], metrics["adaptation.false_alarm_rate"])

@@ -96,7 +96,8 @@ def collect_shard(
     """Job: run ``plans`` and write them as one dataset folder ``out_dir`` (atomically)."""
     t0 = time.perf_counter()
     world = world_spec.world(randomize=True)
-    writer = DatasetWriter(Path(out_dir), textures=textures, provenance=provenance)
+    timing = sensor_provenance(world.sim)
+    writer = DatasetWriter(Path(out_dir), textures=textures, provenance={**provenance, **timing})
     falls = 0
     forward = 0.0
     per_texture: Counter = Counter()
@@ -132,7 +133,28 @@ def collect_shard(
         "per_texture": dict(per_texture),
         "seconds": time.perf_counter() - t0,
         "pid": os.getpid(),
+        "sensor": timing,
     }
+
+
+def sensor_provenance(sim) -> dict[str, Any]:
+    """The dataset provenance entries of a simulator's sensor timing: ``control_dt`` and
+    ``sensor_timing`` (:meth:`~egoframe.interfaces.Simulator.sensor_timing`, checked)."""
+    timing = json.loads(json.dumps(sim.sensor_timing()))
+    dt = timing.get("control_dt")
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not dt > 0 or dt == float("inf"):
+        raise ValueError(f"simulator {getattr(sim, 'name', '') or type(sim).__name__}: sensor_timing() gives control_dt {dt!r}, "
+                         "not a positive number of seconds")
+    return {"control_dt": float(dt), "sensor_timing": timing}
+
+
+def merged_sensor(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The one sensor timing of every shard (they ran the same simulator configuration)."""
+    timings = [r["sensor"] for r in results]
+    for t in timings[1:]:
+        if t != timings[0]:  # pragma: no cover - defensive: one spec for every shard
+            raise RuntimeError(f"collect shards report different sensor timings: {timings[0]} vs {t}")
+    return timings[0] if timings else {}
 
 
 def generate_texture(world_spec: WorldSpec, name: str, seed: int) -> None:
@@ -171,9 +193,10 @@ def run(ctx) -> dict[str, Any]:
     ex = ctx.executor()
     n_shards = min(default_shards(cfg, ex), len(plans))
     bounds = np.linspace(0, len(plans), n_shards + 1).round().astype(int)
+    # the scenario's name is not recorded: scenarios that agree on what collect reads share
+    # this artifact (the stage key, which covers exactly that, identifies it)
     provenance = {
-        "scenario": sc.name,
-        "scenario_hash": _scenario_hash(sc),
+        "stage_key": ctx.key,
         "egoframe_version": __version__,
         "seed": int(ctx.seed),
         "gait_plugin": sc.gait.plugin,
@@ -214,6 +237,7 @@ def run(ctx) -> dict[str, Any]:
     for r, p in zip(results, shard_paths, strict=True):
         if int(Dataset(p).meta["n_rows"]) != r["rows"]:  # pragma: no cover - defensive
             raise RuntimeError(f"shard {p} has {Dataset(p).meta['n_rows']} rows, its job reported {r['rows']}")
+    provenance.update(merged_sensor(results))  # recorded by the simulator that collected the data
     ds = merge(shard_paths, ctx.out / "dataset", provenance=provenance)
     shutil.rmtree(shard_root, ignore_errors=True)
 
@@ -241,7 +265,7 @@ def run(ctx) -> dict[str, Any]:
         "per_texture_episodes": dict(per_tex),
         "shards": len(jobs),
         "workers": int(getattr(ex, "workers", 1)),
-        "executor": sc.executor.plugin,
+        "executor": getattr(ex, "name", "") or type(ex).__name__,
         "seconds": seconds,
         "samples_per_s": rows / seconds if seconds > 0 else None,
         "split": {k: len(getattr(split, k)) for k in ("train", "val", "test", "heldout_texture")},
@@ -254,11 +278,3 @@ def run(ctx) -> dict[str, Any]:
                  episodes, rows, seconds, summary["samples_per_s"] or 0, summary["falls"])
     return summary
 
-
-def _scenario_hash(sc) -> str | None:
-    raw = getattr(sc, "raw", None)
-    if not raw:
-        return None
-    import hashlib
-
-    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]

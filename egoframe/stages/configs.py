@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import attrs
 
-from ..config import field
+from ..config import check_cross_fields, field
 
 OBJECTIVES = ("forward", "backward", "turn_left", "turn_right")
 
@@ -45,6 +45,14 @@ class CollectStageConfig:
     holdout_episodes: int = field(8, "episodes collected on the held-out texture seeds", ge=0, le=MAX_EPISODES)
     val_fraction: float = field(0.1, "share of episodes for validation", ge=0, lt=1)
     test_fraction: float = field(0.2, "share of episodes for the test split", ge=0, lt=1)
+
+    def __attrs_post_init__(self):
+        """Cross-field rule: validation and test leave episodes to train on."""
+        check_cross_fields(
+            [("test_fraction", f"val_fraction + test_fraction must be < 1 (training needs episodes), got "
+                               f"{self.val_fraction} + {self.test_fraction}")]
+            if self.val_fraction + self.test_fraction >= 1 else []
+        )
 
 
 @attrs.frozen

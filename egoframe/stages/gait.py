@@ -141,7 +141,7 @@ def evaluate_candidate(world_spec, gait, params, seeds, steps, objective, fall_p
 # ---------------------------------------------------------------- verification
 def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     steps = np.array([e["steps"] for e in episodes], float)
-    dt = episodes[0]["dt"] if episodes else 0.25
+    dt = episodes[0]["dt"] if episodes else 0.0  # no episodes: no time (every rate below is 0)
     dy = np.array([e["dy"] for e in episodes])
     dx = np.array([e["dx"] for e in episodes])
     yaw = np.array([e["dyaw"] for e in episodes])
@@ -209,7 +209,7 @@ def run(ctx) -> dict[str, Any]:
     gait: GaitGenerator = ctx.build(sc.gait)
     if cfg.initial is not None:
         gait.with_params(np.asarray(cfg.initial, np.float64))
-    world_spec = WorldSpec.from_scenario(sc, ctx.registry)
+    world_spec = WorldSpec.from_scenario(sc, ctx.registry, textures=False)  # rollouts on the plain ground
     ex = ctx.executor()
     seeds = [derive_seed(ctx.seed, "gait", "rollout", k) for k in range(cfg.rollout_episodes)]
 

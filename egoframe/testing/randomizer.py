@@ -25,6 +25,7 @@ import attrs
 import numpy as np
 
 from ..interfaces import Randomizer, WorldKnobs
+from ..interfaces.randomizer import apply_frame_at, takes_frame_index
 
 _MOMENTS = ("episode", "step", "frame")
 
@@ -43,6 +44,7 @@ def check_randomizer(
     frame_shape: tuple[int, int] = (32, 40),
     draws: int = 20,
     varies: bool = True,
+    frames_per_step: int = 5,
 ) -> None:
     """Run the Randomizer contract on a randomizer built by ``factory``.
 
@@ -54,6 +56,16 @@ def check_randomizer(
     restores the defaults; frame randomizers return a new uint8 frame of the same shape,
     leave the input untouched, act on one 2-D frame (not across frames) and change a textured
     frame for some draw; the instance pickles and the copy draws the same values.
+
+    Frame index: a frame randomizer is told which frame of the control step it transforms
+    (``apply_frame(frame, values, index=k)``, k = 0 … ``frames_per_step`` − 1, the way egoframe
+    calls it: :func:`~egoframe.interfaces.randomizer.apply_frame_at`). For every index the
+    result must be a valid frame, and it must depend only on (frame, values, index): the
+    frames of a step are transformed in capture order, then again in reverse and shuffled
+    order, and every (index, frame) must give the same pixels each time — a randomizer that
+    counts its calls to guess the frame (it cannot know it otherwise) is caught here. A
+    randomizer whose ``apply_frame`` takes no ``index`` (written before it existed) is called
+    without it.
     """
     from ..config import structure, unstructure
 
@@ -108,6 +120,7 @@ def check_randomizer(
         a1 = r.apply_frame(frame, v0)
         r.apply_frame(other, v0)
         assert np.array_equal(r.apply_frame(frame, v0), a1), "apply_frame() depends on previously seen frames"
+        _check_frame_index(r, rng, frame_shape, [json.loads(t) for t in samples[:3]], frames_per_step)
 
     try:
         copy = pickle.loads(pickle.dumps(r))
@@ -118,6 +131,39 @@ def check_randomizer(
     if cfg is not None and attrs.has(type(cfg)):
         back, problems = structure(unstructure(cfg), type(cfg))
         assert not problems and back == cfg, f"config does not round-trip through unstructure/structure: {problems}"
+
+
+def _check_frame_index(r: Randomizer, rng: np.random.Generator, frame_shape: tuple[int, int], draws: list[dict],
+                       frames_per_step: int) -> None:
+    """The frame-index part of :func:`check_randomizer` (its docstring)."""
+    step = rng.integers(0, 256, (frames_per_step, *frame_shape), dtype=np.uint8)
+    step[:, : frame_shape[0] // 2] //= 2
+    with_index = takes_frame_index(r)
+    for values in draws:
+        reference = {}
+        for k in range(frames_per_step):  # capture order, as the simulator calls it
+            original = step[k].copy()
+            try:
+                out = apply_frame_at(r, step[k], values, k)
+            except Exception as exc:  # noqa: BLE001 - reported with the index
+                raise AssertionError(f"apply_frame(frame, {values!r}, index={k}) raised {type(exc).__name__}: {exc}") from exc
+            assert isinstance(out, np.ndarray) and out.dtype == np.uint8 and out.shape == step[k].shape, (
+                f"apply_frame(index={k}) must return a uint8 frame of shape {step[k].shape}, got "
+                f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}"
+            )
+            assert np.array_equal(step[k], original), f"apply_frame(index={k}) modified its input frame in place"
+            reference[k] = out
+        for order in (list(range(frames_per_step))[::-1], list(np.random.default_rng(7).permutation(frames_per_step)), [0, 0, 1]):
+            for k in order:
+                k = int(k) % frames_per_step
+                again = apply_frame_at(r, step[k], values, k)
+                if not np.array_equal(again, reference[k]):
+                    how = "its index" if with_index else "which frame of the step it is"
+                    raise AssertionError(
+                        f"apply_frame(frame {k} of the step, {values!r}) gives other pixels when the frames come in another order "
+                        f"({order}): the result must depend only on the frame, the values and {how} — use the index argument "
+                        "(apply_frame(frame, values, index)) instead of counting calls"
+                    )
 
 
 def draw_values(randomizer: Randomizer, extract: Callable[[dict], Any], n: int, seed: int = 0) -> np.ndarray:

@@ -14,6 +14,16 @@ identical predictions; that a batch of N candidates equals N single calls (1e-5)
 offline ``predict_rows`` agrees with the online ``observe``/``predict`` path along an episode;
 that a corrupt checkpoint raises :class:`~egoframe.errors.ArtifactError`; and that loading a
 checkpoint never unpickles arbitrary code.
+
+**Privileged data** (a model reads only what the robot senses — frames, IMU, joint positions —
+and the actions; never the true pose or motion): the online path is run three times along
+the same episode — (1) with observations whose ``base_pose`` and ``motion`` *raise* when read
+(:class:`~egoframe.control.SensedObservation`, what the control loop hands a model), (2) with
+those fields set to NaN, (3) with the true values (the "normal path"). A model that reads them
+fails (1) with a message naming the field, or gives different (or NaN) predictions in (2) than
+in (3); (3) must also agree with ``predict_rows``. Offline, ``predict_rows`` on a copy of the
+dataset whose privileged arrays (``pose``, ``motion``, ``prev_motion``) are NaN must give the
+same finite predictions as on the dataset itself.
 """
 
 from __future__ import annotations
@@ -113,23 +123,67 @@ def make_synthetic_dataset(
     return Dataset(w.close())
 
 
-def episode_observations(ds: Dataset, episode: int) -> tuple[list[Observation], np.ndarray, np.ndarray]:
-    """Observations of one dataset episode (privileged fields zeroed), the actions that
-    produced them (zeros for the reset) and the episode's rows."""
+def episode_observations(ds: Dataset, episode: int, privileged: str = "zeros") -> tuple[list[Observation], np.ndarray, np.ndarray]:
+    """Observations of one dataset episode, the actions that produced them (zeros for the
+    reset) and the episode's rows. ``privileged``: what ``base_pose`` and ``motion`` hold —
+    ``"zeros"``, ``"nan"`` or ``"true"`` (the recorded pose and the motion of the step that
+    produced each observation)."""
     rows = ds.rows_of_episodes([episode])
     obs_idx = np.flatnonzero(np.asarray(ds.obs_episode) == episode)
-    observations = [
-        Observation(
-            frames=ds.frames[i],
-            imu=ds.imu[i],
-            joint_positions=ds.joints[i],
-            base_pose=np.zeros(7),  # a model must never read privileged fields
-            motion=np.zeros(6),
-        )
-        for i in obs_idx
-    ]
+    motions = np.vstack([np.zeros((1, 6)), np.asarray(ds.motion[rows], np.float64)])
+    if privileged not in ("zeros", "nan", "true"):
+        raise ValueError(f"privileged must be 'zeros', 'nan' or 'true', got {privileged!r}")
+
+    def fields(k: int, i: int) -> tuple[np.ndarray, np.ndarray]:
+        if privileged == "true":
+            return np.asarray(ds.pose[i], np.float64), motions[k] if k < len(motions) else np.zeros(6)
+        fill = np.nan if privileged == "nan" else 0.0
+        return np.full(7, fill), np.full(6, fill)
+
+    observations = []
+    for k, i in enumerate(obs_idx):
+        pose, motion = fields(k, i)
+        observations.append(Observation(frames=ds.frames[i], imu=ds.imu[i], joint_positions=ds.joints[i], base_pose=pose, motion=motion))
     produced_by = np.vstack([np.zeros((1, ds.action.shape[1]), np.float32), np.asarray(ds.action[rows])])
     return observations, produced_by, rows
+
+
+def privileged_nan_copy(ds: Dataset, path: Path) -> Dataset:
+    """A copy of ``ds`` at ``path`` whose privileged arrays (``pose``, ``motion``,
+    ``prev_motion``) are NaN; every other file is a symbolic link to the original."""
+    import os
+
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    nan_arrays = ("pose", "motion", "prev_motion")
+    for f in Path(ds.path).iterdir():
+        if f.suffix == ".npy" and f.stem in nan_arrays:
+            continue
+        os.symlink(f.resolve(), path / f.name)
+    for name in nan_arrays:
+        arr = np.asarray(getattr(ds, name))
+        np.save(path / f"{name}.npy", np.full(arr.shape, np.nan, arr.dtype))
+    return Dataset(path)
+
+
+def _online(model, observations, produced_by, actions, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Online predictions (next step and span) along an episode; a read of a privileged field
+    (``SensedObservation`` raises) becomes an AssertionError naming it."""
+    from ..control import PrivilegedAccessError
+
+    model.start_episode()
+    out, out_span = [], []
+    for k, a in enumerate(actions):
+        try:
+            model.observe(observations[k], produced_by[k])
+            out.append(np.asarray(model.predict(np.asarray(a)[None]))[0])
+            out_span.append(np.asarray(model.predict_span(np.asarray(a)[None]))[0])
+        except PrivilegedAccessError as exc:
+            raise AssertionError(
+                f"the self-model read a privileged field online ({what}, step {k}): {exc}. A self-model may read only "
+                "Observation.frames, .imu and .joint_positions (base_pose and motion are labels for training and scoring)"
+            ) from exc
+    return np.array(out), np.array(out_span)
 
 
 # ----------------------------------------------------------------------- contract
@@ -164,6 +218,28 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
     assert np.all(np.isfinite(offline_span)), "predict_span_rows gave non-finite values"
     if span == 1:
         np.testing.assert_allclose(offline_span, offline, atol=1e-6, err_msg="a span-1 model's span prediction differs from its next-step prediction")
+    # privileged fields online: raise on access, then NaN, then the true values (module docstring)
+    from ..control import SensedObservation
+
+    ep_actions = [np.asarray(ds.action[r]) for r in ep_rows]
+    true_obs, _, _ = episode_observations(ds, ep, privileged="true")
+    nan_obs, _, _ = episode_observations(ds, ep, privileged="nan")
+    _online(model, [SensedObservation(o) for o in true_obs], produced_by, ep_actions, "its base_pose and motion raise when read")
+    nan_pred, nan_span = _online(model, nan_obs, produced_by, ep_actions, "base_pose and motion are NaN")
+    true_pred, true_span = _online(model, true_obs, produced_by, ep_actions, "the true base_pose and motion")
+    assert np.all(np.isfinite(nan_pred)) and np.all(np.isfinite(nan_span)), (
+        "online predictions are not finite when the observations' privileged fields (base_pose, motion) are NaN: the model "
+        "reads them (a self-model may use only frames, IMU and joint positions)"
+    )
+    if not (np.array_equal(nan_pred, true_pred) and np.array_equal(nan_span, true_span)):
+        worst = float(np.max(np.abs(nan_pred - true_pred)))
+        raise AssertionError(
+            "online predictions change with the observations' privileged fields (NaN vs the true base_pose and motion; "
+            f"largest difference {worst:.3g}): the model reads them (a self-model may use only frames, IMU and joint positions)"
+        )
+    np.testing.assert_allclose(true_pred, offline, atol=1e-5, rtol=1e-4,
+                               err_msg="online predictions (with the true privileged fields) differ from predict_rows")
+
     model.start_episode()
     online, online_span = [], []
     rng = np.random.default_rng(seed)
@@ -186,6 +262,17 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
 
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
+        # offline: the privileged arrays must not matter to predict_rows
+        blind = privileged_nan_copy(ds, d / "privileged_nan")
+        blind_pred = np.asarray(model.predict_rows(blind, rows))
+        assert np.all(np.isfinite(blind_pred)), (
+            "predict_rows gives non-finite values on a dataset whose privileged arrays (pose, motion, prev_motion) are NaN: "
+            "the model reads them at prediction time"
+        )
+        assert np.array_equal(blind_pred, pred), (
+            "predict_rows changes when the dataset's privileged arrays (pose, motion, prev_motion) are NaN "
+            f"(largest difference {float(np.max(np.abs(blind_pred - pred))):.3g}): the model reads labels at prediction time"
+        )
         ck = d / "model.pt"
         model.save(ck)
         loaded = type(model).load(ck)

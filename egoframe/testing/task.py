@@ -1,41 +1,125 @@
 """Contract suite for :class:`egoframe.interfaces.Task` plugins.
 
     from egoframe.testing.task import check_task
-    def test_forward():
-        check_task(lambda: registry.build("task", "forward"), expect="forward")
+    def test_my_task():
+        check_task(lambda: registry.build("task", "my_task"))
 
-``expect`` (optional: "forward", "backward", "turn_left", "turn_right") adds monotonic sanity
-checks of the reward and score in that direction.
+What :func:`check_task` tests, and why:
+
+* **Shape, determinism, row independence** — ``reward`` gives (N,) for (N, 6) motions, the
+  same for the same input on a fresh instance, each row's reward independent of the batch
+  (the planner scores candidates in batches of any size), (0,) for an empty batch; the
+  instance pickles (executors ship it).
+* **Finite everywhere the planner goes** — a reward that is NaN for a few motions poisons the
+  planner's choice only on those steps, which a random batch rarely hits. Every row of a grid
+  of *probe motions* — zeros, ±0.2 m steps along each axis, ±0.5 rad tilts, turns of ±π/2, ±π
+  and ±2π, a large diagonal step — is scored from ordinary and from *extreme states* (a
+  kilometre from the start, a heading wound up to ±100 rad): each reward must be finite, and
+  the failure names the motion and the state. Scores must be finite for zero, small and
+  extreme displacements and heading changes.
+* **Direction** — the task *declares* which way it wants the robot to move
+  (``reward_signs`` / ``score_signs`` on the class, see :class:`~egoframe.interfaces.Task`),
+  and the suite checks it generically: for a sign ``+1`` the reward grows along that motion
+  (``r(−δ) < r(0) < r(+δ)``), for ``-1`` it shrinks, for ``0`` a step either way is worse
+  than none; the same for the score in ``x``, ``y``, ``yaw``. ``expect=`` gives the
+  declaration instead (a dict like ``{"reward": {"dy": 1}, "score": {"y": 1}}``, or one of the
+  built-in tasks' names ``forward``, ``backward``, ``turn_left``, ``turn_right``); a task with
+  neither is warned about (its direction goes unchecked).
 """
 
 from __future__ import annotations
 
+import math
 import pickle
+import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from ..interfaces import Task, TaskState
+from ..records import MOTION_NAMES
 
-_DIRECTION = {  # (motion column, sign, score arg)
-    "forward": (1, 1.0, "y"),
-    "backward": (1, -1.0, "y"),
-    "turn_left": (5, 1.0, "yaw"),
-    "turn_right": (5, -1.0, "yaw"),
+#: the built-in tasks' declarations (kept for ``expect="forward"`` …; tasks declare their own now)
+_DIRECTION = {
+    "forward": ({"dy": 1.0, "dx": 0.0}, {"y": 1.0, "yaw": 0.0}),
+    "backward": ({"dy": -1.0, "dx": 0.0}, {"y": -1.0, "yaw": 0.0}),
+    "turn_left": ({"dyaw": 1.0}, {"yaw": 1.0}),
+    "turn_right": ({"dyaw": -1.0}, {"yaw": -1.0}),
 }
+SCORE_ARGS = ("x", "y", "yaw")
+#: the size of the step along one motion (m or rad) in the direction checks
+DELTA = 0.05
 
 
-def check_task(factory: Callable[[], Task], *, expect: str | None = None, seed: int = 0) -> None:
+def probe_motions() -> tuple[np.ndarray, list[str]]:
+    """The probe motions (M, 6) and a label for each (module docstring)."""
+    rows, labels = [np.zeros(6)], ["zeros"]
+    for i, name in enumerate(MOTION_NAMES):
+        amounts = (0.2, -0.2) if i < 3 else (0.5, -0.5)
+        if name == "dyaw":
+            amounts = (math.pi / 2, -math.pi / 2, math.pi, -math.pi, 2 * math.pi, -2 * math.pi)
+        for a in amounts:
+            m = np.zeros(6)
+            m[i] = a
+            rows.append(m)
+            labels.append(f"{name} = {a:+.3g}")
+    big = np.array([0.2, 0.2, 0.05, 0.5, 0.5, math.pi])
+    rows += [big, -big]
+    labels += ["a large diagonal step and turn", "its opposite"]
+    return np.array(rows), labels
+
+
+#: ordinary and extreme states the probe motions are scored from
+PROBE_STATES = (
+    TaskState(),
+    TaskState(0.1, -0.3, 0.7),
+    TaskState(-1.0, 2.0, -3.0),
+    TaskState(1000.0, -1000.0, 100.0),
+    TaskState(-1000.0, 1000.0, -100.0),
+)
+
+
+def declared_signs(task: Task, expect: Any = None) -> tuple[dict[str, float] | None, dict[str, float] | None]:
+    """(reward signs, score signs) from ``expect`` or the task's own declaration."""
+    if isinstance(expect, str):
+        if expect not in _DIRECTION:
+            raise ValueError(f"expect={expect!r}: give a dict {{'reward': {{...}}, 'score': {{...}}}} or one of {', '.join(_DIRECTION)}")
+        return _DIRECTION[expect]
+    if isinstance(expect, dict):
+        return expect.get("reward"), expect.get("score")
+    return getattr(task, "reward_signs", None), getattr(task, "score_signs", None)
+
+
+def _check_signs(signs: dict[str, float], names: tuple[str, ...], what: str) -> None:
+    assert isinstance(signs, dict), f"{what} must be a dict of name → sign, got {type(signs).__name__}"
+    for k, v in signs.items():
+        assert k in names, f"{what}: unknown name {k!r} (known: {', '.join(names)})"
+        assert v in (-1, 0, 1), f"{what}[{k!r}] must be +1, -1 or 0, got {v!r}"
+
+
+def _order(lo: float, mid: float, hi: float, sign: float) -> bool:
+    if sign > 0:
+        return lo < mid < hi
+    if sign < 0:
+        return lo > mid > hi
+    return lo < mid and hi < mid
+
+
+_WORDS = {1: "grow with", -1: "shrink with", 0: "be highest at zero"}
+
+
+def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0) -> None:
+    """Run the Task contract (module docstring) on a task built by ``factory``."""
     task = factory()
     assert isinstance(task, Task), f"factory returned {type(task).__name__}, not a Task"
     pickle.loads(pickle.dumps(task))
     gen = np.random.default_rng(seed)
     motion = gen.normal(0.0, 0.02, size=(17, 6))
-    states = [TaskState(), TaskState(0.1, -0.3, 0.7), TaskState(-1.0, 2.0, -3.0)]
-    for st in states:
+    for st in PROBE_STATES[:3]:
         r = np.asarray(task.reward(motion, st))
         assert r.shape == (17,), f"reward returned shape {r.shape}, expected (17,)"
-        assert np.all(np.isfinite(r)), "reward is not finite"
+        assert np.all(np.isfinite(r)), f"reward is not finite for small random motions from {st}"
         r2 = np.asarray(factory().reward(motion.copy(), st))
         assert np.array_equal(r, r2), "reward is not deterministic"
         # row independence: the reward of a row does not depend on the other rows
@@ -44,25 +128,54 @@ def check_task(factory: Callable[[], Task], *, expect: str | None = None, seed: 
     r0 = np.asarray(task.reward(np.zeros((0, 6)), TaskState()))
     assert r0.shape == (0,), "reward of an empty batch must have shape (0,)"
 
-    for args in [(0.0, 0.0, 0.0), (0.1, 1.0, 0.2), (-0.3, -2.0, -4.0)]:
+    # finite for every probe motion, from every probe state, batched and one by one
+    probes, labels = probe_motions()
+    for st in PROBE_STATES:
+        r = np.asarray(task.reward(probes, st), dtype=np.float64)
+        assert r.shape == (len(probes),), f"reward returned shape {r.shape} for {len(probes)} motions"
+        for i in np.flatnonzero(~np.isfinite(r)):
+            raise AssertionError(
+                f"reward is {r[i]} for the motion {labels[i]} ({probes[i].tolist()}) from {st}: a reward must be finite for "
+                "every motion a planner may propose (NaN there poisons the choice of action on exactly those steps)"
+            )
+        for i in range(len(probes)):
+            one = np.asarray(task.reward(probes[i : i + 1], st), dtype=np.float64)
+            assert one.shape == (1,) and np.isfinite(one[0]), f"reward of the single motion {labels[i]} from {st} is {one}"
+    for args in [(0.0, 0.0, 0.0), (0.1, 1.0, 0.2), (-0.3, -2.0, -4.0), (1000.0, -1000.0, 100.0), (-1000.0, 1000.0, -100.0)]:
         s = task.score(*args)
         assert isinstance(s, float) and np.isfinite(s), f"score{args} = {s!r} is not a finite float"
         assert s == factory().score(*args), "score is not deterministic"
 
-    if expect is not None:
-        col, sign, arg = _DIRECTION[expect]
-        lo, hi = np.zeros((1, 6)), np.zeros((1, 6))
-        hi[0, col] = sign * 0.05
-        assert task.reward(hi, TaskState())[0] > task.reward(lo, TaskState())[0], (
-            f"{expect} reward does not increase when the step moves in the task's direction"
-        )
-        kw0 = {"x": 0.0, "y": 0.0, "yaw": 0.0}
-        kw1 = dict(kw0, **{arg: sign * 0.5})
-        assert task.score(**kw1) > task.score(**kw0), f"{expect} score does not increase with progress in its direction"
-        if expect in ("forward", "backward"):
-            side = np.zeros((1, 6))
-            side[0, 0] = 0.05
-            assert task.reward(side, TaskState())[0] < task.reward(lo, TaskState())[0], (
-                f"{expect} reward does not penalise sideways drift"
-            )
-            assert task.score(0.0, 0.0, 0.5) < task.score(0.0, 0.0, 0.0), f"{expect} score does not penalise heading change"
+    reward_signs, score_signs = declared_signs(task, expect)
+    label = expect if isinstance(expect, str) else (getattr(task, "name", "") or type(task).__name__)
+    if reward_signs is None and score_signs is None:
+        warnings.warn(
+            f"task {label}: declares no reward_signs / score_signs, so the contract cannot check which way its reward "
+            "and score point (see egoframe.interfaces.Task)", stacklevel=2)
+        return
+    if reward_signs is not None:
+        _check_signs(reward_signs, MOTION_NAMES, "reward_signs")
+        for name, sign in reward_signs.items():
+            col = MOTION_NAMES.index(name)
+            rows = np.zeros((3, 6))
+            rows[0, col], rows[2, col] = -DELTA, DELTA
+            lo, mid, hi = (float(task.reward(rows[k : k + 1], TaskState())[0]) for k in range(3))
+            if not _order(lo, mid, hi, sign):
+                raise AssertionError(
+                    f"{label}: the reward should {_WORDS[int(sign)]} {name} (declared sign {sign:+g}): reward at {name} = "
+                    f"-{DELTA}, 0, +{DELTA}: {lo:.4g}, {mid:.4g}, {hi:.4g} — it does not increase in the task's direction"
+                    if sign else
+                    f"{label}: a step along {name} (declared sign 0) should lower the reward either way: reward at {name} = "
+                    f"-{DELTA}, 0, +{DELTA}: {lo:.4g}, {mid:.4g}, {hi:.4g} — it does not penalise that motion"
+                )
+    if score_signs is not None:
+        _check_signs(score_signs, SCORE_ARGS, "score_signs")
+        for name, sign in score_signs.items():
+            kw = {"x": 0.0, "y": 0.0, "yaw": 0.0}
+            lo, mid, hi = (task.score(**dict(kw, **{name: v})) for v in (-0.5, 0.0, 0.5))
+            if not _order(lo, mid, hi, sign):
+                raise AssertionError(
+                    f"{label}: the score should {_WORDS[int(sign)]} {name} (declared sign {sign:+g}): score at {name} = "
+                    f"-0.5, 0, +0.5: {lo:.4g}, {mid:.4g}, {hi:.4g}"
+                    + (" — it does not increase with progress in its direction" if sign else " — it does not penalise that change")
+                )

@@ -9,12 +9,16 @@ Use it from pytest on your own texture::
 
 ``factory`` is a zero-argument callable returning a new texture instance (keep it small, e.g.
 256 texels, so the suite is fast). Every failure is an ``AssertionError`` saying what broke.
+What :func:`check_texture` tests is listed in its docstring.
 """
 
 from __future__ import annotations
 
 import pickle
+import random
+import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import attrs
 import numpy as np
@@ -58,6 +62,36 @@ def assert_tileable(pixels: np.ndarray, *, slack: float = 1.25, floor: float = 1
         )
 
 
+#: plausible metres per texel of a ground texture (10 µm … 10 cm): a texel size 1000× off
+#: (millimetres given as metres, or the other way) falls outside
+TEXEL_RANGE = (1e-5, 0.1)
+#: a default tile smaller than this (m) repeats visibly in the camera's view
+MIN_TILE_M = 0.5
+
+
+def _np_state_equal(a, b) -> bool:
+    return a[0] == b[0] and np.array_equal(a[1], b[1]) and tuple(a[2:]) == tuple(b[2:])
+
+
+def generate_checked(tex: Texture, seed: int) -> TextureImage:
+    """``tex.generate(seed)``, failing when it touched the global generators (``numpy.random``'s
+    legacy global state or the ``random`` module): seeding or drawing from them changes every
+    other user's random numbers and makes results depend on call order."""
+    np_before, py_before = np.random.get_state(), random.getstate()
+    img = tex.generate(seed)
+    np_after, py_after = np.random.get_state(), random.getstate()
+    used = [name for name, same in (("numpy.random (the global RandomState)", _np_state_equal(np_before, np_after)),
+                                    ("random (the standard library's)", py_before == py_after)) if not same]
+    if used:
+        np.random.set_state(np_before)
+        random.setstate(py_before)
+        raise AssertionError(
+            f"generate({seed}) seeded or drew from the global random generator {' and '.join(used)}: draw every random "
+            f"number from a generator made from the seed argument (np.random.default_rng(seed))"
+        )
+    return img
+
+
 def _check_image(img: TextureImage, where: str) -> None:
     assert isinstance(img, TextureImage), f"{where}: generate() must return a TextureImage, got {type(img).__name__}"
     p = img.pixels
@@ -67,6 +101,12 @@ def _check_image(img: TextureImage, where: str) -> None:
     assert p.shape[0] >= 2 and p.shape[1] >= 2, f"{where}: pixels too small: {p.shape}"
     ts = img.texel_size
     assert isinstance(ts, float | int) and np.isfinite(ts) and ts > 0, f"{where}: texel_size must be a positive number of metres, got {ts!r}"
+    lo, hi = TEXEL_RANGE
+    assert lo <= ts <= hi, (
+        f"{where}: texel_size {ts!r} m per texel is outside the plausible range [{lo:g}, {hi:g}] m for a ground texture "
+        f"(the tile would be {p.shape[1] * ts:.3g} m across): texel_size is in metres — was it given in millimetres, or "
+        "micrometres?"
+    )
     g = img.gray()
     assert g.dtype == np.uint8 and g.shape == p.shape[:2], f"{where}: gray() must give uint8 {p.shape[:2]}"
 
@@ -78,16 +118,32 @@ def check_texture(
     tileable: bool = True,
     seeds_differ: bool = True,
     clear_cache: Callable[[], None] | None = None,
+    other_size: int | None = None,
 ) -> None:
     """Run the Texture contract on a texture built by ``factory``.
 
-    Checks: uint8 (H, W) or (H, W, 3) pixels, a positive ``texel_size``; the same seed gives
-    the same pixels (on a fresh instance, after ``clear_cache()`` when given, so a cache
-    cannot hide non-determinism); different seeds give different pixels (``seeds_differ``);
-    the tile is seamless (``tileable``: the seam is as continuous as the interior, see
-    :func:`seam_statistic`); the texture is not constant; the instance pickles and the
-    unpickled copy gives the same pixels; an attrs ``config`` attribute survives
-    ``unstructure``/``structure``.
+    Checks, and why:
+
+    * **pixels and scale**: uint8 (H, W) or (H, W, 3) pixels, not constant; ``texel_size`` a
+      positive number of metres inside :data:`TEXEL_RANGE` (a scale 1000× off — millimetres
+      given as metres — makes the robot's camera see a blur or a single texel);
+    * **determinism**: the same seed gives the same pixels on a fresh instance (after
+      ``clear_cache()`` when given, so a cache cannot hide non-determinism); different seeds
+      give different pixels (``seeds_differ``);
+    * **no global random state**: ``generate`` neither seeds nor draws from ``numpy.random``'s
+      global generator or the ``random`` module (:func:`generate_checked`: their states are
+      compared before and after every call) — a texture that seeds them is deterministic
+      itself but changes every other component's random numbers;
+    * **seamless tiling** (``tileable``): the seam is as continuous as the interior (see
+      :func:`seam_statistic`) — and *at a second size* too: a texture whose config has a
+      ``size`` field is rebuilt with ``size = other_size`` (default ``3·size/2 + 1``, an odd
+      size no period of a fixed number of texels divides) and must tile there as well, so a
+      pattern that only happens to wrap at the test size is caught;
+    * **tile size**: a warning when the config's *default* tile (``size × texel_size`` of its
+      field defaults) is under :data:`MIN_TILE_M` across: the ground would repeat visibly in
+      every camera frame;
+    * **pickling**: the instance pickles and the copy gives the same pixels; an attrs
+      ``config`` attribute survives ``unstructure``/``structure``.
     """
     from ..config import structure, unstructure
 
@@ -95,7 +151,7 @@ def check_texture(
     assert isinstance(tex, Texture), f"factory must return a Texture, got {type(tex).__name__}"
     images = {}
     for s in seeds:
-        img = tex.generate(s)
+        img = generate_checked(tex, s)
         _check_image(img, f"generate({s})")
         images[s] = np.array(img.pixels, copy=True)
         assert int(img.pixels.max()) > int(img.pixels.min()), f"generate({s}) gave a constant image"
@@ -127,3 +183,43 @@ def check_texture(
         back, problems = structure(data, type(cfg))
         assert not problems, f"config does not round-trip through unstructure/structure: {problems}"
         assert back == cfg, f"config round-trip changed it: {cfg!r} -> {back!r}"
+        _check_default_tile(type(cfg))
+        if tileable:
+            _check_other_size(tex, cfg, images[s0].shape, other_size)
+
+
+def _check_default_tile(cls: type) -> None:
+    fields = attrs.fields_dict(cls)
+    size, texel = fields.get("size"), fields.get("texel_size")
+    if size is None or texel is None or not isinstance(size.default, int) or not isinstance(texel.default, float | int):
+        return
+    side = size.default * float(texel.default)
+    if side < MIN_TILE_M:
+        warnings.warn(
+            f"{cls.__name__}: the default tile is only {side:.3g} m across ({size.default} texels × {texel.default} m): the "
+            f"ground repeats every {side:.3g} m, visible in every camera frame (a model can learn the repetition); "
+            f"use a larger default size or texel_size",
+            stacklevel=3,
+        )
+
+
+def _check_other_size(tex: Texture, cfg: Any, shape: tuple, other_size: int | None) -> None:
+    """Tiling at a second ``size`` (see :func:`check_texture`)."""
+    if "size" not in attrs.fields_dict(type(cfg)) or not isinstance(cfg.size, int):
+        return
+    candidates = [other_size] if other_size is not None else [cfg.size * 3 // 2 + 1, cfg.size * 2, max(cfg.size // 2 + 1, 2)]
+    for size in candidates:
+        try:
+            other = type(tex)(attrs.evolve(cfg, size=size))
+        except Exception:  # noqa: BLE001 - outside the config's range (or no such constructor): try the next
+            continue
+        img = generate_checked(other, 0)
+        _check_image(img, f"generate(0) at size {size}")
+        try:
+            assert_tileable(img.pixels)
+        except AssertionError as exc:
+            raise AssertionError(
+                f"the texture tiles at its test size ({shape[1]}×{shape[0]}) but not at size {size}: {exc} — does its pattern "
+                "wrap only when the size is a multiple of its period?"
+            ) from None
+        return

@@ -21,7 +21,7 @@ class ImuEkfConfig(ActionOnlyConfig):
     ekf_r_acc: float = field(1.5, "std of the accelerometer-as-gravity measurement (m/s²)", gt=0)
     ekf_r_zv: float = field(0.15, "std of the zero-velocity pseudo-measurement (m/s)", gt=0)
     ekf_block: int = field(10, "IMU samples averaged per EKF propagation (10 at 240 Hz = 24 Hz)", ge=1, le=10_000)
-    control_dt: float = field(0.25, "control period (s) when the dataset does not record it; IMU samples are evenly spaced over it", gt=0)
+    # (no control period here: it is the one the dataset records — its IMU samples are evenly spaced over it)
 
 
 @attrs.frozen

@@ -83,7 +83,6 @@ class RidgeConfig:
     ekf_r_acc: float = _same_as(ImuEkfConfig, "ekf_r_acc")
     ekf_r_zv: float = _same_as(ImuEkfConfig, "ekf_r_zv")
     ekf_block: int = _same_as(ImuEkfConfig, "ekf_block")
-    control_dt: float = _same_as(ImuEkfConfig, "control_dt")
 
     def __attrs_post_init__(self):
         if not self.inputs:
@@ -167,13 +166,22 @@ class RidgeModel(SelfModel):
         sizes = {"actions": 2 * self.n_joints, "imu": N_FEATURES, "joints": 2 * self.n_joints}
         return sum(sizes[g] for g in self._groups())
 
-    def ekf_params(self, control_dt: float | None = None) -> EkfParams:
+    def ekf_params(self, control_dt: float | None) -> EkfParams:
+        """The EKF settings for IMU samples spread over ``control_dt`` seconds (the recorded
+        control period of the data: never assumed)."""
         c = self.config
-        return EkfParams(c.ekf_q_att, c.ekf_q_v, c.ekf_r_acc, c.ekf_r_zv, c.ekf_block, control_dt or c.control_dt)
+        if control_dt is None or not control_dt > 0:
+            raise ArtifactError(
+                f"{self.name or type(self).__name__}: no control period to integrate the IMU over (got {control_dt!r}): fit the "
+                "model on a dataset first, or — for a checkpoint made before models recorded it — retrain (--force train)"
+            )
+        return EkfParams(c.ekf_q_att, c.ekf_q_v, c.ekf_r_acc, c.ekf_r_zv, c.ekf_block, float(control_dt))
 
     def _control_dt(self, dataset) -> float:
-        prov = dataset.meta.get("provenance", {}) or {}
-        return float(prov.get("control_dt", self.config.control_dt))
+        """The dataset's recorded control period (an ArtifactError when it records none)."""
+        from egoframe.dataset import control_dt_of
+
+        return control_dt_of(dataset)
 
     # ------------------------------------------------------------ features
     def _obs_features(self, dataset) -> np.ndarray:
@@ -361,7 +369,7 @@ class RidgeModel(SelfModel):
         self._prev_joints: np.ndarray | None = None
         self._context = np.zeros(0)
         self._observed = False
-        if self.uses_imu:
+        if self.uses_imu and self._online_dt is not None:  # (not yet fitted: observe() says so)
             if self._online_imu is None:
                 self._online_imu = OnlineImuFeatures(self.ekf_params(self._online_dt))
             self._online_imu.reset()
@@ -370,6 +378,8 @@ class RidgeModel(SelfModel):
         self._prev_action = np.asarray(action, np.float64).reshape(-1)
         parts = []
         if self.uses_imu:
+            if self._online_imu is None:
+                self._online_imu = OnlineImuFeatures(self.ekf_params(self._online_dt))
             parts.append(self._online_imu.observe(obs.imu))
         joints = np.asarray(obs.joint_positions, np.float64).reshape(-1)
         if "joints" in self.config.inputs:
@@ -449,7 +459,9 @@ class RidgeModel(SelfModel):
             )
         if meta.get("model_class") != cls.__name__:
             raise ArtifactError(f"{path}: checkpoint of a '{meta.get('model_class')}' model, not '{cls.__name__}'")
-        cfg, problems = structure(meta.get("config", {}), cls.config_cls)
+        stored = dict(meta.get("config", {}) or {})
+        stored.pop("control_dt", None)  # the old fallback setting: the period now comes from the data (meta "control_dt")
+        cfg, problems = structure(stored, cls.config_cls)
         if problems:
             raise ArtifactError(f"{path}: checkpoint configuration does not fit this version: {problems}")
         model = cls(cfg)

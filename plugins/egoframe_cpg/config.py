@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import attrs
 
-from egoframe.config import field
+from egoframe.config import check_cross_fields, field
 
 LAYOUTS = ("shared", "free", "trot")
+#: parameters of each layout (= ``egoframe_cpg.gait.LAYOUTS[name].n``; kept here so the config stays light)
+LAYOUT_SIZES = {"shared": 16, "free": 36, "trot": 10}
 
 
 @attrs.frozen
@@ -41,3 +43,11 @@ class CPGConfig:
     )
     mutation_std: float = field(0.1, "relative std of a 'gaussian' mutation", gt=0)
     mutate_coefficients: int = field(1, "coefficients re-drawn per copy (supplement §3: 1)", ge=1, le=1000)
+
+    def __attrs_post_init__(self):
+        """Cross-field rule: ``initial`` has one value per parameter of ``layout``."""
+        n = LAYOUT_SIZES[self.layout]
+        check_cross_fields(
+            [("initial", f"must have {n} values for layout '{self.layout}', got {len(self.initial)}")]
+            if self.initial is not None and len(self.initial) != n else []
+        )

@@ -12,7 +12,7 @@ import math
 
 import attrs
 
-from egoframe.config import field
+from egoframe.config import check_cross_fields, field
 
 
 @attrs.frozen
@@ -135,3 +135,50 @@ class DartConfig:
     joint_map: tuple[str, ...] | None = field(None, "URDF joint names in action order (required with urdf)")
     camera_link: str | None = field(None, "URDF link carrying the camera (default: the root link)")
     base_link: str | None = field(None, "URDF link whose pose/IMU is reported (default: the root link)")
+
+    @property
+    def n_joints(self) -> int:
+        """Actuated joints: the URDF's ``joint_map`` or the built-in robot's 12."""
+        return len(self.joint_map) if self.urdf is not None and self.joint_map else 12
+
+    def __attrs_post_init__(self):
+        check_cross_fields(self.cross_field_problems())
+
+    def cross_field_problems(self) -> list[tuple[str, str]]:
+        """The rules between fields (each reported at the key to change), checked whenever a
+        DartConfig is made — at ``egoframe validate`` — not first inside a worker:
+
+        * every ``frame_substeps`` entry is a sub-step of the control step (≤ ``substeps``),
+          strictly increasing, and there is at least one (a frame is captured after each);
+        * ``urdf`` and ``joint_map`` come together; ``camera_link`` and ``base_link`` need ``urdf``;
+        * ``torque_limits`` has one value per joint;
+        * ``damage.frozen_joint`` / ``damage.weak_motor.joint`` name an existing joint;
+          ``damage.shank_scale`` needs the built-in robot.
+        """
+        out: list[tuple[str, str]] = []
+        frames = list(self.frame_substeps)
+        if not frames:
+            out.append(("frame_substeps", "must list at least one sub-step (a frame is captured after each), got ()"))
+        late = [f for f in frames if f > self.substeps]
+        if late:
+            out.append(("frame_substeps", f"must each be <= substeps ({self.substeps}): {late} are later than the control step's "
+                                          f"last sub-step (lower them or raise substeps)"))
+        if frames != sorted(set(frames)):
+            out.append(("frame_substeps", f"must be strictly increasing, got {tuple(frames)}"))
+        if self.urdf is None:
+            for name in ("joint_map", "camera_link", "base_link"):
+                if getattr(self, name) is not None:
+                    out.append((name, f"needs urdf (the built-in robot has fixed joints and links), got {getattr(self, name)!r}"))
+        elif not self.joint_map:
+            out.append(("joint_map", "required with urdf: list the robot's joint names in action order"))
+        n = self.n_joints
+        if self.torque_limits is not None and len(self.torque_limits) != n:
+            out.append(("torque_limits", f"must have one value per joint ({n}), got {len(self.torque_limits)}"))
+        d = self.damage
+        if d.frozen_joint is not None and d.frozen_joint >= n:
+            out.append(("damage.frozen_joint", f"must be < {n} (the robot's joints), got {d.frozen_joint}"))
+        if d.weak_motor is not None and d.weak_motor.joint >= n:
+            out.append(("damage.weak_motor.joint", f"must be < {n} (the robot's joints), got {d.weak_motor.joint}"))
+        if d.shank_scale is not None and self.urdf is not None:
+            out.append(("damage.shank_scale", "works on the built-in robot only (edit the URDF instead)"))
+        return out

@@ -16,7 +16,9 @@ friction                  episode   U[0.5, 0.99]                       knobs.fri
 ========================  ========  =================================  =========================
 
 Frame randomizers draw once per control step (the schedule's rule); the same values then
-transform each frame of the step separately, in 2-D — never across frames.
+transform each frame of the step separately, in 2-D — never across frames. They are told which
+frame of the step they transform (``apply_frame(frame, values, index)``); these two act the
+same on every frame.
 """
 
 from __future__ import annotations
@@ -133,7 +135,7 @@ class Brightness(_Frame):
             f = float(rng.uniform(c.low, c.high))
         return {"factor": f}
 
-    def apply_frame(self, frame, values):
+    def apply_frame(self, frame, values, index=None):  # noqa: ARG002 - the same factor on every frame of the step
         import cv2
 
         frame = self._check(frame)
@@ -149,7 +151,7 @@ class Blur(_Frame):
         k = 2 * int(rng.integers((c.kernel_min - 1) // 2, (c.kernel_max - 1) // 2 + 1)) + 1
         return {"kernel": k, "sigma": float(rng.uniform(c.sigma_min, c.sigma_max))}
 
-    def apply_frame(self, frame, values):
+    def apply_frame(self, frame, values, index=None):  # noqa: ARG002 - the same blur on every frame of the step
         import cv2
 
         frame = self._check(frame)

@@ -29,6 +29,9 @@ class Forward(_BaseTask):
 
     name = "forward"
     direction = 1.0
+    # (the heading term, when heading_weight > 0, depends on the state, not only on the step)
+    reward_signs = {"dy": 1.0, "dx": 0.0}
+    score_signs = {"y": 1.0, "yaw": 0.0}
 
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
         m = _motions(motion)
@@ -47,6 +50,8 @@ class Backward(Forward):
 
     name = "backward"
     direction = -1.0
+    reward_signs = {"dy": -1.0, "dx": 0.0}
+    score_signs = {"y": -1.0, "yaw": 0.0}
 
 
 class TurnLeft(_BaseTask):
@@ -54,6 +59,8 @@ class TurnLeft(_BaseTask):
 
     name = "turn_left"
     sign = 1.0
+    reward_signs = {"dyaw": 1.0}
+    score_signs = {"yaw": 1.0}
 
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
         return self.sign * self.config.turn_weight * _motions(motion)[:, 5]
@@ -67,3 +74,5 @@ class TurnRight(TurnLeft):
 
     name = "turn_right"
     sign = -1.0
+    reward_signs = {"dyaw": -1.0}
+    score_signs = {"yaw": -1.0}

@@ -38,6 +38,10 @@ class StandStillConfig:
 
 
 class StandStillTask(Task):
+    # any step, any way, is worse than none (the contract suite checks it)
+    reward_signs = {"dx": 0.0, "dy": 0.0, "dyaw": 0.0}
+    score_signs = {"x": 0.0, "y": 0.0, "yaw": 0.0}
+
     def __init__(self, config: StandStillConfig):
         self.config = config
 

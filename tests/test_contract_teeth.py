@@ -1,0 +1,277 @@
+"""The contract suites catch deliberately broken plugins, each with a message that says what is wrong:
+a self-model reading privileged data, a task whose reward is NaN for a few motions or points the
+wrong way, a texture that seeds the global RNG / has a texel size 1000x off / tiles only at the test
+size, a frame randomizer that breaks on some frame of the step (which it is now told)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import attrs
+import numpy as np
+import pytest
+
+from egoframe.config import field
+from egoframe.interfaces import Randomizer, Texture, TextureImage
+from egoframe.testing.randomizer import check_randomizer
+from egoframe.testing.selfmodel import check_self_model, make_synthetic_dataset
+from egoframe.testing.task import check_task
+from egoframe.testing.texture import check_texture
+from egoframe_tasks.config import TaskConfig
+from egoframe_tasks.tasks import Forward
+
+
+# ------------------------------------------------------------------ self-models
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    return make_synthetic_dataset(tmp_path_factory.mktemp("teeth") / "data", episodes=10, steps=12, size=16, imu_samples=8)
+
+
+def _ridge_variants():
+    from egoframe_baselines.ridge import RidgeModel
+
+    class ReadsMotionOnline(RidgeModel):
+        def observe(self, obs, action):
+            self._peek = float(np.asarray(obs.motion)[1])  # the true step motion: a label, not a sensor
+            super().observe(obs, action)
+
+    class ReadsPoseQuietly(RidgeModel):  # hides the read behind try/except, so nothing raises
+        def observe(self, obs, action):
+            try:
+                self._peek = float(np.asarray(obs.base_pose)[0])
+            except Exception:  # noqa: BLE001
+                self._peek = 0.0
+            super().observe(obs, action)
+
+        def predict(self, candidates):
+            return super().predict(candidates) + 1e-3 * self._peek
+
+    class ReadsMotionSanitised(ReadsPoseQuietly):  # ... and turns NaN into zeros: finite, but different
+        def observe(self, obs, action):
+            try:
+                self._peek = float(np.nan_to_num(np.asarray(obs.motion))[1])
+            except Exception:  # noqa: BLE001
+                self._peek = 0.0
+            RidgeModel.observe(self, obs, action)
+
+    class ReadsLabelsOffline(RidgeModel):
+        def predict_rows(self, dataset, rows):
+            return super().predict_rows(dataset, rows) + 0.0 * np.asarray(dataset.prev_motion[np.asarray(rows)], np.float64)
+
+    return {
+        "online": (ReadsMotionOnline, r"read a privileged field online.*Observation\.motion"),
+        "quiet": (ReadsPoseQuietly, r"not finite when the observations' privileged fields .* are NaN"),
+        "sanitised": (ReadsMotionSanitised, r"change with the observations' privileged fields"),
+        "offline": (ReadsLabelsOffline, r"predict_rows gives non-finite values on a dataset whose privileged arrays"),
+    }
+
+
+def test_a_sound_model_passes(ds):
+    from egoframe_baselines.ridge import RidgeConfig, RidgeModel
+
+    check_self_model(lambda: RidgeModel(RidgeConfig(span=1)), lambda: ds)
+
+
+@pytest.mark.parametrize("kind", ["online", "quiet", "sanitised", "offline"])
+def test_a_model_reading_privileged_data_is_caught(ds, kind):
+    from egoframe_baselines.ridge import RidgeConfig
+
+    cls, message = _ridge_variants()[kind]
+    with pytest.raises(AssertionError, match=message):
+        check_self_model(lambda: cls(RidgeConfig(span=1)), lambda: ds)
+
+
+# ------------------------------------------------------------------ tasks
+class NanOnBigTurns(Forward):
+    def reward(self, motion, state):
+        m = np.asarray(motion, np.float64)
+        return super().reward(m, state) + np.where(np.abs(m[:, 5]) > math.pi / 2, np.nan, 0.0)
+
+
+class NanWhenWoundUp(Forward):
+    def reward(self, motion, state):
+        return super().reward(motion, state) + (np.nan if abs(state.yaw) > 50 else 0.0)
+
+
+class StandsStillClaims(Forward):  # claims "stand still" but rewards walking forward
+    reward_signs = {"dx": 0.0, "dy": 0.0}
+    score_signs = {"y": 0.0}
+
+
+class ScoreBackwards(Forward):
+    def score(self, x, y, yaw):
+        return -super().score(x, y, yaw)
+
+
+class Undeclared(Forward):
+    reward_signs = None
+    score_signs = None
+
+
+def test_a_reward_nan_only_for_large_turns_is_caught():
+    with pytest.raises(AssertionError, match=r"reward is nan for the motion dyaw = \+3\.14 .* must be finite for every motion"):
+        check_task(lambda: NanOnBigTurns(TaskConfig()))
+
+
+def test_a_reward_nan_only_far_from_the_start_is_caught():
+    with pytest.raises(AssertionError, match=r"reward is nan for the motion zeros .* from TaskState\(x=1000\.0"):
+        check_task(lambda: NanWhenWoundUp(TaskConfig()))
+
+
+def test_the_declared_direction_is_checked_generically():
+    with pytest.raises(AssertionError, match=r"a step along dy \(declared sign 0\) should lower the reward either way.*does not penalise"):
+        check_task(lambda: StandsStillClaims(TaskConfig()))
+    with pytest.raises(AssertionError, match=r"the score should grow with y .* does not increase with progress"):
+        check_task(lambda: ScoreBackwards(TaskConfig()))
+    with pytest.warns(UserWarning, match="declares no reward_signs"):
+        check_task(lambda: Undeclared(TaskConfig()))
+    check_task(lambda: Forward(TaskConfig()))  # the built-in declares its direction and passes
+
+
+# ------------------------------------------------------------------ textures
+@attrs.frozen
+class WaveConfig:
+    size: int = field(64, "tile side in texels", ge=8, le=4096)
+    texel_size: float = field(0.01, "metres per texel", gt=0)
+
+
+class Waves(Texture):
+    """Smooth waves whose period is the tile: seamless at every size."""
+
+    period_texels: int | None = None  # None: the tile side
+    texel_scale = 1.0
+
+    def __init__(self, config: WaveConfig | None = None):
+        self.config = config or WaveConfig()
+
+    def _phase(self, seed: int) -> float:
+        return 0.1 * seed
+
+    def generate(self, seed: int) -> TextureImage:
+        n = self.config.size
+        period = self.period_texels or n
+        phase = self._phase(seed)
+        x = np.arange(n)
+        img = 128 + 50 * np.cos(2 * np.pi * x / period + phase)[None, :] + 50 * np.cos(2 * np.pi * x / period + 2 * phase)[:, None]
+        return TextureImage(np.clip(img, 0, 255).astype(np.uint8), self.config.texel_size * self.texel_scale)
+
+
+def test_a_sound_texture_passes():
+    check_texture(Waves)
+
+
+class SeedsGlobal(Waves):
+    def _phase(self, seed):
+        np.random.seed(seed)  # deterministic itself, but it resets everyone else's numbers
+        return float(np.random.uniform(0, 1))
+
+
+class DrawsStdlib(Waves):
+    def _phase(self, seed):
+        return random.random()
+
+
+class Millimetres(Waves):
+    texel_scale = 1000.0  # 10 "m" per texel: millimetres written as metres
+
+
+class Fixed64(Waves):
+    period_texels = 64  # hard-coded: wraps at size 64 only
+
+
+@attrs.frozen
+class TinyConfig:
+    size: int = field(32, "tile side in texels", ge=8, le=4096)
+    texel_size: float = field(0.005, "metres per texel", gt=0)
+
+
+class Tiny(Waves):
+    def __init__(self, config=None):
+        self.config = config or TinyConfig()
+
+
+def test_a_texture_that_seeds_the_global_rng_is_caught():
+    state = np.random.get_state()
+    with pytest.raises(AssertionError, match=r"seeded or drew from the global random generator numpy\.random"):
+        check_texture(SeedsGlobal)
+    after = np.random.get_state()
+    assert np.array_equal(state[1], after[1]) and state[2] == after[2]  # the suite put the global state back
+    with pytest.raises(AssertionError, match=r"global random generator random"):
+        check_texture(DrawsStdlib)
+
+
+def test_a_texel_size_1000x_off_is_caught():
+    with pytest.raises(AssertionError, match=r"texel_size 10\.0 m per texel is outside the plausible range"):
+        check_texture(Millimetres)
+
+
+def test_a_texture_that_tiles_only_at_the_test_size_is_caught():
+    check_texture(Fixed64, tileable=False)  # everything else is fine
+    with pytest.raises(AssertionError, match=r"tiles at its test size \(64×64\) but not at size 97.*not seamless"):
+        check_texture(Fixed64)
+
+
+def test_a_small_default_tile_is_warned_about():
+    with pytest.warns(UserWarning, match=r"the default tile is only 0\.16 m across"):
+        check_texture(Tiny)
+
+
+# ------------------------------------------------------------------ frame randomizers
+class _FrameBase(Randomizer):
+    moment = "frame"
+    probability = 1.0
+
+    def sample(self, rng):
+        return {"gains": [float(g) for g in rng.uniform(0.5, 1.5, 4)]}
+
+
+class FourFrameFlicker(_FrameBase):  # written for a 4-frame camera: one gain per frame
+    def apply_frame(self, frame, values, index=None):
+        g = values["gains"][0 if index is None else index]
+        return np.clip(frame.astype(np.float32) * g, 0, 255).astype(np.uint8)
+
+
+class CountsCalls(_FrameBase):
+    def __init__(self):
+        self._calls = 0
+
+    def apply_frame(self, frame, values):  # old signature: it cannot know the frame, so it guesses
+        k = self._calls % 5
+        self._calls += 1
+        return np.clip(frame.astype(np.float32) * values["gains"][k % 4], 0, 255).astype(np.uint8)
+
+
+def test_a_frame_randomizer_gets_the_index_and_breaks_on_frame_4():
+    check_randomizer(FourFrameFlicker, frames_per_step=4)
+    with pytest.raises(AssertionError, match=r"apply_frame\(frame, .*, index=4\) raised IndexError"):
+        check_randomizer(FourFrameFlicker)  # the simulator's 5 frames
+
+
+def test_a_frame_randomizer_that_counts_calls_to_guess_the_frame_is_caught():
+    with pytest.raises(AssertionError, match=r"depends on previously seen frames|other pixels when the frames come in another order"):
+        check_randomizer(CountsCalls)
+
+
+def test_egoframe_passes_the_frame_index_to_randomizers_that_take_it():
+    from egoframe.interfaces.randomizer import apply_frame_at
+    from egoframe.randomization import RandomizationSchedule
+    from tests.fakes import FakeBrightness, FakeSimConfig, FakeSimulator
+
+    seen = []
+
+    class Records(_FrameBase):
+        def apply_frame(self, frame, values, index=None):
+            seen.append(index)
+            return frame.copy()
+
+    sim = FakeSimulator(FakeSimConfig(frames_per_step=3))
+    old_style = FakeBrightness()  # apply_frame(frame, values): still called, without an index
+    old_style.probability = 1.0
+    schedule = RandomizationSchedule(sim, [Records(), old_style])
+    schedule.begin_episode(0)
+    sim.reset(0)
+    seen.clear()
+    sim.step(np.zeros(12))
+    assert seen == [0, 1, 2]
+    assert apply_frame_at(old_style, np.full((4, 4), 10, np.uint8), {"factor": 2.0}, 3).tolist() == [[20] * 4] * 4
