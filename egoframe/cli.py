@@ -29,6 +29,8 @@ examples:
   egoframe describe simulator dart                   a plugin's configuration fields
   egoframe render scenarios/forward_grass.yaml --steps 40 --out /tmp/view
   egoframe compare runs/forward_grass/a runs/forward_grass/b   paired tables of two runs
+  egoframe runs                                      past runs: status, wall time, headline figures
+  egoframe report runs/forward_grass/a               remake a run's report.md / report.html / metrics.json
 
 environment:
   EGOFRAME_STRICT_PLUGINS=1           a plugin that fails to load is an error
@@ -90,6 +92,19 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--terrain", default="all", help="terrain of the prediction table (a texture name, heldout_texture or all)")
     c.add_argument("--bootstrap", type=int, default=2000, metavar="N", help="bootstrap resamples (default 2000)")
     c.add_argument("--level", type=float, default=0.95, help="confidence level (default 0.95)")
+    rs = sub.add_parser(
+        "runs", help="list past runs: scenario, run id, seed, date, wall time, headline figures, status",
+        description="List the run folders under a runs root (<root>/<scenario>/<run-id>/): scenario, run id, seed, when the "
+        "last attempt started, its wall time, the best model's R² of dy and the best controller's score, and the status: "
+        "complete, budget-limited (a training stopped on a wall-clock cap), interrupted (no stages.json or report) or running.",
+    )
+    rs.add_argument("root", nargs="?", default="runs", metavar="DIR", help="runs root folder (default: ./runs)")
+    rp = sub.add_parser(
+        "report", help="regenerate a run's report.md, report.html and metrics.json from its artifacts",
+        description="Rerun the report stage of a run folder on the artifacts its stage links point to (and replicates/): "
+        "nothing is recomputed; metrics.json comes out as the run wrote it.",
+    )
+    rp.add_argument("run", metavar="RUN", help="run folder, e.g. runs/forward_grass/<run-id>")
     return p
 
 
@@ -147,6 +162,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _cmd_render(args)
     if args.command == "compare":
         return _cmd_compare(args)
+    if args.command == "runs":
+        return _cmd_runs(args)
+    if args.command == "report":
+        return _cmd_report(args)
     raise AssertionError(args.command)
 
 
@@ -250,6 +269,30 @@ def _cmd_compare(args) -> int:
         if not Path(run).is_dir():
             raise EgoframeError(f"{run}: no such run folder")
     print(compare_runs([Path(r) for r in args.runs], n_boot=args.bootstrap, level=args.level, terrain=args.terrain), end="")
+    return 0
+
+
+def _cmd_runs(args) -> int:
+    from .runs import find_runs, runs_table
+
+    runs = find_runs(Path(args.root))
+    if not runs:
+        print(f"no runs under {args.root}")
+        return 0
+    print(runs_table(runs), end="")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .runs import regenerate_report
+
+    run = Path(args.run)
+    if not run.is_dir():
+        raise EgoframeError(f"{args.run}: no such run folder")
+    run_dir = regenerate_report(run, echo=lambda m: print(m, flush=True))
+    for name in ("report.md", "report.html", "metrics.json"):
+        if (run_dir / name).exists():
+            print(f"  {run_dir / name}")
     return 0
 
 

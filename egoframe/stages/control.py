@@ -12,7 +12,8 @@ self-models). Outputs in ``ctx.out``:
   colour per controller;
 * ``scores.md`` — the score table (mean ± std over episodes);
 * ``video_<task>_<controller>.mp4`` (GIF when ffmpeg is missing) — the egocentric camera of
-  episode 0 of the first MPC controller on the first task, when ``stages.control.video``.
+  episode 0 of the first MPC controller on the first task beside a third-person view of the
+  robot (torso, legs, executed and believed path), when ``stages.control.video``.
 
 Controllers: ``open_loop`` (the gait alone) and ``mpc+<model key>`` (the scenario's planner with
 that self-model). Episode ``k`` uses the seed ``derive_seed(stage seed, "control", "episode", k)``
@@ -157,7 +158,8 @@ def run(ctx: StageContext) -> None:
                     )
                     bar.update(cfg.steps - res.steps)
                     if record:
-                        video_done = write_video(ctx.out, f"video_{task_name}_{cname.replace('+', '_')}", res.frames, sim)
+                        video_done = write_video(ctx.out, f"video_{task_name}_{cname.replace('+', '_')}", res.frames, sim,
+                                                 episode=res, schedule=schedule, texture=texture)
                     eps.append(res)
                 results[(task_name, cname)] = eps
                 ctx.log.info(
@@ -255,15 +257,16 @@ def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ..
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colours = plt.get_cmap("tab10")
+    from ..palette import controller_colour
+
     for task in tasks:
         fig, ax = plt.subplots(figsize=(5.5, 5.5))
         for i, cname in enumerate(names):
             eps = results.get((task, cname), [])
             for j, e in enumerate(eps):
                 xy = start_frame_path(e.poses)
-                ax.plot(xy[:, 0], xy[:, 1], color=colours(i % 10), lw=1.2, alpha=0.8, label=cname if j == 0 else None)
-                ax.plot(xy[-1, 0], xy[-1, 1], "o", color=colours(i % 10), ms=3)
+                ax.plot(xy[:, 0], xy[:, 1], color=controller_colour(cname), lw=1.2, alpha=0.8, label=cname if j == 0 else None)
+                ax.plot(xy[-1, 0], xy[-1, 1], "o", color=controller_colour(cname), ms=3)
         ax.plot([0], [0], "k*", ms=10, label="start")
         ax.set_xlabel("x, lateral (m)")
         ax.set_ylabel("y, forward (m)")
@@ -276,14 +279,34 @@ def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ..
         plt.close(fig)
 
 
-def write_video(out: Path, stem: str, frames: np.ndarray | None, sim: Any = None) -> bool:
-    """The egocentric camera of one episode: MP4 via imageio-ffmpeg, GIF when ffmpeg is missing."""
+def write_video(out: Path, stem: str, frames: np.ndarray | None, sim: Any = None, *, episode: EpisodeResult | None = None,
+                schedule: Any = None, texture: Any = None) -> bool:
+    """One episode's video, MP4 via imageio-ffmpeg (GIF when ffmpeg is missing): the egocentric
+    camera and, given the ``episode``, beside it the robot seen from outside
+    (:func:`egoframe.render.third_person_view`: the torso box from the true poses, the executed
+    path and the controller's own estimate of it). When the simulator can report its link points
+    (``record_links``), the episode is replayed — same seed, randomizations and actions, so the same
+    physics; checked against the recorded poses — to draw the legs too; the replay changes nothing
+    the other episodes see (each episode resets the world and the randomizers from its seed)."""
     if frames is None or frames.size == 0:
         return False
-    seq = np.asarray(frames, dtype=np.uint8).reshape((-1,) + frames.shape[-2:])
-    per_step = frames.shape[1] if frames.ndim == 4 else 1
     dt = float(getattr(sim, "control_dt", 0.25) or 0.25)
+    per_step = frames.shape[1] if frames.ndim == 4 else 1
     fps = max(1, int(round(per_step / dt)))
+    if episode is not None:
+        from ..palette import controller_colour
+        from ..render import body_size_of, episode_video
+
+        try:
+            links = _replay_links(sim, schedule, texture, episode) if sim is not None else None
+        except Exception:  # noqa: BLE001 - the legs are a nicety: draw the torso alone
+            links = None
+        est = episode.estimates if np.isfinite(episode.estimates).all() else None
+        episode_video(Path(out) / stem, episode.poses, frames=frames if frames.ndim == 4 else frames[:, None], links=links,
+                      estimates=est, fps=fps, body_size=body_size_of(sim), colour=controller_colour(episode.controller), dt=dt,
+                      legend=f"{episode.controller} on {episode.task}, episode {episode.episode}")
+        return True
+    seq = np.asarray(frames, dtype=np.uint8).reshape((-1,) + frames.shape[-2:])
     import imageio.v2 as imageio
 
     try:
@@ -295,3 +318,27 @@ def write_video(out: Path, stem: str, frames: np.ndarray | None, sim: Any = None
         (out / f"{stem}.mp4").unlink(missing_ok=True)
         imageio.mimsave(out / f"{stem}.gif", list(seq), duration=1.0 / fps)
         return True
+
+
+def _replay_links(sim: Any, schedule: Any, texture: Any, episode: EpisodeResult) -> list | None:
+    """Per step, the simulator's link points of ``episode`` replayed; None when the simulator
+    offers none or the replay does not reproduce the recorded torso poses."""
+    if not hasattr(sim, "record_links"):
+        return None
+    sim.record_links = True
+    try:
+        if texture is not None:
+            sim.set_texture(texture)
+        if schedule is not None:
+            schedule.begin_episode(episode.seed)
+        obs = sim.reset(episode.seed)
+        links, poses = [obs.info.get("links")], [np.asarray(obs.base_pose, np.float64)]
+        for a in episode.actions:
+            obs = sim.step(a)
+            links.append(obs.info.get("links"))
+            poses.append(np.asarray(obs.base_pose, np.float64))
+    finally:
+        sim.record_links = False
+    if len(poses) != len(episode.poses) or not np.allclose(np.stack(poses), episode.poses, rtol=0, atol=1e-9):
+        return None
+    return links

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..dataset import control_dt_of
 from ..records import MOTION_NAMES
 from .train import CHECKPOINT, load_model, load_split
 
@@ -92,8 +93,7 @@ def run(ctx) -> None:
     )
     (out / "prediction.json").write_text(json.dumps(flat, indent=1, sort_keys=True))
     (out / "table.md").write_text(_table(flat, subsets, keys, y_all, all_rows))
-    prov = ds.meta.get("provenance", {}) or {}
-    dt = float(prov.get("control_dt", 0.25))
+    dt = control_dt_of(ds)  # recorded at collection (an ArtifactError for a dataset without it)
     terrains = [t for t in subsets if t not in ("all", "heldout_texture")] or ["all"]
     _fig2(out / "fig2.png", ds, subsets, terrains, keys, preds, all_rows, ctx.scenario.stages.evaluate.trajectory_steps, dt)
 
@@ -121,6 +121,8 @@ def _fig2(path, ds, subsets, terrains, keys, preds, all_rows, n_steps, dt) -> No
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from ..palette import TRUTH, model_colour
+
     quantities = [("dx", "lateral velocity (m/s)", 1.0), ("dy", "forward velocity (m/s)", 1.0), ("dyaw", "yaw rate (deg/s)", 180 / np.pi)]
     fig, axes = plt.subplots(3, len(terrains), figsize=(4.2 * len(terrains), 7.5), squeeze=False, sharex="col")
     for j, terrain in enumerate(terrains):
@@ -131,9 +133,9 @@ def _fig2(path, ds, subsets, terrains, keys, preds, all_rows, n_steps, dt) -> No
         for i, (name, label, scale) in enumerate(quantities):
             k = MOTION_NAMES.index(name)
             ax = axes[i, j]
-            ax.plot(t, y[:, k] / dt * scale, color="k", lw=2, label="ground truth")
+            ax.plot(t, y[:, k] / dt * scale, color=TRUTH, lw=2, label="ground truth")
             for key in keys:
-                ax.plot(t, preds[key][pos, k] / dt * scale, lw=1, label=key)
+                ax.plot(t, preds[key][pos, k] / dt * scale, lw=1, label=key, color=model_colour(key))
             if j == 0:
                 ax.set_ylabel(label)
             if i == 0:

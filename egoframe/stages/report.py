@@ -1,4 +1,15 @@
-"""Report stage: gathers every stage's figures into ``metrics.json`` and ``report.md``.
+"""Report stage: gathers every stage's figures into ``metrics.json``, ``report.md`` and ``report.html``.
+
+report.md leads with the answer (:func:`report_parts`): the scenario in one sentence, then a
+summary — R² per model over all terrains with intervals, the best model and whether it beats
+the runner-up, each controller's score with its interval, falls and motion, the best controller,
+Fig. 2, the top-down trajectories and the episode video — then the details (the study's
+comparisons, gait, dataset, prediction and control tables, plots, time per stage) and the
+resolved configuration last, as YAML. report.html (:mod:`egoframe.report_html`) is the same
+text as one self-contained page (figures and video embedded as ``data:`` URIs, nothing fetched).
+The report's own plots (:mod:`egoframe.report_plots`: RMSE per terrain, scores per controller,
+with intervals) are drawn from the study entries. ``egoframe report RUN`` reruns this stage on a
+finished run folder (:func:`egoframe.runs.regenerate_report`).
 
 ``metrics.json`` is flat: ``gait.*``, ``collect.*``, ``prediction.<terrain>.<model>.<rmse|r2>.<output>``,
 ``control.<task>.<controller>.<score_mean|score_std|episodes>``, ``adaptation.*`` and
@@ -123,6 +134,7 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     plots = run_dir / "plots"
     plots.mkdir(exist_ok=True)
     copied: dict[str, list[str]] = {}
+    videos: dict[str, list[str]] = {}
     for stage, folder in ctx.inputs.items():
         for png in sorted(folder.rglob("*.png")):
             dst = plots / "_".join((stage, *png.relative_to(folder).parts))
@@ -130,12 +142,208 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
             copied.setdefault(stage, []).append(dst.name)
         for vid in sorted(list(folder.glob("*.mp4")) + list(folder.glob("*.gif"))):
             shutil.copyfile(vid, run_dir / vid.name)
+            videos.setdefault(stage, []).append(vid.name)
+    own = report_figures(ctx, metrics, plots)
     from ..pipeline import write_atomic
 
     write_atomic(run_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     write_atomic(run_dir / "study.md", study_md)
-    write_atomic(run_dir / "report.md", _report_md(ctx, metrics, copied, timings, study_md, limited))
+    parts = report_parts(ctx, metrics, copied, timings, study_md, limited, videos=videos, own_plots=own)
+    write_atomic(run_dir / "report.md", "\n".join(md for _sid, md in parts))
+    from ..report_html import page
+
+    write_atomic(run_dir / "report.html", page(f"egoframe report: {ctx.scenario.name}", parts, run_dir))
     ctx.log.info("report: %d metrics", len(metrics))
+
+
+# ------------------------------------------------------------------ the summary
+def model_order(ctx: StageContext, metrics: dict[str, Any]) -> list[str]:
+    """The scenario's models that have study R² entries over all terrains, in scenario order."""
+    return [m for m in ctx.scenario.models if f"study.prediction.all.{m}.r2.dy.mean" in metrics]
+
+
+def task_order(ctx: StageContext, metrics: dict[str, Any]) -> list[str]:
+    """The control tasks with results, in scenario order (names as the control stage gives them)."""
+    seen: dict[str, int] = {}
+    out = []
+    for spec in ctx.scenario.tasks:
+        seen[spec.plugin] = seen.get(spec.plugin, 0) + 1
+        name = spec.plugin if seen[spec.plugin] == 1 else f"{spec.plugin}_{seen[spec.plugin]}"
+        if any(k.startswith(f"study.control.{name}.") or k.startswith(f"control.{name}.") for k in metrics):
+            out.append(name)
+    return out
+
+
+def controllers_of(metrics: dict[str, Any], task: str) -> list[str]:
+    pre, post = f"control.{task}.", ".score_mean"
+    return [k[len(pre) : -len(post)] for k in metrics if k.startswith(pre) and k.endswith(post)]
+
+
+def comparison(metrics: dict[str, Any], prefix: str, a: str, b: str, suffix: str = "") -> dict[str, Any] | None:
+    """``compare.…`` entry ``<prefix>.<a>_vs_<b><suffix>`` stated as a vs b, whichever order it
+    was computed in: {diff, lo, hi, verdict}; None when absent."""
+    from ..stats import VERDICTS
+
+    for x, y, sign in ((a, b, 1.0), (b, a, -1.0)):
+        key = f"{prefix}.{x}_vs_{y}{suffix}"
+        if f"{key}.verdict" in metrics:
+            d, lo, hi = (metrics.get(f"{key}.{f}", math.nan) for f in ("diff", "lo", "hi"))
+            v = metrics[f"{key}.verdict"]
+            if sign < 0:
+                d, lo, hi = -d, -hi, -lo
+                v = {VERDICTS[0]: VERDICTS[1], VERDICTS[1]: VERDICTS[0]}.get(v, v)
+            return {"diff": d, "lo": lo, "hi": hi, "verdict": v}
+    return None
+
+
+def _iv(m: float, lo: float, hi: float, fmt: str = "{:.3f}") -> str:
+    return f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def _verdict_words(c: dict[str, Any], fmt: str) -> str:
+    v = c["verdict"]
+    word = {"better": "**better**", "worse": "**worse**"}.get(v, v)
+    return f"{fmt.format(c['diff'])} [{fmt.format(c['lo'])}, {fmt.format(c['hi'])}], {word}"
+
+
+def best_model(metrics: dict[str, Any], models: list[str]) -> tuple[str, str | None] | None:
+    """(best, runner-up) by mean R² of dy over all terrains (the headline output)."""
+    ranked = sorted(models, key=lambda m: -_num(metrics.get(f"study.prediction.all.{m}.r2.dy.mean")))
+    if not ranked:
+        return None
+    return ranked[0], ranked[1] if len(ranked) > 1 else None
+
+
+def best_controller(metrics: dict[str, Any], task: str) -> tuple[str, str | None] | None:
+    """(best, runner-up) by the study's mean score on ``task``."""
+    ctrls = [c for c in controllers_of(metrics, task) if f"study.control.{task}.{c}.score.mean" in metrics]
+    ranked = sorted(ctrls, key=lambda c: -_num(metrics.get(f"study.control.{task}.{c}.score.mean")))
+    if not ranked:
+        return None
+    return ranked[0], ranked[1] if len(ranked) > 1 else None
+
+
+def _num(v: Any) -> float:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) else -math.inf
+
+
+def scenario_sentence(ctx: StageContext, metrics: dict[str, Any]) -> str:
+    """The scenario in one sentence."""
+    from ..world import texture_labels
+
+    scn = ctx.scenario
+    models = list(scn.models)
+    tasks = task_order(ctx, metrics) or [t.plugin for t in scn.tasks]
+    n_ctrl = len({c for t in tasks for c in controllers_of(metrics, t)})
+    terrains = texture_labels(scn.textures)
+    sim = f"the `{scn.simulator.plugin}` robot"
+    text = (f"Scenario `{scn.name}`{f' ({scn.description.rstrip(chr(46))})' if scn.description else ''}: {sim} learns "
+            f"{len(models)} self-model{'s' if len(models) != 1 else ''} ({', '.join(models)}) from "
+            f"{scn.stages.collect.episodes} episodes on {len(terrains)} terrain{'s' if len(terrains) != 1 else ''} "
+            f"({', '.join(terrains)}), then walks the {', '.join(tasks)} task{'s' if len(tasks) != 1 else ''}"
+            + (f" with {n_ctrl} controllers, {scn.stages.control.episodes} episodes each" if n_ctrl else ""))
+    if scn.stages.adapt.enabled:
+        text += ", is damaged and adapts"
+    reps = scn.study.replicates
+    return text + f"; seed {scn.seed}, {reps} replicate{'s' if reps != 1 else ''} on {scn.study.seed_space} seeds."
+
+
+def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], videos: dict[str, list[str]]) -> str:
+    """The report's first section: headline tables, the best model and controller, two figures, the video."""
+    from ..comparisons import OUTPUTS
+
+    level = ctx.scenario.study.level
+    pct = f"{100 * level:g} %"
+    lines = ["## Summary", ""]
+    models = model_order(ctx, metrics)
+    if models:
+        lines += [f"### Prediction accuracy: R² over all terrains (test split), mean [{pct} interval]", "",
+                  "| model | R² dx | R² dy | R² dyaw |", "|---|---|---|---|"]
+        best = best_model(metrics, models)
+        for m in models:
+            cells = [_iv(*(metrics[f"study.prediction.all.{m}.r2.{o}.{f}"] for f in ("mean", "lo", "hi")))
+                     for o in OUTPUTS]
+            name = f"**{m}**" if best and m == best[0] else m
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
+        if best:
+            b, r = best
+            m, lo, hi = (metrics[f"study.prediction.all.{b}.r2.dy.{f}"] for f in ("mean", "lo", "hi"))
+            text = f"**Best model: `{b}`**, R² dy {_iv(m, lo, hi)} (ranked by R² of dy, the forward motion per step)"
+            if r is not None:
+                cmps = {o: comparison(metrics, "compare.prediction.all", b, r, f".r2.{o}") for o in OUTPUTS}
+                if cmps["dy"] is not None:
+                    beats = {"better": "it beats", "worse": "it is worse than"}.get(cmps["dy"]["verdict"], "it does not detectably beat")
+                    text += (f"; {beats} the runner-up `{r}`: R² difference dy {_verdict_words(cmps['dy'], '{:+.3f}')}"
+                             + "".join(f"; {o} {_verdict_words(c, '{:+.3f}')}" for o, c in cmps.items() if o != "dy" and c))
+                else:
+                    text += f"; runner-up `{r}` (no comparison recorded)"
+            lines += [text + ".", ""]
+    else:
+        lines += ["No prediction results (the evaluate stage did not run).", ""]
+    tasks = task_order(ctx, metrics)
+    rows = []
+    for task in tasks:
+        for c in controllers_of(metrics, task):
+            p, sp = f"control.{task}.{c}", f"study.control.{task}.{c}.score"
+            score = _iv(*(metrics[f"{sp}.{f}"] for f in ("mean", "lo", "hi")), fmt="{:.2f}") if f"{sp}.mean" in metrics else "—"
+            falls = f"{metrics.get(f'{p}.falls', '—')} / {metrics.get(f'{p}.episodes', '—')}"
+            motion = [f"{metrics[f'{p}.{k}']:+.3f}" if isinstance(metrics.get(f"{p}.{k}"), int | float) else "—"
+                      for k in ("x_mean", "y_mean", "yaw_mean")]
+            rows.append(f"| {task} | {c} | {score} | {falls} | " + " | ".join(motion) + " |")
+    if rows:
+        lines += [f"### Control: score per controller, mean over episodes and replicates [{pct} interval]", "",
+                  "Falls and motion (net lateral x, forward y in m and heading change yaw in rad, true, start heading frame) "
+                  "are means over the episodes of replicate 0.", "",
+                  "| task | controller | score | falls / episodes | x (m) | y (m) | yaw (rad) |", "|---|---|---|---|---|---|---|"]
+        lines += rows + [""]
+        for task in tasks:
+            best = best_controller(metrics, task)
+            if not best:
+                continue
+            b, r = best
+            sp = f"study.control.{task}.{b}.score"
+            text = f"**Best controller on {task}: `{b}`**, score {_iv(*(metrics[f'{sp}.{f}'] for f in ('mean', 'lo', 'hi')), fmt='{:.2f}')}"
+            if r is not None:
+                c = comparison(metrics, f"compare.control.{task}", b, r)
+                if c is not None:
+                    beats = {"better": "it beats", "worse": "it is worse than"}.get(c["verdict"], "it does not detectably beat")
+                    text += f"; {beats} the runner-up `{r}`: paired difference {_verdict_words(c, '{:+.2f}')}"
+            lines += [text + ".", ""]
+    else:
+        lines += ["No control results (the control stage did not run).", ""]
+    figs = []
+    if "evaluate_fig2.png" in plots.get("evaluate", []):
+        figs.append("![Fig. 2: predicted and true lateral velocity, forward velocity and yaw rate along a test trajectory, "
+                    "per terrain](plots/evaluate_fig2.png)")
+    for task in tasks:
+        name = f"control_trajectories_{task}.png"
+        if name in plots.get("control", []):
+            figs.append(f"![Top-down true torso paths on {task}, every controller and episode (start heading frame)](plots/{name})")
+    if figs:
+        lines += ["### Figures", ""] + figs + [""]
+    for name in videos.get("control", [])[:1]:
+        lines += [f"[Episode video: the egocentric camera beside the robot seen from outside (`{name}`)]({name})", ""]
+    return "\n".join(lines)
+
+
+#: file names of the report's own plots (in the run's plots/)
+OWN_PLOTS = {"rmse": "report_prediction_rmse.png", "scores": "report_control_scores.png"}
+
+
+def report_figures(ctx: StageContext, metrics: dict[str, Any], plots: Path) -> list[str]:
+    """Draw the report's own figures (:mod:`egoframe.report_plots`) into ``plots``; their names."""
+    from .. import report_plots
+
+    out = []
+    level = ctx.scenario.study.level
+    models = model_order(ctx, metrics)
+    if models and report_plots.prediction_rmse_plot(plots / OWN_PLOTS["rmse"], metrics, models, level):
+        out.append(OWN_PLOTS["rmse"])
+    tasks = task_order(ctx, metrics)
+    if tasks and report_plots.control_score_plot(plots / OWN_PLOTS["scores"], metrics, tasks, level):
+        out.append(OWN_PLOTS["scores"])
+    return out
 
 
 def _section_file(ctx: StageContext, stage: str, name: str) -> str:
@@ -145,28 +353,24 @@ def _section_file(ctx: StageContext, stage: str, name: str) -> str:
     return (folder / name).read_text().strip()
 
 
-def _report_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], timings: dict[str, dict],
-               study_md: str = "", limited: list[str] | None = None) -> str:
+def report_parts(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], timings: dict[str, dict],
+                 study_md: str = "", limited: list[str] | None = None, *, videos: dict[str, list[str]] | None = None,
+                 own_plots: list[str] | None = None) -> list[tuple[str, str]]:
+    """report.md in three parts, (id, markdown): ``header`` (title, the scenario in one sentence,
+    the budget banner), ``summary`` (what a reader wants first) and ``details`` (every section,
+    the resolved configuration last). report.html shows the same parts."""
+    import yaml
+
     scn = ctx.scenario
     data = scenario_to_data(scn)
-    lines = [f"# egoframe report: {scn.name}", ""]
-    if scn.description:
-        lines += [scn.description, ""]
+    head = [f"# egoframe report: {scn.name}", "", scenario_sentence(ctx, metrics), ""]
     if limited:
-        lines += [f"**Budget-limited: not reproducible.** These trainings stopped on a wall-clock cap, so their result depends "
-                  f"on the machine's speed and load: {', '.join(limited)}. Use epoch budgets (`max_seconds: null`).", ""]
+        head += [f"**Budget-limited: not reproducible.** These trainings stopped on a wall-clock cap, so their result depends "
+                 f"on the machine's speed and load: {', '.join(limited)}. Use epoch budgets (`max_seconds: null`).", ""]
+    summary = summary_md(ctx, metrics, plots, videos or {})
+    lines: list[str] = []
     if study_md.strip():
         lines += ["## Comparisons with their uncertainty", "", study_md.strip(), ""]
-    lines += ["## Configuration", ""]
-    lines.append(f"- scenario file: `{scn.source}`; seed {scn.seed}; seed space {scn.study.seed_space}; "
-                 f"{scn.study.replicates} replicate{'s' if scn.study.replicates != 1 else ''}")
-    lines.append(f"- simulator: `{scn.simulator.plugin}`; textures: {', '.join(t.plugin for t in scn.textures)}")
-    lines.append(f"- randomizers: {', '.join(r.plugin for r in scn.randomizers) or 'none'}")
-    lines.append(f"- gait: `{scn.gait.plugin}`; planner: `{scn.planner.plugin}`; tasks: {', '.join(t.plugin for t in scn.tasks)}")
-    lines.append(f"- models: {', '.join(f'{k} (`{v.plugin}`)' for k, v in scn.models.items())}")
-    lines.append(f"- executor: `{scn.executor.plugin}`")
-    lines.append(f"- stages: `{json.dumps(data['stages'], sort_keys=True)}`")
-    lines.append("")
 
     def table(prefix: str, title: str) -> None:
         rows = {k[len(prefix) + 1 :]: v for k, v in metrics.items() if k.startswith(prefix + ".")}
@@ -189,13 +393,37 @@ def _report_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
         lines += ["## Damage detection and adaptation", "", adapt, ""]
     elif any(k.startswith("adaptation.") for k in metrics):
         table("adaptation", "Damage detection and adaptation")
-    if plots:
+    shown = {"evaluate_fig2.png"} | {f"control_trajectories_{t}.png" for t in task_order(ctx, metrics)}
+    if plots or own_plots:
         lines += ["## Plots", ""]
-        for stage, names in plots.items():
-            lines.extend(f"![{stage}: {n}](plots/{n})" for n in names)
+        captions = {OWN_PLOTS["rmse"]: "prediction error (RMSE) per terrain and model, with intervals",
+                    OWN_PLOTS["scores"]: "control score per controller, with intervals"}
+        lines.extend(f"![report: {captions.get(n, n)}](plots/{n})" for n in own_plots or [])
+        lines.extend(f"![{stage}: {n}](plots/{n})" for stage, names in plots.items() for n in names if n not in shown)
         lines.append("")
+        if any(n in shown for names in plots.values() for n in names):
+            lines += ["Fig. 2 and the trajectories are in the summary above (`plots/evaluate_fig2.png`, "
+                      "`plots/control_trajectories_<task>.png`).", ""]
     lines += ["## Time per stage", "", "| stage | seconds | cached |", "|---|---|---|"]
     for stage, t in timings.items():
         lines.append(f"| {stage} | {t.get('seconds', 0.0):.1f} | {'yes' if t.get('cached') else 'no'} |")
     lines.append("")
-    return "\n".join(lines)
+    lines += ["## Configuration", ""]
+    lines.append(f"- scenario file: `{scn.source}`; seed {scn.seed}; seed space {scn.study.seed_space}; "
+                 f"{scn.study.replicates} replicate{'s' if scn.study.replicates != 1 else ''}")
+    lines.append(f"- simulator: `{scn.simulator.plugin}`; textures: {', '.join(t.plugin for t in scn.textures)}")
+    lines.append(f"- randomizers: {', '.join(r.plugin for r in scn.randomizers) or 'none'}")
+    lines.append(f"- gait: `{scn.gait.plugin}`; planner: `{scn.planner.plugin}`; tasks: {', '.join(t.plugin for t in scn.tasks)}")
+    lines.append(f"- models: {', '.join(f'{k} (`{v.plugin}`)' for k, v in scn.models.items())}")
+    lines.append(f"- executor: `{scn.executor.plugin}`")
+    resolved = ctx.run_dir / "scenario.yaml" if ctx.run_dir is not None else None
+    text = resolved.read_text() if resolved is not None and resolved.is_file() else yaml.safe_dump(data, sort_keys=False)
+    lines += ["", "The resolved scenario (every default filled in; the run folder's `scenario.yaml`):", "",
+              "```yaml", text.rstrip(), "```", ""]
+    return [("header", "\n".join(head)), ("summary", summary), ("details", "\n".join(lines))]
+
+
+def _report_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], timings: dict[str, dict],
+               study_md: str = "", limited: list[str] | None = None) -> str:
+    """report.md (see :func:`report_parts`)."""
+    return "\n".join(md for _sid, md in report_parts(ctx, metrics, plots, timings, study_md, limited))

@@ -77,24 +77,9 @@ class DartSimulator(Simulator):
         if not isinstance(cfg, DartConfig):
             raise ConfigError(f"dart: expected a DartConfig, got {type(cfg).__name__}")
         self.config = cfg
-        if cfg.urdf is None and cfg.joint_map is not None:
-            raise ConfigError("dart: joint_map given without urdf")
-        self.n_joints = len(cfg.joint_map) if cfg.urdf is not None and cfg.joint_map else 12
-        if cfg.urdf is not None and not cfg.joint_map:
-            raise ConfigError("dart: urdf given without joint_map: list the robot's joints in action order")
-        if cfg.torque_limits is not None and len(cfg.torque_limits) != self.n_joints:
-            raise ConfigError(f"dart: torque_limits must have {self.n_joints} values, got {len(cfg.torque_limits)}")
-        bad = [f for f in cfg.frame_substeps if f > cfg.substeps]
-        if bad:
-            raise ConfigError(f"dart: frame_substeps {bad} exceed substeps ({cfg.substeps})")
-        if list(cfg.frame_substeps) != sorted(set(cfg.frame_substeps)):
-            raise ConfigError("dart: frame_substeps must be strictly increasing")
-        d = cfg.damage
-        for what, j in (("frozen_joint", d.frozen_joint), ("weak_motor.joint", d.weak_motor.joint if d.weak_motor else None)):
-            if j is not None and j >= self.n_joints:
-                raise ConfigError(f"dart: damage.{what} = {j} but the robot has {self.n_joints} joints")
-        if d.shank_scale is not None and cfg.urdf is not None:
-            raise ConfigError("dart: damage.shank_scale works on the built-in robot only (edit the URDF instead)")
+        # the rules between settings (frame sub-steps within substeps, joint_map with urdf, one torque
+        # limit per joint, damaged joints that exist) are DartConfig's own: checked when it is made
+        self.n_joints = cfg.n_joints
         self.imu_spec = spec_from(cfg.imu.preset, **{k: getattr(cfg.imu, k) for k in (
             "rate_hz", "gyro_noise_density", "accel_noise_density", "gyro_bias_std", "accel_bias_std",
             "gyro_bias_walk", "accel_bias_walk", "gyro_lsb", "accel_lsb", "gyro_range", "accel_range")})
@@ -105,6 +90,11 @@ class DartSimulator(Simulator):
         self.knobs = WorldKnobs()
         self.frame_hook = None
         self.step_hook = None
+        #: when True, every observation's ``info["links"]`` holds the robot's link points in the
+        #: world frame (for drawing it from outside; see :meth:`_link_points`). Off by default:
+        #: nothing is computed then.
+        self.record_links = False
+        self._link_layout = None
         self._texture = None
         self._camera = None  # built lazily (it holds a texture pyramid)
         self._camera_key = None
@@ -113,11 +103,12 @@ class DartSimulator(Simulator):
     # ------------------------------------------------------------------ pickling
     def __getstate__(self):
         state = self.__dict__.copy()
-        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_camera_cache", "_imu", "_torso_T"):
+        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_camera_cache", "_imu", "_torso_T", "_link_layout"):
             state.pop(k, None)
         state["_world"] = None
         state["_camera"] = None
         state["_camera_key"] = None
+        state["_link_layout"] = None
         return state
 
     # ------------------------------------------------------------------ interface
@@ -176,6 +167,17 @@ class DartSimulator(Simulator):
         if obs.unstable:
             self._done_obs = obs
         return obs
+
+    def sensor_timing(self) -> dict:
+        """Frames after the ``frame_substeps`` sub-steps, one IMU sample after every sub-step."""
+        cfg = self.config
+        return {
+            **super().sensor_timing(),
+            "substeps": int(cfg.substeps),
+            "physics_dt": float(cfg.dt),
+            "frame_times": [float(f * cfg.dt) for f in cfg.frame_substeps],
+            "imu_times": [float((k + 1) * cfg.dt) for k in range(cfg.substeps)],
+        }
 
     def close(self) -> None:
         self._world = None
@@ -400,6 +402,38 @@ class DartSimulator(Simulator):
         true = np.tile(np.concatenate([np.zeros(3), R.T @ -_GRAVITY]), (S, 1))
         return np.stack([f] * self.frames_per_step), self._imu.measure(true), False, False, {"tilt_max": 0.0}
 
+    def _link_points(self) -> dict:
+        """The robot as a stick figure, world frame: ``points`` (P, 3) — every body node's origin
+        (its joint), then one foot point per leaf body (its shape node farthest from its origin:
+        the sphere foot of the built-in robot) —, ``edges`` (index pairs: parent joint → child
+        joint, leaf → foot; none from the base, whose box is drawn instead) and ``feet`` (indices
+        of the foot points). Non-finite positions (unstable physics) are NaN. About 20 transform
+        reads per step."""
+        robot = self._robot
+        if self._link_layout is None or self._link_layout[0] is not robot:
+            sk = robot.skeleton
+            bodies = [sk.getBodyNode(i) for i in range(sk.getNumBodyNodes())]
+            index = {b.getName(): i for i, b in enumerate(bodies)}
+            edges, feet_nodes = [], []
+            base = robot.base.getName()
+            for i, b in enumerate(bodies):
+                parent = b.getParentBodyNode()
+                if parent is not None and parent.getName() in index and parent.getName() != base:
+                    edges.append((index[parent.getName()], i))
+                if b.getNumChildBodyNodes() == 0 and b.getNumShapeNodes() > 0:
+                    nodes = [b.getShapeNode(k) for k in range(b.getNumShapeNodes())]
+                    far = max(nodes, key=lambda sn: float(np.linalg.norm(sn.getRelativeTransform().translation())))
+                    feet_nodes.append((i, far))
+            feet = []
+            for j, (i, _sn) in enumerate(feet_nodes):
+                edges.append((i, len(bodies) + j))
+                feet.append(len(bodies) + j)
+            self._link_layout = (robot, bodies, [sn for _i, sn in feet_nodes], tuple(edges), tuple(feet))
+        _robot, bodies, foot_nodes, edges, feet = self._link_layout
+        pts = np.array([f.getWorldTransform().matrix()[:3, 3] for f in (*bodies, *foot_nodes)], dtype=np.float64)
+        pts[~np.isfinite(pts).all(axis=1)] = np.nan
+        return {"points": pts, "edges": edges, "feet": feet}
+
     def _base_pose(self) -> np.ndarray:
         M = self._robot.base.getWorldTransform().matrix()
         if not np.isfinite(M).all():
@@ -419,6 +453,8 @@ class DartSimulator(Simulator):
         else:
             motion = np.zeros(6) if zero_motion else motion_target(pose0, pose1)
         info = dict(info, friction=self._friction, step=self._step_index)
+        if self.record_links:
+            info["links"] = self._link_points()
         return Observation(frames=frames, imu=np.asarray(imu, np.float32), joint_positions=q, base_pose=pose1,
                            motion=motion, fallen=bool(fallen), unstable=bool(unstable), info=info)
 
