@@ -241,7 +241,9 @@ def _scenario_of(data: dict, source: str, registry, echo: Callable[[str], None])
             scn = build_scenario(data, source=source, registry=registry)
         except ConfigError as exc:
             unknown = [m.groups() for m in map(_UNKNOWN.match, exc.problems) if m]
-            if not unknown or len(unknown) != len(exc.problems) or not all(_drop(data, path) for path, _key in unknown):
+            # drop the unknown keys and build again: problems that follow from them (a model that
+            # failed to build, so its controller is "unknown") go away; any other problem stays
+            if not unknown or not all(_drop(data, path) for path, _key in unknown):
                 raise ConfigError(f"the run's scenario.yaml no longer validates with this egoframe: {exc}", exc.problems) from None
             dropped += [path for path, _key in unknown]
             continue
