@@ -400,3 +400,16 @@ def test_dart_reports_link_points_only_when_asked_and_a_replay_reproduces_the_ep
     assert pts.shape == (17, 3) and len(links[-1]["feet"]) == 4 and np.isfinite(pts).all()
     assert abs(pts[0, 2] - res.poses[-1, 2]) < 1e-9  # the torso's origin is the recorded pose
     assert (pts[list(links[-1]["feet"]), 2] < 0.06).all()  # feet near the ground
+
+
+def test_a_damage_scenario_leads_with_detection_and_recovery():
+    from egoframe.stages.report import damage_summary
+
+    assert damage_summary({"prediction.all.cnn.r2.dy": 0.5}) == []
+    m = {"adaptation.score.intact": 16.9, "adaptation.score.intact_std": 1.0, "adaptation.score.damaged": 2.8,
+         "adaptation.score.damaged_std": 2.0, "adaptation.score.adapted": 11.8, "adaptation.score.adapted_std": 1.5,
+         "adaptation.recovered_fraction": 0.64, "adaptation.detected_fraction": 1.0, "adaptation.detection_delay_steps": 8.6,
+         "adaptation.false_alarm_rate": 0.0, "adaptation.damage": '{"shank_scale": 0.5}', "adaptation.model": "cnn"}
+    text = "\n".join(damage_summary(m))
+    assert text.startswith("### Damage: detection and recovery")
+    assert "16.90 ± 1.00" in text and "| 0.64 |" in text and "8.6" in text and "standard deviation" in text

@@ -248,6 +248,27 @@ def scenario_sentence(ctx: StageContext, metrics: dict[str, Any]) -> str:
     return text + f"; seed {scn.seed}, {reps} replicate{'s' if reps != 1 else ''} on {scn.study.seed_space} seeds."
 
 
+def damage_summary(metrics: dict[str, Any]) -> list[str]:
+    """For a damage scenario, detection and recovery first: what a reader of one asks."""
+    if "adaptation.score.intact" not in metrics:
+        return []
+
+    def f(key: str, fmt: str = "{:.2f}") -> str:
+        v = metrics.get(key)
+        return fmt.format(v) if isinstance(v, int | float) and math.isfinite(v) else "—"
+
+    lines = [f"### Damage: detection and recovery (`{metrics.get('adaptation.damage', '?')}`, model `{metrics.get('adaptation.model', '?')}`)", "",
+             "| intact score | damaged score | adapted score | recovered fraction | damaged episodes detected | mean delay (steps) | "
+             "intact episodes with a false alarm |", "|---|---|---|---|---|---|---|"]
+    cells = [f"{f(f'adaptation.score.{c}')} ± {f(f'adaptation.score.{c}_std')}" for c in ("intact", "damaged", "adapted")]
+    cells += [f("adaptation.recovered_fraction"), f("adaptation.detected_fraction"), f("adaptation.detection_delay_steps", "{:.1f}"),
+              f("adaptation.false_alarm_rate")]
+    lines += ["| " + " | ".join(cells) + " |", "",
+              "Scores: mean ± standard deviation over the adapt stage's episodes; recovered fraction = (adapted − damaged) / "
+              "(intact − damaged). Details in *Damage detection and adaptation* below.", ""]
+    return lines
+
+
 def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list[str]], videos: dict[str, list[str]]) -> str:
     """The report's first section: headline tables, the best model and controller, two figures, the video."""
     from ..comparisons import OUTPUTS
@@ -255,6 +276,7 @@ def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
     level = ctx.scenario.study.level
     pct = f"{100 * level:g} %"
     lines = ["## Summary", ""]
+    lines += damage_summary(metrics)
     models = model_order(ctx, metrics)
     if models:
         lines += [f"### Prediction accuracy: R² over all terrains (test split), mean [{pct} interval]", "",
