@@ -85,13 +85,15 @@ def _plot(path: Path, xs: list[str], series: dict[str, list[list[float]]], flat:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from egoframe.palette import model_colour
+
     fig, axes = plt.subplots(1, len(OUTPUTS), figsize=(4.5 * len(OUTPUTS), 3.6), sharey=True)
     for j, out in enumerate(OUTPUTS):
         ax = axes[j]
         for name, vals in series.items():
-            ax.plot(range(len(xs)), [v[j] for v in vals], marker="o", label=name)
+            ax.plot(range(len(xs)), [v[j] for v in vals], marker="o", label=name, color=model_colour(name))
         for name, vals in flat.items():
-            ax.axhline(vals[j], ls="--", color="k", label=name)
+            ax.axhline(vals[j], ls="--", color=model_colour(name), label=name)
         ax.set_xticks(range(len(xs)), xs, rotation=30)
         ax.set_title(f"held-out R², {out}")
         ax.set_xlabel(xlabel)
