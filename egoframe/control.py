@@ -232,6 +232,18 @@ class EpisodeResult:
     estimates: np.ndarray  # (steps + 1, 3) controller's own (x, y, yaw) estimate; NaN for open loop
     plan_seconds: np.ndarray  # (steps,) planning time per step; NaN when not planned
     frames: np.ndarray | None = None  # (steps + 1, F, H, W) uint8 when recorded
+    #: the task's own measures of the episode (:meth:`Task.episode_metrics`: goto's final distance, success, …)
+    metrics: dict = attrs.field(factory=dict)
+
+    @property
+    def drift(self) -> tuple[float, float]:
+        """Odometry drift at the end: the distance (m) between the controller's own (x, y) estimate and
+        the true net displacement, and its heading error (rad); NaN when it keeps no estimate."""
+        if not len(self.estimates):
+            return float("nan"), float("nan")
+        k = -2 if self.unstable and len(self.estimates) > 1 else -1  # where the score was taken
+        ex, ey, eyaw = (float(v) for v in self.estimates[k])
+        return float(np.hypot(ex - self.x, ey - self.y)), float(eyaw - self.yaw)
 
 
 def net_motion(poses: np.ndarray) -> tuple[float, float, float]:
@@ -243,6 +255,17 @@ def net_motion(poses: np.ndarray) -> tuple[float, float, float]:
     heads = np.array([heading_of(quat_to_matrix(p[3:7])) for p in poses])
     steps = np.angle(np.exp(1j * np.diff(heads)))
     return float(d[0]), float(d[1]), float(np.sum(steps))
+
+
+def true_path(poses: np.ndarray) -> np.ndarray:
+    """(T, 3): the true (x lateral, y forward, yaw) at every pose, in the first pose's heading frame
+    (yaw summed from the wrapped per-step heading changes, as :func:`net_motion`)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    heads = np.array([heading_of(quat_to_matrix(p[3:7])) for p in poses])
+    yaw = np.concatenate([[0.0], np.cumsum(np.angle(np.exp(1j * np.diff(heads))))])
+    c, s = np.cos(heads[0]), np.sin(heads[0])
+    d = poses[:, :2] - poses[0, :2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], yaw], axis=1)
 
 
 def run_control_episode(
@@ -302,7 +325,10 @@ def run_control_episode(
         controller.observe(SensedObservation(obs), action)
     poses_a = np.stack(poses)
     # an unstable step's arrays are sanitised but meaningless: score where the robot was before it
-    x, y, yaw = net_motion(poses_a[:-1] if unstable and len(poses_a) > 1 else poses_a)
+    scored = poses_a[:-1] if unstable and len(poses_a) > 1 else poses_a
+    x, y, yaw = net_motion(scored)
+    measure = getattr(task, "episode_metrics", None)
+    metrics = {k: float(v) for k, v in (measure(x, y, yaw, path=true_path(scored)) if measure is not None else {}).items()}
     return EpisodeResult(
         controller=controller.name,
         task=getattr(task, "name", ""),
@@ -320,4 +346,5 @@ def run_control_episode(
         estimates=np.asarray(estimates, dtype=np.float64),
         plan_seconds=np.asarray(plan_s, dtype=np.float64),
         frames=np.stack(frames) if record_frames else None,
+        metrics=metrics,
     )

@@ -2,7 +2,8 @@
 
 A dataset is a folder::
 
-    meta.json           format version, shapes, textures, episode records, provenance
+    meta.json           format version, shapes, textures, episode records (each with the
+                        ``gait`` it walked, when recorded), provenance
     frames.npy          (n_obs, F, H, W) uint8   camera frames captured during each step
     imu.npy             (n_obs, S, 6)   float32  IMU samples taken during each step
     joints.npy          (n_obs, J)      float32  joint positions at each step's end
@@ -113,8 +114,10 @@ class DatasetWriter:
             raise ValueError(f"{name}: shape {arr.shape[1:]} differs from earlier {self._shapes[name][0]}")
         f.write(np.ascontiguousarray(arr, dtype=self._shapes[name][1]).tobytes())
 
-    def add_episode(self, observations: Sequence[Observation], actions: Sequence[np.ndarray], record: EpisodeRecord) -> None:
-        """``observations[0]`` is the reset; ``actions[k]`` produced ``observations[k+1]``."""
+    def add_episode(self, observations: Sequence[Observation], actions: Sequence[np.ndarray], record: EpisodeRecord,
+                    *, gait: str | None = None) -> None:
+        """``observations[0]`` is the reset; ``actions[k]`` produced ``observations[k+1]``; ``gait`` (the
+        name of the gait the episode walked) is recorded in its episode record when given."""
         n = len(actions)
         if len(observations) != n + 1:
             raise ValueError("an episode needs one more observation than actions")
@@ -142,7 +145,10 @@ class DatasetWriter:
         self._append("texture_id", np.full(n, tex, np.int16))
         self.n_obs += n + 1
         self.n_rows += n
-        self.episodes.append(episode_record_to_json(record))
+        entry = episode_record_to_json(record)
+        if gait is not None:
+            entry["gait"] = str(gait)
+        self.episodes.append(entry)
 
     def close(self) -> Path:
         """Finish: convert raw streams to .npy (header prepended), write meta, rename."""
@@ -248,6 +254,20 @@ class Dataset:
     @property
     def episodes(self) -> list[dict[str, Any]]:
         return list(self.meta["episodes"])
+
+    @property
+    def gaits(self) -> list[str]:
+        """The names of the gaits the episodes walked, in order of first appearance ([] when unrecorded)."""
+        return list(dict.fromkeys(e["gait"] for e in self.meta["episodes"] if e.get("gait")))
+
+    def gait_of_rows(self) -> np.ndarray:
+        """(n_rows,) the name of the gait of every row's episode ('' where unrecorded)."""
+        by_episode = {int(e["episode"]): str(e.get("gait") or "") for e in self.meta["episodes"]}
+        ep = np.asarray(self.episode)
+        names = np.array(sorted(set(by_episode.values())) or [""], dtype=object)
+        lookup = {n: i for i, n in enumerate(names)}
+        uniq, inv = np.unique(ep, return_inverse=True)
+        return names[np.array([lookup[by_episode.get(int(u), "")] for u in uniq], dtype=np.int64)[inv]] if len(ep) else np.zeros(0, object)
 
     def context_frames(self, rows: np.ndarray) -> np.ndarray:
         """Frames (n, F, H, W) uint8 that precede each row's action (the model's visual input)."""

@@ -145,13 +145,14 @@ NOT_RESULTS = ("-simulator.camera.pyramid_cache",)
 
 STAGES: tuple[StageDef, ...] = (
     # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
-    StageDef("gait", "egoframe.stages.gait", (), ("seed", "study.seed_space", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise the gait (hill climbing)"),
+    # one gait per task, each climbed on its task's reward: the tasks are part of the gait's key
+    StageDef("gait", "egoframe.stages.gait", (), ("seed", "study.seed_space", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "tasks", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise a gait per task (hill climbing)"),
     # collect and control drive the gait generator (its plugin's code is part of their keys)
     StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "stages.collect"), "collect the dataset"),
     StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "study.seed_space", "models", "randomizers", "stages.train"), "train every self-model"),
     StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
     StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.control"), "MPC task control"),
-    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control", "stages.gait.objective", "stages.gait.fall_penalty"), "damage detection and adaptation"),
+    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control", "stages.gait.objective", "stages.gait.reward_scale", "stages.gait.fall_penalty"), "damage detection and adaptation"),
     StageDef("report", "egoframe.stages.report", ("gait", "collect", "train", "evaluate", "control", "adapt"), ("*",), "metrics.json, report.md and plots"),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)

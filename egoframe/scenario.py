@@ -479,7 +479,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
     for p, m in probs:
         problems.add(p, m)
     if stages is not None:
-        _check_cross_references(stages, models, textures, registry, problems)
+        _check_cross_references(stages, models, textures, registry, problems, tasks)
         if stages.adapt.enabled and simulator is not None:
             for p, m in damage_problems(simulator, registry, stages.adapt.damage)[1]:
                 problems.add(p, m)
@@ -512,8 +512,10 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
     )
 
 
-def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple, registry: Registry, problems: _Problems) -> None:
+def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple, registry: Registry, problems: _Problems,
+                            tasks: tuple = ()) -> None:
     names = list(models)
+    _check_gait_references(stages, tasks, registry, problems)
     for i, m in enumerate(stages.train.models or ()):
         if m not in models:
             problems.add(("stages", "train", "models", i), unknown_message("model", m, names).replace("unknown model", "no model named"))
@@ -532,6 +534,31 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")
     if stages.adapt.enabled and stages.adapt.model not in models:
         problems.add(("stages", "adapt", "model"), unknown_message("model", stages.adapt.model, names))
+
+
+def _check_gait_references(stages: StagesConfig, tasks: tuple, registry: Registry, problems: _Problems) -> None:
+    """The gait settings name what exists: ``stages.gait.objective`` a task plugin, ``stages.gait.gaits``
+    the scenario's tasks, ``stages.collect.gait_mix`` the gaits the gait stage makes."""
+    from .scenario_schema import task_labels
+
+    labels = task_labels(tasks)
+    objective = stages.gait.objective
+    if objective is not None:
+        known = registry.names("task")
+        if objective not in known:
+            problems.add(("stages", "gait", "objective"), unknown_message("task plugin", objective, list(known))
+                         + " (the gait objective is a task's reward; null: every task gets a gait climbed on its own reward)")
+        gaits = [objective]
+    else:
+        gaits = labels or ["forward"]  # (a task repeated with the same configuration shares its gait: its name counts too)
+        for name in stages.gait.gaits:
+            if name not in labels:
+                problems.add(("stages", "gait", "gaits", name), unknown_message("task", name, labels).replace("unknown task", "no task named"))
+    for name in stages.collect.gait_mix:
+        if name not in gaits:
+            problems.add(("stages", "collect", "gait_mix", name),
+                         unknown_message("gait", name, gaits).replace("unknown gait", "no gait named")
+                         + " (the gait stage makes one gait per task, or one shared gait named after stages.gait.objective)")
 
 
 DAMAGE_PATH = ("stages", "adapt", "damage")

@@ -32,6 +32,19 @@ class ComponentSpec:
         return registry.build(self.kind, self.plugin, self.config)
 
 
+def task_labels(tasks) -> list[str]:
+    """The name of every task of a scenario (``tasks:`` specs, in order): the task config's ``label``
+    when it has one, else the plugin's name; a repeated name gets ``_2``, ``_3`` … (the names of
+    ``control.<task>.…`` metrics, of the per-task gaits and of the collected gaits)."""
+    out, seen = [], {}
+    for spec in tasks:
+        cfg = spec.config
+        name = (cfg.get("label") if isinstance(cfg, dict) else getattr(cfg, "label", None)) or spec.plugin
+        seen[name] = seen.get(name, 0) + 1
+        out.append(name if seen[name] == 1 else f"{name}_{seen[name]}")
+    return out
+
+
 #: the two disjoint seed spaces: settings are chosen on ``tuning`` seeds, figures reported on ``confirmation`` seeds
 SEED_SPACES = ("confirmation", "tuning")  # = egoframe.seeding.SEED_SPACES (not imported: keeps numpy out of start-up)
 

@@ -1,6 +1,6 @@
-# backward on rug: shares gait, data and models with every terrain × task scenario
-# (they all extend base.yaml and differ only in the control stage), so after the first
-# one only the control stage runs anew.
+# backward on rug: shares gait, data and models with the other backward_<terrain>
+# scenarios (they extend base.yaml and differ only in the control stage's terrain), so after the
+# first one only the control stage runs anew. The gait is the backward task's own (stages.gait).
 extends: base.yaml
 name: backward_rug
 description: "MPC backward task on the rug terrain; self-models trained on all four textures"

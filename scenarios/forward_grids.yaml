@@ -1,6 +1,6 @@
-# forward on grids: shares gait, data and models with every terrain × task scenario
-# (they all extend base.yaml and differ only in the control stage), so after the first
-# one only the control stage runs anew.
+# forward on grids: shares gait, data and models with the other forward_<terrain>
+# scenarios (they extend base.yaml and differ only in the control stage's terrain), so after the
+# first one only the control stage runs anew. The gait is the forward task's own (stages.gait).
 extends: base.yaml
 name: forward_grids
 description: "MPC forward task on the grids terrain; self-models trained on all four textures"

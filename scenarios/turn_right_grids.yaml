@@ -1,6 +1,6 @@
-# turn_right on grids: shares gait, data and models with every terrain × task scenario
-# (they all extend base.yaml and differ only in the control stage), so after the first
-# one only the control stage runs anew.
+# turn_right on grids: shares gait, data and models with the other turn_right_<terrain>
+# scenarios (they extend base.yaml and differ only in the control stage's terrain), so after the
+# first one only the control stage runs anew. The gait is the turn_right task's own (stages.gait).
 extends: base.yaml
 name: turn_right_grids
 description: "MPC turn_right task on the grids terrain; self-models trained on all four textures"

@@ -16,17 +16,22 @@ def registry() -> Registry:
     import egoframe_cpg.plugin
     import egoframe_local.plugin
     import egoframe_ray.plugin
+    import egoframe_tasks.plugin
 
     reg = Registry()
     reg.register_module(fakes, "fakes")
     reg.register_module(egoframe_cpg.plugin, "cpg")
+    reg.register_module(egoframe_tasks.plugin, "tasks")
     reg.register_module(egoframe_local.plugin, "local")
     reg.register_module(egoframe_ray.plugin, "ray")
     return reg
 
 
 def scenario(*, executor: ComponentSpec | None = None, sim: dict | None = None, gait: dict | None = None,
-             collect: dict | None = None, gait_stage: dict | None = None, seed: int = 7) -> Scenario:
+             collect: dict | None = None, gait_stage: dict | None = None, seed: int = 7,
+             tasks: tuple = ()) -> Scenario:
+    """The fake world's scenario; ``tasks``: task plugin names or (plugin, config) pairs (none: the gait
+    stage climbs one forward gait)."""
     stages = StagesConfig(
         gait=GaitStageConfig(**{"generations": 3, "population": 6, "rollout_steps": 20, "verify_episodes": 3,
                                 "verify_steps": 20, **(gait_stage or {})}),
@@ -42,7 +47,7 @@ def scenario(*, executor: ComponentSpec | None = None, sim: dict | None = None, 
         gait=ComponentSpec("gait", "cpg", gait or {"layout": "shared"}),
         models={},
         planner=ComponentSpec("planner", "none", None),
-        tasks=(),
+        tasks=tuple(ComponentSpec("task", *(t if isinstance(t, tuple) else (t, None))) for t in tasks),
         executor=executor or ComponentSpec("executor", "local", {"workers": 1}),
         stages=stages,
         raw={"name": "fake", "seed": seed},

@@ -367,5 +367,14 @@ def test_objective_of_motions_matches_the_gait_objective():
     m = np.zeros((3, 6))
     m[0, 1] = m[2, 1] = 0.01
     m[1, 5] = np.pi / 2
-    assert objective_of_motions(m, "forward") == pytest.approx(100 * 0.01 - 50 * 0.01)
-    assert objective_of_motions(m, "turn_left") == pytest.approx(100 * np.pi / 2 - 50 * 0.02)
+    from egoframe_tasks.tasks import Forward, Goto, TurnLeft
+
+    # the gait objective is the task's own step reward × stages.gait.reward_scale (50: forward's is eq. 2)
+    assert objective_of_motions(m, Forward()) == pytest.approx(100 * 0.01 - 50 * 0.01)
+    assert objective_of_motions(m, TurnLeft()) == pytest.approx(50 * np.pi / 2)
+    assert objective_of_motions(m, TurnLeft(), scale=1.0) == pytest.approx(np.pi / 2)
+    # goto: the progress toward the goal telescopes to the distance gained (the last step is in the start frame's −x)
+    g = Goto()
+    assert objective_of_motions(m, g) == pytest.approx(50 * 2 * (1.5 - np.hypot(-0.01, 1.5 - 0.01)))
+    with pytest.raises(TypeError, match="not its name"):
+        objective_of_motions(m, "forward")

@@ -83,12 +83,13 @@ def test_hill_climbing_improves_on_fake_robot():
     from tests import fakes
     from egoframe.stages.gait import evaluate_candidate
     from egoframe.world import BuiltSpec, WorldSpec
+    from egoframe_tasks.tasks import Forward
 
     ws = WorldSpec(BuiltSpec("simulator", "fake", "fake", "tests.fakes:FakeSimulator", fakes.FakeSimConfig()))
     g = CPGGait(CPGConfig(layout="shared", initial=tuple([0.0] * 16)))
 
     def evaluate(batch):
-        return [evaluate_candidate(ws, g, p, [1], 24, "forward", 1000.0) for p in batch]
+        return [evaluate_candidate(ws, g, p, [1], 24, Forward(), 1000.0) for p in batch]
 
     start = evaluate([g.params])[0]
     res = g.optimize(evaluate, np.random.default_rng(0), generations=8, population=10)

@@ -37,7 +37,8 @@ def test_the_view_hands_out_declared_settings_only():
         view.stages.collect.episodes
     with pytest.raises(UndeclaredReadError, match=r"stages\.train"):
         view.stages.train
-    for section in ("name", "raw", "models", "tasks", "planner", "executor"):
+    assert view.tasks is scn.tasks  # a gait per task, climbed on the task's reward: the tasks are in the gait's key
+    for section in ("name", "raw", "models", "planner", "executor"):
         with pytest.raises(UndeclaredReadError, match=section):
             getattr(view, section)
     with pytest.raises(AttributeError, match="no attribute"):  # a typo is an AttributeError, as on the scenario
@@ -82,7 +83,7 @@ def test_an_undeclared_read_stops_the_run_naming_stage_and_section(tmp_path, fak
 def test_the_real_gait_and_collect_stages_read_only_what_they_declare(tmp_path):
     """The stages themselves under their views (fake world; the smoke scenario runs every stage so)."""
     reg = h.registry()
-    sc = h.scenario()
+    sc = h.scenario(tasks=("forward", "backward"))  # a gait per task, mixed in the data
     sc = attrs.evolve(sc, stages=attrs.evolve(sc.stages, gait=attrs.evolve(sc.stages.gait, generations=1, population=2, verify_episodes=1),
                                               collect=attrs.evolve(sc.stages.collect, episodes=2, holdout_episodes=1, shards=1)))
 
@@ -95,5 +96,5 @@ def test_the_real_gait_and_collect_stages_read_only_what_they_declare(tmp_path):
 
     run(gait, "gait", tmp_path / "gait", {})
     summary = run(collect, "collect", tmp_path / "collect", {"gait": tmp_path / "gait"})
-    assert summary["episodes"] == 3
+    assert summary["episodes"] == 3 and set(summary["per_gait_episodes"]) == {"forward", "backward"}
     assert "scenario" not in summary["provenance"]  # the name is no input of collect: it is not recorded

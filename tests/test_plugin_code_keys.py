@@ -127,20 +127,21 @@ def test_editing_or_bumping_an_installed_plugin_reruns_exactly_the_stages_that_u
     assert _run(tmp_path, reg, "r1") == ["gait", "collect", "train", "evaluate", "control"]
     assert _run(tmp_path, reg, "r2") == []  # nothing changed: everything from the cache
 
-    # the author halves the reward in the installed code, same version: only control uses the task
+    # the author halves the reward in the installed code, same version: the gait stage climbs the task's
+    # gait on that reward and control plans with it, so the gait reruns and everything downstream of it
     components = target / PLUGIN / "components.py"
     components.write_text(components.read_text().replace("WEIGHT = 1.0", "WEIGHT = 0.5"))
     edited = reg.code_identity("task", "tiny")["source"]
     assert edited != ident["source"]  # noticed in the same process
-    assert _run(tmp_path, reg, "r3") == ["control"]
+    assert _run(tmp_path, reg, "r3") == ["gait", "collect", "train", "evaluate", "control"]
     assert _run(tmp_path, reg, "r4") == []
 
-    # a new release with that code: the version alone changes the key of control, and only control's
+    # a new release with that code: the version alone changes the keys of the stages that read the task
     target2 = plugin_path(_install(tmp_path, "site2", "0.2.0", 0.5))
     reg2 = _registry(target2)
     ident2 = reg2.code_identity("task", "tiny")
     assert ident2["version"] == "0.2.0" and ident2["source"] == edited  # the same code
-    assert _run(tmp_path, reg2, "r5") == ["control"]
+    assert _run(tmp_path, reg2, "r5") == ["gait", "collect", "train", "evaluate", "control"]
 
 
 def test_an_index_release_is_identified_by_its_version(tmp_path, fake_stages, plugin_path):
@@ -189,7 +190,7 @@ def test_which_stages_carry_which_components(tmp_path, fake_stages):
     scn = build_scenario(dict(fake_components.SCENARIO), registry=fake_components.registry())
     pipe = Pipeline(scn, runs_root=tmp_path, run_id="x", registry=fake_components.registry())
     kinds = {s.name: sorted({k for k, _ in components_read(s, pipe.resolved)}) for s in STAGES}
-    assert kinds["gait"] == ["gait", "randomizer", "simulator"]
+    assert kinds["gait"] == ["gait", "randomizer", "simulator", "task"]  # a gait per task, on its reward
     assert kinds["train"] == ["randomizer", "self_model"]
     assert kinds["evaluate"] == ["self_model"]
     assert "task" in kinds["control"] and "task" not in kinds["collect"]

@@ -10,8 +10,19 @@ import numpy as np
 
 @attrs.frozen
 class TaskState:
-    """What a task may know beyond the step: the pose integrated from the model's own
-    predictions since the episode started (never the simulator's true pose)."""
+    """What a task may know beyond the step: the robot's pose (x, y, yaw) in the episode's start
+    heading frame before the step.
+
+    * In a control episode it is the controller's **own** estimate, integrated from the
+      self-model's predictions of every executed action (never the simulator's true pose), and
+      ``motion`` is a predicted step in the body frame at the step's start. A task that steers to
+      a place (``goto``) reads ``x``, ``y`` and ``yaw`` from here.
+    * In the gait stage (offline gait design, :mod:`egoframe.stages.gait`) the reward is taken on
+      the *true* motion: each step's displacement expressed in the start heading frame (eq. 2
+      measures it so: drifting sideways or turning away costs) from ``TaskState(x, y, 0)`` — the
+      true position, the heading already folded into the motion, so ``state.advance(motion)`` is
+      the true position after the step in both uses.
+    """
 
     x: float = 0.0  # lateral, m, in the episode's start heading frame
     y: float = 0.0  # forward, m
@@ -43,11 +54,24 @@ class Task(abc.ABC):
 
     E.g. walking forward: ``reward_signs = {"dy": 1, "dx": 0}``, ``score_signs = {"y": 1, "yaw": 0}``.
     None (the default): undeclared, the suite cannot check the direction (and says so).
+
+    A direction that is not along one axis (walk to a goal at 30° to the left) is declared as
+    combinations: ``reward_directions = [({"dx": -0.5, "dy": 0.866}, 1), ({"dx": 0.866, "dy": 0.5}, 0)]``
+    (a motion vector, normalised by the suite, and its sign, with the meaning above) and
+    ``score_directions`` likewise over ``x``, ``y``, ``yaw``. Declarations may be instance
+    attributes computed from the config. All are checked from the episode's start
+    (``TaskState()``, the net displacement 0).
+
+    Optional: :meth:`episode_metrics` — task-specific measures of an episode beyond the score
+    (``goto``: the final distance to the goal and success), reported by the control stage per
+    controller as ``control.<task>.<controller>.<name>_mean`` (and the per-episode list).
     """
 
     name: str = ""
     reward_signs: dict[str, float] | None = None
     score_signs: dict[str, float] | None = None
+    reward_directions: list[tuple[dict[str, float], float]] | None = None
+    score_directions: list[tuple[dict[str, float], float]] | None = None
 
     @abc.abstractmethod
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
@@ -57,3 +81,9 @@ class Task(abc.ABC):
     def score(self, x: float, y: float, yaw: float) -> float:
         """Episode score from the net displacement (x lateral, y forward, m) and heading
         change (rad) in the episode's start heading frame."""
+
+    def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:
+        """Task-specific measures of an episode (default none) from its true net displacement and
+        heading change, and ``path`` (T, 3): the true (x, y, yaw) in the start heading frame at every
+        step, start included (None when unknown). Values are floats (a bool counts as 0/1)."""
+        return {}

@@ -63,6 +63,7 @@ from ..interfaces import Job
 from ..odometry import FEATURE_VERSION, Calibration, Odometry, OnlineOdometry, dataset_features, first_alarm, rmse_per_output
 from ..records import MOTION_NAMES, step_motions
 from ..scenario import damaged_simulator
+from ..scenario_schema import ComponentSpec
 from ..seeding import derive_seed, stage_seed
 from ..world import WorldSpec, texture_labels
 
@@ -287,7 +288,7 @@ def run(ctx) -> dict[str, Any]:
     out = Path(ctx.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    gait = load_gait_from(ctx)
+    gait = load_gait_from(ctx, task_name)  # the task's own gait
     ds, split = load_split(ctx.inputs["collect"])
     odo, odo_test = _odometry(ctx, ds, split)
     odo.save(out / "odometry.npz")
@@ -341,8 +342,11 @@ def run(ctx) -> dict[str, Any]:
         if regait:
             from .regait import reoptimize_gait
 
-            new_gait, regait_info = reoptimize_gait(ctx, cfg, damaged_ws, gait, odo, task,
-                                                    terrain, tseed, scn.stages.gait.objective, scn.stages.gait.fall_penalty)
+            # the reward that climbed the intact gait: the task's own (or the shared stages.gait.objective's)
+            goal = scn.stages.gait.objective
+            objective_task = ctx.build(ComponentSpec("task", goal, None)) if goal is not None else task
+            new_gait, regait_info = reoptimize_gait(ctx, cfg, damaged_ws, gait, odo, task, terrain, tseed, objective_task,
+                                                    scn.stages.gait.fall_penalty, scn.stages.gait.reward_scale)
             ctx.log.info("adapt: new gait %s; true forward %.1f → %.1f mm/step in its rollouts", "found" if regait_info["changed"] else "not found",
                          regait_info["forward_mm_per_step_before"], regait_info["forward_mm_per_step_after"])
         t_regait = time.perf_counter()

@@ -1,4 +1,14 @@
-"""Stage ``collect``: gather episodes of the noisy gait across textures and randomizers.
+"""Stage ``collect``: gather episodes of the noisy gaits across textures and randomizers.
+
+Gaits. The gait stage makes one gait per task; the data mixes them, so every self-model is
+trained on the motions it will be asked to predict. Each episode walks one gait (with the σ
+noise of eq. 3), in the proportions of ``stages.collect.gait_mix`` (default: equal shares of
+every gait). The assignment is a function of the plan only: per set (training, held-out) the
+episodes, ordered texture by texture, take the gaits of a smooth weighted round robin (so every
+texture gets its share), then each texture's labels are shuffled with a seed of their own (so a
+gait is not tied to a texture seed). With a single gait every episode walks it and the data are
+exactly those of a one-gait collection. Each episode's gait is recorded in the dataset's episode
+records (``meta.json``: ``episodes[k]["gait"]``) and the parameters of every gait in its provenance.
 
 Plan. Training episodes ``0 … episodes-1`` cycle through the scenario's textures and, per
 texture, through ``texture_seeds`` texture variants; ``holdout_episodes`` more episodes use
@@ -34,11 +44,12 @@ import numpy as np
 
 from .. import __version__
 from ..dataset import Dataset, DatasetWriter, merge, split_by_episode
+from ..errors import ConfigError
 from ..interfaces import GaitGenerator, Job
 from ..rollout import run_episode
 from ..seeding import derive_seed, rng_for
 from ..world import WorldSpec, texture_labels
-from .gait import load_gait
+from .gait import gait_files, gait_index, load_gaits
 
 
 @attrs.frozen
@@ -48,14 +59,61 @@ class EpisodePlan:
     texture_seed: int
     seed: int
     heldout: bool = False
+    gait: str = ""  # the name of the gait the episode walks ('' : the one gait)
 
 
 def texture_seed_values(root: int, texture: str, k: int) -> int:
     return derive_seed(root, "texture", texture, k) % (2**31)
 
 
-def plan_episodes(root: int, textures: list[str], cfg) -> list[EpisodePlan]:
-    """Every episode's texture, texture seed and seed (a function of the episode index)."""
+def round_robin(n: int, weights: dict[str, float]) -> list[str]:
+    """``n`` labels in smooth weighted round robin: after every prefix each label's count is within one
+    of its share (``weights`` normalised; zero weights never chosen)."""
+    names = [k for k, w in weights.items() if w > 0]
+    total = float(sum(weights[k] for k in names))
+    current = dict.fromkeys(names, 0.0)
+    out = []
+    for _ in range(n):
+        for k in names:
+            current[k] += weights[k] / total
+        pick = max(names, key=lambda k: current[k])  # ties: the first
+        current[pick] -= 1.0
+        out.append(pick)
+    return out
+
+
+def assign_gaits(root: int, plans: list[EpisodePlan], weights: dict[str, float]) -> list[EpisodePlan]:
+    """``plans`` with their gaits (module docstring: round robin texture by texture, then shuffled within
+    each texture with ``derive_seed(root, "collect", "gaits", set, texture)``)."""
+    names = [k for k, w in weights.items() if w > 0]
+    if len(names) == 1:
+        return [attrs.evolve(p, gait=names[0]) for p in plans]
+    out = list(plans)
+    for held in (False, True):
+        members = [i for i, p in enumerate(plans) if p.heldout == held]
+        rank = {t: r for r, t in enumerate(dict.fromkeys(plans[i].texture for i in members))}
+        idx = sorted(members, key=lambda i: (rank[plans[i].texture], i))  # texture by texture, in plan order
+        labels = round_robin(len(idx), weights)
+        by_texture: dict[str, list[int]] = {}
+        for pos, i in enumerate(idx):
+            by_texture.setdefault(plans[i].texture, []).append(pos)
+        for tex, positions in by_texture.items():
+            mine = [labels[q] for q in positions]
+            rng = rng_for(root, "collect", "gaits", "heldout" if held else "train", tex)
+            for q, lab in zip(positions, (mine[j] for j in rng.permutation(len(mine))), strict=True):
+                i = idx[q]
+                out[i] = attrs.evolve(plans[i], gait=lab)
+    return out
+
+
+def plan_episodes(root: int, textures: list[str], cfg, gaits: dict[str, float] | None = None) -> list[EpisodePlan]:
+    """Every episode's texture, texture seed, seed (a function of the episode index) and gait
+    (``gaits``: name → weight; None: one unnamed gait)."""
+    plans = _plan_textures(root, textures, cfg)
+    return assign_gaits(root, plans, gaits) if gaits else plans
+
+
+def _plan_textures(root: int, textures: list[str], cfg) -> list[EpisodePlan]:
     if not textures:
         textures = [""]
     plans = []
@@ -85,7 +143,7 @@ def heldout_seeds(root: int, textures: list[str], cfg) -> list[int]:
 
 def collect_shard(
     world_spec: WorldSpec,
-    gait: GaitGenerator,
+    gait: GaitGenerator | dict[str, GaitGenerator],
     plans: list[EpisodePlan],
     sigma: float,
     max_steps: int,
@@ -93,7 +151,9 @@ def collect_shard(
     textures: list[str],
     provenance: dict[str, Any],
 ) -> dict[str, Any]:
-    """Job: run ``plans`` and write them as one dataset folder ``out_dir`` (atomically)."""
+    """Job: run ``plans`` and write them as one dataset folder ``out_dir`` (atomically). ``gait``: the
+    one gait of every episode, or ``{name: gait}`` (each plan walks ``gaits[plan.gait]``)."""
+    gaits = gait if isinstance(gait, dict) else None
     t0 = time.perf_counter()
     world = world_spec.world(randomize=True)
     timing = sensor_provenance(world.sim)
@@ -101,14 +161,16 @@ def collect_shard(
     falls = 0
     forward = 0.0
     per_texture: Counter = Counter()
+    per_gait: Counter = Counter()
     try:
         for p in plans:
             world.use_texture(p.texture or None, p.texture_seed)
             rng = rng_for(p.seed, "actions")
+            g = gaits[p.gait] if gaits is not None else gait
             obs, acts, rec = run_episode(
                 world.sim,
                 world.schedule,
-                lambda t, _o, rng=rng: gait.sample(t, rng, sigma),
+                lambda t, _o, rng=rng, g=g: g.sample(t, rng, sigma),
                 seed=p.seed,
                 max_steps=max_steps,
                 texture_name=p.texture,
@@ -116,10 +178,11 @@ def collect_shard(
                 episode_index=p.index,
             )
             # the stored action is exactly the executed one (run_episode clips; sample is clipped)
-            writer.add_episode(obs, acts, rec)
+            writer.add_episode(obs, acts, rec, gait=p.gait or None)
             falls += int(rec.fell or rec.unstable)
             forward += float(sum(o.motion[1] for o in obs[1:]))
             per_texture[p.texture] += 1
+            per_gait[p.gait] += 1
         writer.close()
     except BaseException:
         writer.abort()
@@ -131,6 +194,7 @@ def collect_shard(
         "falls": falls,
         "forward_m": forward,
         "per_texture": dict(per_texture),
+        "per_gait": dict(per_gait),
         "seconds": time.perf_counter() - t0,
         "pid": os.getpid(),
         "sensor": timing,
@@ -179,6 +243,30 @@ def pregenerate_textures(ex, world_spec: WorldSpec, plans: list[EpisodePlan], fo
     return spec
 
 
+def gait_weights(names: list[str], mix: dict, aliases: dict[str, str] | None = None) -> dict[str, float]:
+    """The weight of every gait: ``stages.collect.gait_mix`` (a gait it leaves out gets 0), or equal.
+    ``aliases``: task name → the name of its gait (tasks that share a gait add their weights)."""
+    if not mix:
+        return dict.fromkeys(names, 1.0)
+    aliases = {**(aliases or {}), **{n: n for n in names}}
+    unknown = sorted(set(mix) - set(aliases))
+    if unknown:
+        raise ConfigError(f"stages.collect.gait_mix: {', '.join(map(repr, unknown))} name no gait of the gait stage "
+                          f"(gaits: {', '.join(names)}; one per task, or the one shared gait of stages.gait.objective)")
+    weights = dict.fromkeys(names, 0.0)
+    for k, w in mix.items():
+        weights[aliases[k]] += float(w)
+    if not any(w > 0 for w in weights.values()):
+        raise ConfigError("stages.collect.gait_mix: gives no gait a positive weight")
+    return weights
+
+
+def gait_aliases(folder) -> dict[str, str]:
+    """Task name → the name of its gait, from a gait stage folder's index."""
+    names = {file: name for name, file in gait_files(folder).items()}
+    return {task: names[file] for task, file in gait_index(folder).items() if file in names}
+
+
 def default_shards(cfg, executor) -> int:
     return int(cfg.shards) if cfg.shards is not None else max(1, 2 * int(getattr(executor, "workers", 1) or 1))
 
@@ -186,10 +274,12 @@ def default_shards(cfg, executor) -> int:
 def run(ctx) -> dict[str, Any]:
     sc = ctx.scenario
     cfg = sc.stages.collect
-    gait = load_gait(ctx)
+    gaits = load_gaits(ctx)  # every task's gait (one per distinct gait), in the gait stage's order
+    weights = gait_weights(list(gaits), cfg.gait_mix, gait_aliases(ctx.inputs["gait"]))
+    gaits = {k: g for k, g in gaits.items() if weights[k] > 0}
     world_spec = WorldSpec.from_scenario(sc, ctx.registry)
     textures = texture_labels(sc.textures)
-    plans = plan_episodes(ctx.seed, textures, cfg)
+    plans = plan_episodes(ctx.seed, textures, cfg, weights)
     ex = ctx.executor()
     n_shards = min(default_shards(cfg, ex), len(plans))
     bounds = np.linspace(0, len(plans), n_shards + 1).round().astype(int)
@@ -200,7 +290,9 @@ def run(ctx) -> dict[str, Any]:
         "egoframe_version": __version__,
         "seed": int(ctx.seed),
         "gait_plugin": sc.gait.plugin,
-        "gait_params": [float(v) for v in gait.params],
+        "gait_params": [float(v) for v in next(iter(gaits.values())).params],  # the first gait's
+        "gaits": {k: [float(v) for v in g.params] for k, g in gaits.items()},
+        "gait_mix": {k: w / sum(weights.values()) for k, w in weights.items() if w > 0},
         "sigma": float(cfg.sigma),
         "max_steps": int(cfg.max_steps),
     }
@@ -214,7 +306,7 @@ def run(ctx) -> dict[str, Any]:
     jobs = [
         Job(
             collect_shard,
-            (world_spec, gait, plans[lo:hi], float(cfg.sigma), int(cfg.max_steps), str(shard_root / f"shard-{k:04d}"), textures, provenance),
+            (world_spec, gaits, plans[lo:hi], float(cfg.sigma), int(cfg.max_steps), str(shard_root / f"shard-{k:04d}"), textures, provenance),
             key=f"collect-shard-{k}",
         )
         for k, (lo, hi) in enumerate(itertools.pairwise(bounds))
@@ -252,8 +344,10 @@ def run(ctx) -> dict[str, Any]:
     rows = int(sum(r["rows"] for r in results))
     episodes = int(sum(r["episodes"] for r in results))
     per_tex: Counter = Counter()
+    per_gait: Counter = Counter()
     for r in results:
         per_tex.update(r["per_texture"])
+        per_gait.update(r["per_gait"])
     summary = {
         "episodes": episodes,
         "heldout_episodes": int(sum(p.heldout for p in plans)),
@@ -263,6 +357,7 @@ def run(ctx) -> dict[str, Any]:
         "fall_rate": float(sum(r["falls"] for r in results) / max(episodes, 1)),
         "mean_forward_mm_per_step": float(1000 * sum(r["forward_m"] for r in results) / max(rows, 1)),
         "per_texture_episodes": dict(per_tex),
+        "per_gait_episodes": {k: int(per_gait.get(k, 0)) for k in gaits},
         "shards": len(jobs),
         "workers": int(getattr(ex, "workers", 1)),
         "executor": getattr(ex, "name", "") or type(ex).__name__,

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import attrs
 
 from ..config import check_cross_fields, field
 
+#: the gait objectives of the old ``stages.gait.objective`` (each now a task plugin's reward)
 OBJECTIVES = ("forward", "backward", "turn_left", "turn_right")
 
 # Upper bounds of the counts: generous for any real study, small enough that a typo
@@ -27,11 +30,49 @@ class GaitStageConfig:
     rollout_steps: int = field(200, "control steps per candidate rollout (supplement §3: 200)", ge=1, le=MAX_STEPS)
     rollout_episodes: int = field(1, "rollouts (seeds) averaged per candidate", ge=1, le=MAX_ROLLOUTS)
     wall_time_s: float | None = field(None, "stop after this many seconds (None: no limit)", gt=0)
-    objective: str = field("forward", "what the gait should do", choices=OBJECTIVES)
+    objective: str | None = field(
+        None,
+        "null (the default): one gait per task of `tasks:`, each hill-climbed on that task's own step reward on the "
+        "true motion; a task plugin name (e.g. the old 'forward', 'backward', 'turn_left', 'turn_right'): the old "
+        "behaviour, one gait climbed on that task's reward (its default configuration) drives every task")
+    reward_scale: float = field(
+        50.0, "the task's step reward is multiplied by this in the gait objective: 50 makes forward's 2δy − |δx| "
+        "the supplement's eq. 2, 100Δy − 50|Δx|, so fall_penalty keeps its meaning", gt=0)
+    gaits: dict = field(
+        factory=dict,
+        help="gaits given instead of hill-climbed, per task name: {TASK: {params: [..]}} (the gait plugin's parameters) or "
+        "{TASK: {path: FILE}} (a gait.json written by a run); the other tasks are climbed as usual")
     fall_penalty: float = field(1000.0, "reward subtracted for a fall", ge=0)
     verify_episodes: int = field(20, "seeded episodes measuring the final gait", ge=1, le=MAX_EPISODES)
     verify_steps: int = field(56, "steps per verification episode (56 = 14 s)", ge=1, le=MAX_STEPS)
     initial: tuple[float, ...] | None = field(None, "start from these parameters instead of the plugin's default")
+
+    def __attrs_post_init__(self):
+        """Cross-field rules: every entry of ``gaits`` gives parameters or a file, and gaits per task
+        do not mix with one shared ``objective`` gait."""
+        check_cross_fields(gait_entry_problems(self.gaits, self.objective))
+
+
+def gait_entry_problems(gaits: dict, objective: str | None) -> list[tuple[tuple, str]]:
+    """Problems of a ``stages.gait.gaits`` mapping, keyed relative to the gait stage config."""
+    out: list[tuple[tuple, str]] = []
+    if gaits and objective is not None:
+        out.append((("gaits",), f"gives gaits per task, but objective: {objective!r} asks for one shared gait; "
+                                 "set objective: null (gaits per task) or drop gaits"))
+    for task, entry in gaits.items():
+        at = ("gaits", str(task))
+        if not isinstance(entry, dict) or len(entry) != 1 or next(iter(entry)) not in ("params", "path"):
+            out.append((at, f"expected {{params: [numbers]}} or {{path: gait.json}}, got {entry!r}"))
+            continue
+        (kind, value), = entry.items()
+        if kind == "path" and (not isinstance(value, str) or not value):
+            out.append((at + ("path",), f"expected a file path, got {value!r}"))
+        if kind == "params":
+            ok = isinstance(value, list | tuple) and len(value) > 0 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            if not ok:
+                out.append((at + ("params",), f"expected a list of finite numbers, got {value!r}"))
+    return out
 
 
 @attrs.frozen
@@ -45,14 +86,24 @@ class CollectStageConfig:
     holdout_episodes: int = field(8, "episodes collected on the held-out texture seeds", ge=0, le=MAX_EPISODES)
     val_fraction: float = field(0.1, "share of episodes for validation", ge=0, lt=1)
     test_fraction: float = field(0.2, "share of episodes for the test split", ge=0, lt=1)
+    gait_mix: dict = field(
+        factory=dict,
+        help="share of the episodes per gait (task name → weight ≥ 0, normalised; a gait left out gets 0); empty: every "
+        "gait of the gait stage in equal shares. Episodes are assigned per texture, in exact quotas, shuffled with the seed")
 
     def __attrs_post_init__(self):
-        """Cross-field rule: validation and test leave episodes to train on."""
-        check_cross_fields(
-            [("test_fraction", f"val_fraction + test_fraction must be < 1 (training needs episodes), got "
-                               f"{self.val_fraction} + {self.test_fraction}")]
-            if self.val_fraction + self.test_fraction >= 1 else []
-        )
+        """Cross-field rules: validation and test leave episodes to train on; the gait mix has
+        finite non-negative weights, one of them positive."""
+        problems = []
+        if self.val_fraction + self.test_fraction >= 1:
+            problems.append(("test_fraction", f"val_fraction + test_fraction must be < 1 (training needs episodes), got "
+                                              f"{self.val_fraction} + {self.test_fraction}"))
+        for name, w in self.gait_mix.items():
+            if isinstance(w, bool) or not isinstance(w, int | float) or not math.isfinite(w) or w < 0:
+                problems.append((("gait_mix", str(name)), f"expected a finite weight >= 0, got {w!r}"))
+        if self.gait_mix and not problems and not any(w > 0 for w in self.gait_mix.values()):
+            problems.append(("gait_mix", "needs at least one positive weight"))
+        check_cross_fields(problems)
 
 
 @attrs.frozen

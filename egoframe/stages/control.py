@@ -1,11 +1,15 @@
 """Control stage: every task × every controller × K episodes, on the same seeds.
 
-Inputs: ``gait`` (``gait.json``: the optimised gait parameters) and ``train`` (the trained
-self-models). Outputs in ``ctx.out``:
+Inputs: ``gait`` (the optimised gait of every task: ``gait.json`` and ``gait_<task>.json``) and
+``train`` (the trained self-models). Every task is walked around its *own* gait: the open-loop
+baseline of a task is that gait, and the MPC samples around it. Outputs in ``ctx.out``:
 
 * ``control.json`` — flat keys ``control.<task>.<controller>.<score_mean|score_std|episodes|
-  falls|plan_ms_mean|y_mean|yaw_mean>`` plus lists ``….scores`` (one per episode), the terrain
-  and the episode seeds;
+  falls|plan_ms_mean|x_mean|y_mean|yaw_mean>`` plus lists ``….scores`` (one per episode), the terrain
+  and the episode seeds; for controllers that keep an odometry estimate ``….drift_m_mean|drift_m_max|
+  drift_yaw_abs_mean`` (its distance from the true position at the end) and ``….drift_m_episodes``;
+  for tasks with :meth:`~egoframe.interfaces.Task.episode_metrics` (goto: ``final_distance``,
+  ``success``, ``closest_distance``, ``reached``) ``….<name>_mean|_median|_min|_max`` and ``….<name>_episodes``;
 * ``trajectories.npz`` — per (task, controller, episode): true torso poses, executed actions
   and the controller's own pose estimate;
 * ``trajectories_<task>.png`` — top-down true torso paths in the start heading frame, one
@@ -40,11 +44,12 @@ from ..seeding import derive_seed
 
 
 # ------------------------------------------------------------------ inputs
-def load_gait_from(ctx: StageContext):
-    """The scenario's gait generator with the parameters of the gait stage's ``gait.json``."""
+def load_gait_from(ctx: StageContext, task: str | None = None):
+    """The scenario's gait generator with the parameters the gait stage made for ``task`` (its own
+    nominal gait; None: the first task's, ``gait.json``)."""
     from .gait import load_gait
 
-    return load_gait(ctx)
+    return load_gait(ctx, task=task)
 
 
 def load_model_from(ctx: StageContext, key: str):
@@ -80,14 +85,12 @@ def offline_only(spec) -> bool:
 
 
 def task_names(ctx: StageContext) -> list[tuple[str, Any]]:
-    out, seen = [], {}
-    for spec in ctx.scenario.tasks:
-        name = spec.plugin
-        seen[name] = seen.get(name, 0) + 1
-        if seen[name] > 1:
-            name = f"{name}_{seen[name]}"
-        out.append((name, spec))
-    return out
+    """(name, spec) of every task: :func:`~egoframe.scenario_schema.task_labels` (the plugin, or the
+    config's ``label``; repeats get ``_2``, …)."""
+    from ..scenario_schema import task_labels
+
+    specs = list(ctx.scenario.tasks)
+    return list(zip(task_labels(specs), specs, strict=True))
 
 
 def terrain_spec(ctx: StageContext):
@@ -128,7 +131,7 @@ def run(ctx: StageContext) -> None:
     tasks = task_names(ctx)
     if not tasks:
         raise ConfigError("tasks: the control stage needs at least one task")
-    gait = load_gait_from(ctx)
+    gaits = {name: load_gait_from(ctx, name) for name, _ in tasks}  # every task walks around its own gait
     models = {}
     for n in names:
         _, key = parse_controller(n)
@@ -138,11 +141,15 @@ def run(ctx: StageContext) -> None:
     seeds = [derive_seed(ctx.seed, "control", "episode", k) for k in range(cfg.episodes)]
     video_done = not cfg.video
     results: dict[tuple[str, str], list[EpisodeResult]] = {}
+    goals: dict[str, tuple[float, float, float]] = {}
     total = len(tasks) * len(names) * cfg.episodes
     bar = ctx.progress(total * cfg.steps, "control", unit="step")
     try:
         for task_name, task_spec in tasks:
             task = ctx.build(task_spec)
+            gait = gaits[task_name]
+            if getattr(task, "goal", None) is not None:
+                goals[task_name] = (*(float(v) for v in task.goal), float(getattr(task.config, "radius", 0.0)))
             for cname in names:
                 _, key = parse_controller(cname)
                 if key is None:
@@ -172,7 +179,7 @@ def run(ctx: StageContext) -> None:
             sim.close()
         except Exception:  # noqa: BLE001
             pass
-    write_outputs(ctx.out, results, [t for t, _ in tasks], names, terrain=terrain, seeds=seeds)
+    write_outputs(ctx.out, results, [t for t, _ in tasks], names, terrain=terrain, seeds=seeds, goals=goals)
 
 
 # ------------------------------------------------------------------ outputs
@@ -194,6 +201,21 @@ def summarise(results: dict[tuple[str, str], list[EpisodeResult]], terrain: str,
         if plan.size:
             out[f"{p}.plan_ms_mean"] = float(plan.mean() * 1e3)
         out[f"{p}.scores"] = [float(s) for s in scores]
+        # the controller's own odometry against the truth at the end (controllers that keep an estimate)
+        drift = np.array([e.drift for e in eps], dtype=np.float64).reshape(-1, 2)
+        if drift.size and np.isfinite(drift).all():
+            out[f"{p}.drift_m_mean"] = float(drift[:, 0].mean())
+            out[f"{p}.drift_m_max"] = float(drift[:, 0].max())
+            out[f"{p}.drift_yaw_abs_mean"] = float(np.abs(drift[:, 1]).mean())
+            out[f"{p}.drift_m_episodes"] = [float(v) for v in drift[:, 0]]
+        # the task's own measures (goto: final distance, success, …): mean, median, range and every episode
+        for name in dict.fromkeys(k for e in eps for k in e.metrics):
+            v = np.array([e.metrics.get(name, np.nan) for e in eps], dtype=np.float64)
+            out[f"{p}.{name}_mean"] = float(np.mean(v))
+            out[f"{p}.{name}_median"] = float(np.median(v))
+            out[f"{p}.{name}_min"] = float(np.min(v))
+            out[f"{p}.{name}_max"] = float(np.max(v))
+            out[f"{p}.{name}_episodes"] = [float(x) for x in v]
     return out
 
 
@@ -204,10 +226,11 @@ def _fmt(v: float) -> str:
 def scores_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ...]) -> str:
     lines = [
         f"Terrain `{summary['control.terrain']}`; score mean ± std over episodes (same seeds for every controller); "
-        "y, yaw: mean true net forward displacement (m) and heading change (rad).",
+        "x, y, yaw: mean true net lateral and forward displacement (m) and heading change (rad), start heading frame; "
+        "drift: mean distance between the controller's own odometry estimate and the true position at the end (m).",
         "",
-        "| task | controller | score (mean ± std) | episodes | falls | y (m) | yaw (rad) | plan ms/step |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | controller | score (mean ± std) | episodes | falls | x (m) | y (m) | yaw (rad) | drift (m) | plan ms/step |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for t in tasks:
         for n in names:
@@ -215,12 +238,42 @@ def scores_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ..
             if f"{p}.score_mean" not in summary:
                 continue
             plan = summary.get(f"{p}.plan_ms_mean")
+            drift = summary.get(f"{p}.drift_m_mean")
             lines.append(
                 f"| {t} | {n} | {_fmt(summary[f'{p}.score_mean'])} ± {_fmt(summary[f'{p}.score_std'])} | "
-                f"{summary[f'{p}.episodes']} | {summary[f'{p}.falls']} | {summary[f'{p}.y_mean']:.3f} | "
-                f"{summary[f'{p}.yaw_mean']:.3f} | {'—' if plan is None else f'{plan:.1f}'} |"
+                f"{summary[f'{p}.episodes']} | {summary[f'{p}.falls']} | {summary[f'{p}.x_mean']:.3f} | {summary[f'{p}.y_mean']:.3f} | "
+                f"{summary[f'{p}.yaw_mean']:.3f} | {'—' if drift is None else f'{drift:.3f}'} | {'—' if plan is None else f'{plan:.1f}'} |"
             )
-    return "\n".join(lines) + "\n"
+    goal_rows = goal_table(summary, tasks, names)
+    return "\n".join(lines + goal_rows) + "\n"
+
+
+def _cell(v: float | None, pct: bool = False) -> str:
+    return "—" if v is None else (f"{100 * v:.0f} %" if pct else f"{v:.3f}")
+
+
+def goal_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ...]) -> list[str]:
+    """Markdown rows of the goal-reaching measures (tasks with ``final_distance``: goto): success rate,
+    the final distance's distribution, the closest approach and the odometry drift, per controller."""
+    rows = []
+    for t in tasks:
+        for n in names:
+            p = f"control.{t}.{n}"
+            if f"{p}.final_distance_mean" not in summary:
+                continue
+            def val(key: str, pct: bool = False, p: str = p) -> str:
+                return _cell(summary.get(f"{p}.{key}"), pct)
+            rows.append(
+                f"| {t} | {n} | {val('success_mean', True)} | {val('final_distance_median')} "
+                f"[{val('final_distance_min')}, {val('final_distance_max')}] | {val('final_distance_mean')} | "
+                f"{val('reached_mean', True)} | {val('closest_distance_median')} | {val('drift_m_mean')} |"
+            )
+    if not rows:
+        return []
+    return ["", "Goal reaching (true final position; success: within the task's radius at the end; reached: within it at "
+            "some step):", "",
+            "| task | controller | success | final distance m, median [min, max] | mean | reached | closest m (median) | drift (m) |",
+            "|---|---|---|---|---|---|---|---|", *rows]
 
 
 def start_frame_path(poses: np.ndarray) -> np.ndarray:
@@ -233,7 +286,8 @@ def start_frame_path(poses: np.ndarray) -> np.ndarray:
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
 
 
-def write_outputs(out: Path, results, tasks: list[str], names: tuple[str, ...], *, terrain: str, seeds: list[int]) -> dict[str, Any]:
+def write_outputs(out: Path, results, tasks: list[str], names: tuple[str, ...], *, terrain: str, seeds: list[int],
+                  goals: dict[str, tuple[float, float, float]] | None = None) -> dict[str, Any]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(results, terrain, seeds)
@@ -247,11 +301,12 @@ def write_outputs(out: Path, results, tasks: list[str], names: tuple[str, ...], 
             arrays[f"{p}/actions"] = e.actions
             arrays[f"{p}/estimates"] = e.estimates
     np.savez_compressed(out / "trajectories.npz", **arrays)
-    plot_trajectories(out, results, tasks, names)
+    plot_trajectories(out, results, tasks, names, goals=goals)
     return summary
 
 
-def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ...]) -> None:
+def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ...],
+                      goals: dict[str, tuple[float, float, float]] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -268,6 +323,11 @@ def plot_trajectories(out: Path, results, tasks: list[str], names: tuple[str, ..
                 ax.plot(xy[:, 0], xy[:, 1], color=controller_colour(cname), lw=1.2, alpha=0.8, label=cname if j == 0 else None)
                 ax.plot(xy[-1, 0], xy[-1, 1], "o", color=controller_colour(cname), ms=3)
         ax.plot([0], [0], "k*", ms=10, label="start")
+        if goals and task in goals:
+            gx, gy, radius = goals[task]
+            ax.plot([gx], [gy], "kx", ms=9, label="goal")
+            if radius > 0:
+                ax.add_patch(plt.Circle((gx, gy), radius, fill=False, ls="--", color="k", lw=0.8))
         ax.set_xlabel("x, lateral (m)")
         ax.set_ylabel("y, forward (m)")
         ax.set_title(f"{task}: true torso paths (start heading frame)")

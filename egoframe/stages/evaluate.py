@@ -1,4 +1,4 @@
-"""Evaluate stage: prediction accuracy of every trained self-model, per terrain.
+"""Evaluate stage: prediction accuracy of every trained self-model, per terrain (and per gait).
 
 Inputs: ``collect`` (dataset + split) and ``train`` (checkpoints). For each model and each
 terrain (texture name) of the test split, for the held-out texture rows and for the whole
@@ -7,9 +7,11 @@ output. Writes into ``ctx.out``:
 
 * ``prediction.json`` — flat keys ``prediction.<terrain>.<model>.rmse.<output>`` and
   ``prediction.<terrain>.<model>.r2.<output>``, ``<terrain>`` being a texture name,
-  ``heldout_texture`` or ``all``; outputs ``dx dy dz droll dpitch dyaw``;
+  ``heldout_texture`` or ``all`` and, when the data mixes several gaits, ``gait_<name>`` (the test
+  episodes of that gait, every terrain); outputs ``dx dy dz droll dpitch dyaw``;
 * ``predictions.npz`` — ``rows`` (test and held-out-texture rows, sorted), ``motion`` (their
-  targets), ``texture_id``, ``heldout`` (bool: held-out texture row) and ``pred/<model>`` (each
+  targets), ``texture_id``, ``heldout`` (bool: held-out texture row), with several gaits ``gait``
+  (each row's gait name) and ``gaits``, and ``pred/<model>`` (each
   model's prediction): what paired comparisons between models, replicates and runs resample;
 * ``table.md`` — the same as markdown tables (RMSE in mm and degrees, R² in brackets);
 * ``fig2.png`` — supplement Fig. 2: predicted vs ground-truth lateral velocity, forward
@@ -27,6 +29,9 @@ import numpy as np
 from ..dataset import control_dt_of
 from ..records import MOTION_NAMES
 from .train import CHECKPOINT, load_model, load_split
+
+#: prefix of the per-gait subsets (``prediction.gait_<task>.<model>…``; only with more than one gait)
+GAIT_PREFIX = "gait_"
 
 _UNIT = {"dx": (1000, "mm"), "dy": (1000, "mm"), "dz": (1000, "mm"), "droll": (180 / np.pi, "deg"), "dpitch": (180 / np.pi, "deg"), "dyaw": (180 / np.pi, "deg")}
 
@@ -49,6 +54,13 @@ def _subsets(ds, split) -> dict[str, np.ndarray]:
         rows = test[tid[test] == i]
         if len(rows):
             out[name] = rows
+    gaits = ds.gaits if hasattr(ds, "gaits") else []
+    if len(gaits) > 1:  # data of several gaits: the accuracy on each gait's test episodes too
+        of_row = ds.gait_of_rows()
+        for g in gaits:
+            rows = test[of_row[test] == g]
+            if len(rows):
+                out[f"{GAIT_PREFIX}{g}"] = rows
     if len(split.heldout_texture):
         out["heldout_texture"] = np.asarray(split.heldout_texture, np.int64)
     out["all"] = test
@@ -87,14 +99,17 @@ def run(ctx) -> None:
     out = Path(ctx.out)
     out.mkdir(parents=True, exist_ok=True)
     heldout = np.isin(all_rows, np.asarray(split.heldout_texture, np.int64))
+    extra = {}
+    if any(t.startswith(GAIT_PREFIX) for t in subsets):
+        extra = {"gait": np.asarray(ds.gait_of_rows()[all_rows], dtype=str), "gaits": np.asarray(ds.gaits, dtype=str)}
     np.savez(
         out / "predictions.npz", rows=all_rows, motion=y_all, texture_id=np.asarray(ds.texture_id)[all_rows], heldout=heldout,
-        textures=np.asarray(list(ds.textures)), **{f"pred/{k}": v for k, v in preds.items()},
+        textures=np.asarray(list(ds.textures)), **extra, **{f"pred/{k}": v for k, v in preds.items()},
     )
     (out / "prediction.json").write_text(json.dumps(flat, indent=1, sort_keys=True))
     (out / "table.md").write_text(_table(flat, subsets, keys, y_all, all_rows))
     dt = control_dt_of(ds)  # recorded at collection (an ArtifactError for a dataset without it)
-    terrains = [t for t in subsets if t not in ("all", "heldout_texture")] or ["all"]
+    terrains = [t for t in subsets if t not in ("all", "heldout_texture") and not t.startswith(GAIT_PREFIX)] or ["all"]
     _fig2(out / "fig2.png", ds, subsets, terrains, keys, preds, all_rows, ctx.scenario.stages.evaluate.trajectory_steps, dt)
 
 

@@ -1,4 +1,4 @@
-"""Stage ``gait``: optimise the scenario's gait generator by hill climbing, then verify it.
+"""Stage ``gait``: one nominal gait per task, each optimised by hill climbing, then verified.
 
 Candidate rollouts fan out through the scenario's Executor (one job per candidate; the
 jobs are module-level functions with picklable arguments). The objective uses the torso's
@@ -6,18 +6,32 @@ jobs are module-level functions with picklable arguments). The objective uses th
 robot's own offline design step, done once in simulation before any learning, and no
 controller reads privileged state at run time.
 
-Objectives (per step, summed over the rollout; displacements in the heading frame of the
-episode's start, so drifting sideways or turning away costs):
+Gaits per task. Every task of ``tasks:`` gets its own gait, climbed on **that task's step
+reward** (:meth:`egoframe.interfaces.Task.reward`) of every step's true motion — no second copy
+of the rewards lives here. The motion handed to the task is the step's displacement in the
+heading frame of the episode's start (so drifting sideways or turning away costs, as in the
+supplement's eq. 2) with the true dz, droll, dpitch and dyaw, from ``TaskState(x, y, 0)``, the
+true position before the step (the heading is already folded into the motion). The sum over the
+rollout is multiplied by ``stages.gait.reward_scale`` (50: forward's 2δy − |δx| becomes eq. 2's
+100Δy − 50|Δx|). So, per step:
 
-* ``forward``    100·Δy − 50·|Δx|   (supplement eq. 2)
-* ``backward``  −100·Δy − 50·|Δx|
-* ``turn_left``  100·Δyaw − 50·(|Δx| + |Δy|)
-* ``turn_right`` −100·Δyaw − 50·(|Δx| + |Δy|)
+* ``forward``    50·(2Δy − |Δx|)       (= supplement eq. 2)
+* ``backward``   50·(−2Δy − |Δx|)
+* ``turn_left``  50·Δyaw;  ``turn_right`` −50·Δyaw
+* ``goto``       50·2·(d_before − d_after) (the progress toward the goal; the sum telescopes to
+  the distance gained over the rollout)
 
-A fall (or unstable physics) ends the rollout and subtracts ``fall_penalty``.
+A fall (or unstable physics) ends the rollout and subtracts ``fall_penalty``. Every task's
+climb uses the same generator and rollout seeds (common random numbers), so a task's gait does
+not depend on which other tasks the scenario has: a scenario whose only task is ``forward``
+gets exactly the one forward gait it always had. ``stages.gait.gaits`` names a gait for a task
+instead (parameters or a ``gait.json``); ``stages.gait.objective: <task plugin>`` restores the
+old behaviour (one gait, climbed on that task's reward, for every task).
 
-Artifacts in ``ctx.out``: ``gait.json`` (plugin, params, reward, history, evaluations,
-seconds, verify) and ``gait_history.png`` (best reward per generation).
+Artifacts in ``ctx.out``: ``gait.json`` (the first task's gait: plugin, params, reward, history,
+evaluations, seconds, verify, and ``gaits``: task name → the file of its gait), ``gait_<task>.json``
+for the other tasks' gaits, ``gait_history.png`` / ``gait_history_<task>.png`` (best reward per
+generation).
 """
 
 from __future__ import annotations
@@ -31,36 +45,41 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ArtifactError
-from ..interfaces import GaitGenerator, Job
+from ..errors import ArtifactError, ConfigError
+from ..interfaces import GaitGenerator, Job, Task, TaskState
 from ..records import heading_of, quat_to_matrix
 from ..rollout import run_episode
+from ..scenario_schema import ComponentSpec, task_labels
 from ..seeding import derive_seed, rng_for
 from ..world import WorldSpec
 
 GAIT_FILE = "gait.json"
+#: the task plugin whose reward climbs the gait of a scenario without tasks
+DEFAULT_OBJECTIVE = "forward"
 
 
 # ---------------------------------------------------------------- per-episode measures
+def task_step_reward(task: Task, motion: np.ndarray, x: float, y: float, scale: float = 1.0) -> float:
+    """One step's gait objective through the task: ``scale ×`` the task's reward of the step motion
+    ``(dx, dy, dz, droll, dpitch, dyaw)`` — (dx, dy) in the start heading frame — taken from the
+    true position (x, y) (module docstring)."""
+    row = np.asarray(motion, np.float64).reshape(1, 6)
+    return scale * float(np.asarray(task.reward(row, TaskState(float(x), float(y), 0.0)), np.float64)[0])
+
+
 def step_reward(objective: str, dx: float, dy: float, dyaw: float) -> float:
-    """One step's objective (module docstring) from its displacement (dx, dy) in the heading
-    frame of the episode's start and its yaw change."""
-    if objective == "forward":
-        return 100.0 * dy - 50.0 * abs(dx)
-    if objective == "backward":
-        return -100.0 * dy - 50.0 * abs(dx)
-    if objective == "turn_left":
-        return 100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
-    if objective == "turn_right":
-        return -100.0 * dyaw - 50.0 * (abs(dx) + abs(dy))
-    raise ValueError(f"unknown objective {objective!r}")
+    """Removed: the gait objective is a task's reward now (:func:`task_step_reward`)."""
+    raise ConfigError(
+        f"egoframe.stages.gait.step_reward({objective!r}, …) is gone: the gait objective is the task's own step reward "
+        "(egoframe.stages.gait.task_step_reward(task, motion, x, y, scale)); build the task plugin "
+        f"(registry.build('task', {objective!r})) and pass it")
 
 
 class _Tracker:
     """Accumulates the objective and displacement in the start heading frame."""
 
-    def __init__(self, pose0: np.ndarray, objective: str):
-        self.objective = objective
+    def __init__(self, pose0: np.ndarray, task: Task | None, scale: float = 1.0):
+        self.task, self.scale = task, float(scale)
         psi = heading_of(quat_to_matrix(pose0[3:7]))
         c, s = math.cos(psi), math.sin(psi)
         self.H = np.array([[c, s], [-s, c]])  # world xy -> start heading frame (x right, y fwd)
@@ -71,11 +90,14 @@ class _Tracker:
 
     def step(self, obs) -> None:
         p = np.asarray(obs.base_pose[:2], np.float64)
+        x, y = self.H @ (self.last - self.p0)  # true position before the step
         dx, dy = self.H @ (p - self.last)
         self.last = p
-        dyaw = float(obs.motion[5])
+        m = np.asarray(obs.motion, np.float64)
+        dyaw = float(m[5])
         self.yaw += dyaw
-        self.reward += step_reward(self.objective, float(dx), float(dy), dyaw)
+        if self.task is not None:
+            self.reward += task_step_reward(self.task, [dx, dy, m[2], m[3], m[4], dyaw], x, y, self.scale)
 
     @property
     def displacement(self) -> np.ndarray:
@@ -88,15 +110,19 @@ def gait_episode(
     params: np.ndarray | None,
     seed: int,
     steps: int,
-    objective: str = "forward",
+    task: Task | None = None,
     sigma: float = 0.0,
     randomize: bool = False,
     fall_penalty: float = 1000.0,
+    reward_scale: float = 50.0,
 ) -> dict[str, Any]:
     """Job: one episode of ``gait`` (with ``params``), optionally noisy and randomized.
 
-    Returns the objective's reward and the start-frame displacement, yaw change and fall.
+    Returns the task's objective (0 without a task, minus the fall penalty) and the start-frame
+    displacement, yaw change and fall.
     """
+    if isinstance(task, str):
+        raise TypeError(f"gait_episode: pass the task itself (a Task built from its plugin), not its name {task!r}")
     world = world_spec.world(randomize=randomize)
     if params is not None:
         gait = gait.with_params(np.asarray(params, np.float64))
@@ -106,7 +132,7 @@ def gait_episode(
 
     def policy(t, obs):
         if not tracker:
-            tracker.append(_Tracker(np.asarray(obs.base_pose), objective))
+            tracker.append(_Tracker(np.asarray(obs.base_pose), task, reward_scale))
         else:
             tracker[0].step(obs)
         return gait.sample(t, rng, sigma) if sigma > 0 else gait.action(t)
@@ -115,7 +141,7 @@ def gait_episode(
         world.sim, world.schedule if randomize else None, policy, seed=seed, max_steps=steps, keep_observations=False
     )
     if not tracker:
-        tracker.append(_Tracker(np.asarray(obs[0].base_pose), objective))
+        tracker.append(_Tracker(np.asarray(obs[0].base_pose), task, reward_scale))
     if acts:
         tracker[0].step(obs[-1])
     tr = tracker[0]
@@ -132,9 +158,9 @@ def gait_episode(
     }
 
 
-def evaluate_candidate(world_spec, gait, params, seeds, steps, objective, fall_penalty) -> float:
-    """Job: mean reward of one candidate over the rollout seeds."""
-    rs = [gait_episode(world_spec, gait, params, s, steps, objective, 0.0, False, fall_penalty)["reward"] for s in seeds]
+def evaluate_candidate(world_spec, gait, params, seeds, steps, task, fall_penalty, reward_scale=50.0) -> float:
+    """Job: mean objective of one candidate over the rollout seeds."""
+    rs = [gait_episode(world_spec, gait, params, s, steps, task, 0.0, False, fall_penalty, reward_scale)["reward"] for s in seeds]
     return float(np.mean(rs))
 
 
@@ -156,6 +182,8 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "lateral_drift_m": float(np.abs(dx).mean()),
         "lateral_over_forward": float(np.abs(dx).sum() / max(abs(dy.sum()), 1e-9)),
         "yaw_drift_rad": float(np.abs(yaw).mean()),
+        "lateral_m_mean": float(dx.mean()),
+        "yaw_rad_mean": float(yaw.mean()),
         "fall_rate": float(np.mean([e["fell"] for e in episodes])),
     }
 
@@ -170,7 +198,7 @@ def verify_gait(executor, world_spec, gait, root_seed, *, episodes, steps, sigma
     for tag, sig, rnd, n in plans:
         for i in range(episodes):
             seed = derive_seed(root_seed, "gait", "verify", i)
-            jobs.append(Job(gait_episode, (world_spec, gait, None, seed, n, "forward", sig, rnd), key=f"verify-{tag}-{i}"))
+            jobs.append(Job(gait_episode, (world_spec, gait, None, seed, n, None, sig, rnd), key=f"verify-{tag}-{i}"))
             tags.append(tag)
     res = executor.map(jobs)
     out: dict[str, Any] = {}
@@ -203,40 +231,124 @@ def _plot(history, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def gait_plan(scenario, registry) -> tuple[list[tuple[str, ComponentSpec]], dict[str, str]]:
+    """The gaits the stage makes, ``[(gait name, task spec whose reward climbs it)]`` in order, and
+    which gait every task walks with (``{task name: gait name}``).
+
+    Default: one gait per task, named like the task (:func:`~egoframe.scenario_schema.task_labels`);
+    with ``stages.gait.objective: P`` one gait named ``P``, climbed on task plugin ``P``'s reward (its
+    default configuration), for every task; a scenario without tasks gets one ``forward`` gait."""
+    cfg = scenario.stages.gait
+    tasks = list(scenario.tasks)
+    labels = task_labels(tasks)
+    if cfg.objective is not None or not tasks:
+        name = cfg.objective or DEFAULT_OBJECTIVE
+        try:
+            registry.get("task", name)
+        except Exception as exc:  # noqa: BLE001 - an unknown plugin: say what the setting means now
+            raise ConfigError(
+                f"stages.gait.objective: {name!r} is not a task plugin ({exc}). The gait objective is a task's reward now: "
+                "set objective: null to give every task of `tasks:` its own gait, or name a task plugin") from exc
+        return [(name, ComponentSpec("task", name, None))], {t: name for t in labels}
+    unknown = sorted(set(cfg.gaits) - set(labels))
+    if unknown:
+        raise ConfigError(f"stages.gait.gaits: {', '.join(map(repr, unknown))} name no task of the scenario (tasks: {', '.join(labels)})")
+    plan: list[tuple[str, ComponentSpec]] = []
+    task_gait: dict[str, str] = {}
+    seen: dict[str, str] = {}  # the same task twice (same plugin and configuration): one gait
+    for label, spec in zip(labels, tasks, strict=True):
+        same = repr((spec.plugin, spec.config))
+        if same in seen and label not in cfg.gaits and seen[same] not in cfg.gaits:
+            task_gait[label] = seen[same]
+            continue
+        seen.setdefault(same, label)
+        plan.append((label, spec))
+        task_gait[label] = label
+    return plan, task_gait
+
+
+def gait_file(index: int, name: str) -> str:
+    """The file of the ``index``-th gait of the stage: ``gait.json`` for the first, ``gait_<name>.json`` after."""
+    return GAIT_FILE if index == 0 else f"gait_{name}.json"
+
+
+def given_params(entry: dict, registry, spec) -> tuple[np.ndarray, dict[str, Any]]:
+    """Parameters of a ``stages.gait.gaits`` entry ({params: …} or {path: gait.json}) and a record of where they came from."""
+    if "params" in entry:
+        return np.asarray(entry["params"], np.float64), {"params": [float(v) for v in entry["params"]]}
+    g = load_gait(Path(entry["path"]), registry, spec)
+    return np.asarray(g.params, np.float64), {"path": str(entry["path"])}
+
+
 def run(ctx) -> dict[str, Any]:
+    sc = ctx.scenario
+    cfg = sc.stages.gait
+    plan, task_gait = gait_plan(sc, ctx.registry)
+    world_spec = WorldSpec.from_scenario(sc, ctx.registry, textures=False)  # rollouts on the plain ground
+    ex = ctx.executor()
+    # the same rollout seeds and generator for every task's climb (common random numbers)
+    seeds = [derive_seed(ctx.seed, "gait", "rollout", k) for k in range(cfg.rollout_episodes)]
+    files = {name: gait_file(i, name) for i, (name, _spec) in enumerate(plan)}
+    index = {t: files[g] for t, g in task_gait.items()}
+    climbed = [name for name, _ in plan if name not in cfg.gaits]
+    bar = ctx.progress(cfg.generations * len(climbed), "gait: hill climbing", unit="gen")
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    docs: dict[str, dict[str, Any]] = {}
+    try:
+        for i, (name, task_spec) in enumerate(plan):
+            docs[name] = optimise_one(ctx, i, name, task_spec, world_spec, ex, seeds, bar)
+    finally:
+        bar.close()
+    for i, (name, _spec) in enumerate(plan):
+        doc = docs[name]
+        if i == 0:
+            doc["gaits"] = index  # task → the file of its gait
+        tmp = ctx.out / (files[name] + ".tmp")
+        tmp.write_text(json.dumps(doc, indent=1))
+        tmp.replace(ctx.out / files[name])
+    return docs[plan[0][0]]
+
+
+def optimise_one(ctx, i: int, name: str, task_spec: ComponentSpec, world_spec, ex, seeds, bar) -> dict[str, Any]:
+    """Climb (or take from ``stages.gait.gaits``) and verify the gait ``name`` on ``task_spec``'s reward."""
     sc = ctx.scenario
     cfg = sc.stages.gait
     gait: GaitGenerator = ctx.build(sc.gait)
     if cfg.initial is not None:
         gait.with_params(np.asarray(cfg.initial, np.float64))
-    world_spec = WorldSpec.from_scenario(sc, ctx.registry, textures=False)  # rollouts on the plain ground
-    ex = ctx.executor()
-    seeds = [derive_seed(ctx.seed, "gait", "rollout", k) for k in range(cfg.rollout_episodes)]
+    task: Task = ctx.build(task_spec)
 
     def evaluate(batch):
         jobs = [
-            Job(evaluate_candidate, (world_spec, gait, np.asarray(p), seeds, cfg.rollout_steps, cfg.objective, cfg.fall_penalty), key=f"candidate-{i}")
+            Job(evaluate_candidate, (world_spec, gait, np.asarray(p), seeds, cfg.rollout_steps, task, cfg.fall_penalty, cfg.reward_scale),
+                key=f"{name}-candidate-{i}")
             for i, p in enumerate(batch)
         ]
         return ex.map(jobs)
 
     t0 = time.perf_counter()
-    bar = ctx.progress(cfg.generations, "gait: hill climbing", unit="gen")
+    given = None
+    if name in cfg.gaits:
+        params, given = given_params(cfg.gaits[name], ctx.registry, sc.gait)
+        try:
+            gait.with_params(params)
+        except ValueError as exc:
+            raise ConfigError(f"stages.gait.gaits.{name}: {exc}") from exc
+        reward = float(evaluate([params])[0])
+        params, history, evaluations, info = np.asarray(gait.params, np.float64), (), 1, {"given": True}
+    else:
+        def progress(gen, best):
+            bar.update(1)
+            bar.set_postfix(task=name, best=f"{best:.1f}")
+            ctx.log.info("gait %s generation %d: best reward %.2f", name, gen, best)
 
-    def progress(gen, best):
-        bar.update(1)
-        bar.set_postfix(best=f"{best:.1f}")
-        ctx.log.info("gait generation %d: best reward %.2f", gen, best)
-
-    kwargs: dict[str, Any] = {"generations": cfg.generations, "wall_time_s": cfg.wall_time_s, "progress": progress}
-    if "population" in inspect.signature(gait.optimize).parameters:
-        kwargs["population"] = cfg.population
-    try:
+        kwargs: dict[str, Any] = {"generations": cfg.generations, "wall_time_s": cfg.wall_time_s, "progress": progress}
+        if "population" in inspect.signature(gait.optimize).parameters:
+            kwargs["population"] = cfg.population
         result = gait.optimize(evaluate, rng_for(ctx.seed, "gait", "optimize"), **kwargs)
-    finally:
-        bar.close()
+        params, reward, history, evaluations, info = result.params, result.reward, result.history, result.evaluations, result.info
     seconds = time.perf_counter() - t0
-    gait.with_params(result.params)
+    gait.with_params(params)
 
     t1 = time.perf_counter()
     verify = verify_gait(
@@ -247,39 +359,76 @@ def run(ctx) -> dict[str, Any]:
     verify["seconds"] = time.perf_counter() - t1
     doc = {
         "plugin": sc.gait.plugin,
-        "params": [float(v) for v in result.params],
+        "name": name,
+        "params": [float(v) for v in params],
         "param_names": list(getattr(gait, "param_names", ()) or ()),
-        "reward": float(result.reward),
-        "objective": cfg.objective,
-        "history": [float(h) for h in result.history],
-        "evaluations": int(result.evaluations),
-        "generations": len(result.history),
+        "reward": float(reward),
+        "objective": name,
+        "objective_task": task_spec.plugin,
+        "reward_scale": float(cfg.reward_scale),
+        "history": [float(h) for h in history],
+        "evaluations": int(evaluations),
+        "generations": len(history),
         "seconds": seconds,
-        "generations_per_min": (60.0 * len(result.history) / seconds) if seconds > 0 and result.history else None,
+        "generations_per_min": (60.0 * len(history) / seconds) if seconds > 0 and history else None,
         "rollout_steps": cfg.rollout_steps,
-        "info": {k: v for k, v in result.info.items() if isinstance(v, int | float | str | list | bool)},
+        "info": {k: v for k, v in info.items() if isinstance(v, int | float | str | list | bool)},
         "verify": verify,
         "privileged": "the objective and the verification read the simulator's true torso pose (offline gait design)",
     }
-    ctx.out.mkdir(parents=True, exist_ok=True)
-    tmp = ctx.out / (GAIT_FILE + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    tmp.replace(ctx.out / GAIT_FILE)
-    _plot([float(result.reward)] if not result.history else list(result.history), ctx.out / "gait_history.png",
-          f"{sc.gait.plugin} gait, objective {cfg.objective}")
+    if given is not None:
+        doc["given"] = given
+    png = "gait_history.png" if i == 0 else f"gait_history_{name}.png"
+    _plot([float(reward)] if not history else list(history), ctx.out / png, f"{sc.gait.plugin} gait, objective {name}")
     ctx.log.info(
-        "gait: reward %.1f after %d generations (%.0f s); clean %.3f m/s, noisy %.1f mm/s, falls %.0f%%",
-        result.reward, len(result.history), seconds, verify["forward_speed_mps"],
+        "gait %s: reward %.1f after %d generations (%.0f s); clean %.3f m/s forward, %.2f rad yaw; noisy %.1f mm/s, falls %.0f%%",
+        name, reward, len(history), seconds, verify["forward_speed_mps"], verify["yaw_rad_mean"],
         verify["with_noise"]["forward_mm_per_s"], 100 * verify["with_noise"]["fall_rate"],
     )
     return doc
 
 
-def load_gait(ctx_or_path, registry=None, spec=None) -> GaitGenerator:
+# ---------------------------------------------------------------- reading the artifact
+def gait_index(folder: Path) -> dict[str, str]:
+    """``{task name: gait file}`` of a gait stage folder (empty for an artifact made before gaits per task)."""
+    try:
+        doc = json.loads((Path(folder) / GAIT_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise ArtifactError(f"{Path(folder) / GAIT_FILE}: not a readable gait artifact ({exc})") from exc
+    index = doc.get("gaits") or {}
+    return {str(k): str(v) for k, v in index.items()} if isinstance(index, dict) else {}
+
+
+def gait_name_of(file: Path) -> str:
+    """The name recorded in a gait file (its task; '' for an old artifact)."""
+    try:
+        return str(json.loads(Path(file).read_text()).get("name") or "")
+    except (OSError, ValueError):
+        return ""
+
+
+def gait_files(folder: Path) -> dict[str, str]:
+    """``{gait name: file}`` of the distinct gaits of a gait stage folder, in the stage's order (one
+    entry for a single gait; an old artifact's one gait is named after its objective, or 'gait')."""
+    folder = Path(folder)
+    out: dict[str, str] = {}
+    for file in dict.fromkeys(gait_index(folder).values() or [GAIT_FILE]):
+        name = gait_name_of(folder / file)
+        if not name:
+            try:
+                name = str(json.loads((folder / file).read_text()).get("objective") or "gait")
+            except (OSError, ValueError):
+                name = "gait"
+        out[name] = file
+    return out
+
+
+def load_gait(ctx_or_path, registry=None, spec=None, *, task: str | None = None) -> GaitGenerator:
     """The gait generator of a ``gait`` artifact with its optimised parameters set.
 
     ``load_gait(ctx)`` reads ``ctx.inputs["gait"]`` and builds ``ctx.scenario.gait``;
-    ``load_gait(path, registry, spec)`` reads a folder or a ``gait.json`` file.
+    ``load_gait(path, registry, spec)`` reads a folder or a ``gait.json`` file. ``task`` picks the
+    gait of that task (a folder's ``gaits`` index); without it, the first task's (``gait.json``).
     """
     if hasattr(ctx_or_path, "inputs"):
         ctx = ctx_or_path
@@ -293,6 +442,12 @@ def load_gait(ctx_or_path, registry=None, spec=None) -> GaitGenerator:
     if registry is None or spec is None:
         raise TypeError("load_gait(path, registry, spec) needs a registry and the gait's ComponentSpec")
     file = path / GAIT_FILE if path.is_dir() else path
+    if task is not None and path.is_dir():
+        index = gait_index(path)
+        if index and task not in index:
+            raise ArtifactError(f"{path}: the gait stage made no gait for task {task!r} (gaits for: {', '.join(index)}); "
+                                "rerun with --force gait")
+        file = path / index.get(task, GAIT_FILE)
     try:
         doc = json.loads(file.read_text())
         params = np.asarray(doc["params"], np.float64)
@@ -307,3 +462,11 @@ def load_gait(ctx_or_path, registry=None, spec=None) -> GaitGenerator:
         return gait.with_params(params)
     except ValueError as exc:
         raise ArtifactError(f"{file}: {exc} (was the gait layout changed? re-run the gait stage)") from exc
+
+
+def load_gaits(ctx) -> dict[str, GaitGenerator]:
+    """``{gait name: generator}`` of every distinct gait of the ``gait`` input, in the stage's order."""
+    folder = Path(ctx.inputs["gait"]) if "gait" in ctx.inputs else None
+    if folder is None:
+        raise ArtifactError("this stage needs the 'gait' stage's artifact (ctx.inputs['gait'] is missing)")
+    return {name: load_gait(folder / file, ctx.registry, ctx.scenario.gait) for name, file in gait_files(folder).items()}

@@ -4,7 +4,8 @@ A shortened shank can break the gait itself: under the intact gait the 50 %-shan
 quarter of its intact forward motion per step, and no self-model can plan its way out of a gait
 that does not walk (docs/adaptation.md). So after detection the robot re-runs the gait plugin's
 own hill climbing (``GaitGenerator.optimize``) on its damaged body, starting from the intact
-gait, with the gait stage's objective (:func:`egoframe.stages.gait.step_reward`) computed from
+gait, with the gait stage's objective — the task's own step reward, scaled by
+``stages.gait.reward_scale`` (:func:`egoframe.stages.gait.task_step_reward`) — computed from
 
 * ``odometry`` (the default): the robot's own estimate of every step's motion (camera + IMU,
   :mod:`egoframe.odometry`), composed in the plane — nothing privileged. A fall ends the
@@ -32,7 +33,7 @@ from ..interfaces import Job
 from ..odometry import Odometry, OnlineOdometry
 from ..records import step_motions
 from ..seeding import derive_seed, rng_for
-from .gait import step_reward
+from .gait import task_step_reward
 
 class NoisyGaitController(Controller):
     """Executes the gait with N(0, σ) action noise and keeps the odometry estimate of every step."""
@@ -62,17 +63,23 @@ class NoisyGaitController(Controller):
         return np.clip(a + rng.normal(0.0, self.sigma, size=a.shape), -1.0, 1.0) if self.sigma > 0 else a
 
 
-def objective_of_motions(motions: np.ndarray, objective: str) -> float:
+def objective_of_motions(motions: np.ndarray, task, scale: float = 50.0) -> float:
     """The gait objective summed over step motions (T, 6), each in the body frame at its start:
-    every step's (dx, dy) is rotated into the heading frame of the episode's start."""
+    every step's (dx, dy) is rotated into the heading frame of the episode's start and rewarded by
+    ``task`` from the position reached so far (as the gait stage does)."""
+    if isinstance(task, str):
+        raise TypeError(f"objective_of_motions: pass the task (a Task built from its plugin), not its name {task!r}")
     m = np.asarray(motions, np.float64).reshape(-1, 6)
     yaw_before = np.cumsum(m[:, 5]) - m[:, 5]
     c, s = np.cos(yaw_before), np.sin(yaw_before)
     dx, dy = c * m[:, 0] - s * m[:, 1], s * m[:, 0] + c * m[:, 1]
-    return float(sum(step_reward(objective, float(a), float(b), float(w)) for a, b, w in zip(dx, dy, m[:, 5], strict=True)))
+    x, y = np.cumsum(dx) - dx, np.cumsum(dy) - dy
+    return float(sum(task_step_reward(task, [dx[k], dy[k], m[k, 2], m[k, 3], m[k, 4], m[k, 5]], x[k], y[k], scale)
+                     for k in range(len(m))))
 
 
-def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fall_penalty, odometry, task, terrain, texture_seed) -> dict[str, Any]:
+def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fall_penalty, odometry, task, terrain, texture_seed,
+                   reward_scale: float = 50.0) -> dict[str, Any]:
     """Job: one candidate's rollouts on the damaged robot; both fitnesses (mean over ``seeds``)."""
     world = world_spec.world(randomize=False)
     g = copy.deepcopy(gait).with_params(np.asarray(params, np.float64))
@@ -87,8 +94,8 @@ def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fal
         n = len(truth)
         est = np.asarray(ctrl.estimates, np.float64).reshape(-1, 6)
         penalty = fall_penalty if fell else 0.0
-        fit["privileged"].append(objective_of_motions(truth, objective) - penalty)
-        fit["odometry"].append(objective_of_motions(est, objective) - penalty if odometry is not None else float("nan"))
+        fit["privileged"].append(objective_of_motions(truth, objective, reward_scale) - penalty)
+        fit["odometry"].append(objective_of_motions(est, objective, reward_scale) - penalty if odometry is not None else float("nan"))
         forward.append(1000.0 * float(res.y) / max(n, 1))
         falls += fell
     return {"odometry": float(np.mean(fit["odometry"])), "privileged": float(np.mean(fit["privileged"])),
@@ -106,8 +113,10 @@ def _spearman(a, b) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture_seed, objective: str, fall_penalty: float):
-    """Hill-climb ``gait`` on ``world_spec`` (the damaged robot). Returns (new gait, info)."""
+def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture_seed, objective, fall_penalty: float,
+                    reward_scale: float = 50.0):
+    """Hill-climb ``gait`` on ``world_spec`` (the damaged robot) with the step reward of the task
+    ``objective`` (a Task: the one whose reward climbed the intact gait). Returns (new gait, info)."""
     ex = ctx.executor()
     seeds = [derive_seed(ctx.seed, "adapt", "regait", k) for k in range(cfg.regait_episodes)]
     g = copy.deepcopy(gait)
@@ -116,7 +125,7 @@ def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture
 
     def evaluate(batch):
         jobs = [Job(regait_rollout, (world_spec, g, np.asarray(p, np.float64), seeds, cfg.regait_steps, objective, cfg.regait_sigma,
-                                     fall_penalty, odometry, task, terrain, texture_seed), key=f"regait-{len(tried) + i}")
+                                     fall_penalty, odometry, task, terrain, texture_seed, reward_scale), key=f"regait-{len(tried) + i}")
                 for i, p in enumerate(batch)]
         res = ex.map(jobs)
         tried.extend(res)

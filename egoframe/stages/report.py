@@ -65,6 +65,15 @@ def collect_metrics(inputs: dict[str, Path], timings: dict[str, dict]) -> dict[s
         if k in gait:
             metrics[f"gait.{k}"] = gait[k]
     _flatten("gait.verify", gait.get("verify", {}), metrics)
+    files = dict.fromkeys((gait.get("gaits") or {}).values()) if isinstance(gait.get("gaits"), dict) else {}
+    if len(files) > 1:  # a gait per task: each one's result under gait.task.<name>.…
+        for file in files:
+            doc = _load(inputs["gait"] / file)
+            name = doc.get("name") or file
+            for k in ("reward", "evaluations", "seconds"):
+                if k in doc:
+                    metrics[f"gait.task.{name}.{k}"] = doc[k]
+            _flatten(f"gait.task.{name}.verify", doc.get("verify", {}), metrics)
     if "collect" in inputs:
         _flatten("collect", _load(inputs["collect"] / "summary.json"), metrics)
     if "evaluate" in inputs:
@@ -164,14 +173,10 @@ def model_order(ctx: StageContext, metrics: dict[str, Any]) -> list[str]:
 
 def task_order(ctx: StageContext, metrics: dict[str, Any]) -> list[str]:
     """The control tasks with results, in scenario order (names as the control stage gives them)."""
-    seen: dict[str, int] = {}
-    out = []
-    for spec in ctx.scenario.tasks:
-        seen[spec.plugin] = seen.get(spec.plugin, 0) + 1
-        name = spec.plugin if seen[spec.plugin] == 1 else f"{spec.plugin}_{seen[spec.plugin]}"
-        if any(k.startswith(f"study.control.{name}.") or k.startswith(f"control.{name}.") for k in metrics):
-            out.append(name)
-    return out
+    from ..scenario_schema import task_labels
+
+    return [name for name in task_labels(ctx.scenario.tasks)
+            if any(k.startswith(f"study.control.{name}.") or k.startswith(f"control.{name}.") for k in metrics)]
 
 
 def controllers_of(metrics: dict[str, Any], task: str) -> list[str]:
@@ -319,6 +324,11 @@ def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
                   "are means over the episodes of replicate 0.", "",
                   "| task | controller | score | falls / episodes | x (m) | y (m) | yaw (rad) |", "|---|---|---|---|---|---|---|"]
         lines += rows + [""]
+        from .control import goal_table
+
+        goals = goal_table(metrics, tasks, tuple(dict.fromkeys(c for t in tasks for c in controllers_of(metrics, t))))
+        if goals:
+            lines += ["### Goal reaching: success, final distance and odometry drift per controller (replicate 0)", "", *goals[1:], ""]
         for task in tasks:
             best = best_controller(metrics, task)
             if not best:

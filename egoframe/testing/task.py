@@ -24,7 +24,13 @@ What :func:`check_task` tests, and why:
   than none; the same for the score in ``x``, ``y``, ``yaw``. ``expect=`` gives the
   declaration instead (a dict like ``{"reward": {"dy": 1}, "score": {"y": 1}}``, or one of the
   built-in tasks' names ``forward``, ``backward``, ``turn_left``, ``turn_right``); a task with
-  neither is warned about (its direction goes unchecked).
+  neither is warned about (its direction goes unchecked). Any direction, not only along one axis:
+  ``reward_directions`` / ``score_directions`` (lists of ``(vector, sign)``, e.g. toward a goal at
+  30° to the left ``({"dx": -0.5, "dy": 0.866}, 1)``) are checked the same way along the
+  normalised vector — ``expect=`` takes them as ``"reward_directions"`` / ``"score_directions"``.
+  Every check starts from the episode's start (``TaskState()``; the score at zero displacement).
+* **Episode metrics** — :meth:`~egoframe.interfaces.Task.episode_metrics`, when given, returns
+  a dict of finite numbers, deterministic, with the same names for every episode.
 """
 
 from __future__ import annotations
@@ -91,6 +97,28 @@ def declared_signs(task: Task, expect: Any = None) -> tuple[dict[str, float] | N
     return getattr(task, "reward_signs", None), getattr(task, "score_signs", None)
 
 
+def declared_directions(task: Task, expect: Any = None) -> tuple[list | None, list | None]:
+    """(reward directions, score directions): lists of (vector, sign) from ``expect`` or the task."""
+    if isinstance(expect, str):
+        return None, None
+    if isinstance(expect, dict):
+        return expect.get("reward_directions"), expect.get("score_directions")
+    return getattr(task, "reward_directions", None), getattr(task, "score_directions", None)
+
+
+def _unit(vec: Any, names: tuple[str, ...], what: str) -> tuple[np.ndarray, str]:
+    """The normalised vector over ``names`` of a declared direction, and a label for it."""
+    assert isinstance(vec, dict) and vec, f"{what}: a direction is a non-empty dict of name → component, got {vec!r}"
+    u = np.zeros(len(names))
+    for k, v in vec.items():
+        assert k in names, f"{what}: unknown name {k!r} (known: {', '.join(names)})"
+        assert isinstance(v, int | float) and math.isfinite(v), f"{what}[{k!r}] must be a finite number, got {v!r}"
+        u[names.index(k)] = float(v)
+    n = float(np.linalg.norm(u))
+    assert n > 0, f"{what}: the direction {vec!r} has length 0"
+    return u / n, "(" + ", ".join(f"{k} {u[names.index(k)] / n:+.3g}" for k in vec) + ")"
+
+
 def _check_signs(signs: dict[str, float], names: tuple[str, ...], what: str) -> None:
     assert isinstance(signs, dict), f"{what} must be a dict of name → sign, got {type(signs).__name__}"
     for k, v in signs.items():
@@ -146,9 +174,12 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
         assert isinstance(s, float) and np.isfinite(s), f"score{args} = {s!r} is not a finite float"
         assert s == factory().score(*args), "score is not deterministic"
 
+    _check_episode_metrics(task, factory)
     reward_signs, score_signs = declared_signs(task, expect)
+    reward_dirs, score_dirs = declared_directions(task, expect)
     label = expect if isinstance(expect, str) else (getattr(task, "name", "") or type(task).__name__)
-    if reward_signs is None and score_signs is None:
+    _check_directions(task, label, reward_dirs, score_dirs)
+    if reward_signs is None and score_signs is None and reward_dirs is None and score_dirs is None:
         warnings.warn(
             f"task {label}: declares no reward_signs / score_signs, so the contract cannot check which way its reward "
             "and score point (see egoframe.interfaces.Task)", stacklevel=2)
@@ -179,3 +210,45 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
                     f"-0.5, 0, +0.5: {lo:.4g}, {mid:.4g}, {hi:.4g}"
                     + (" — it does not increase with progress in its direction" if sign else " — it does not penalise that change")
                 )
+
+
+def _check_directions(task: Task, label: str, reward_dirs: list | None, score_dirs: list | None) -> None:
+    """Declared directions (any combination of motions, not only one axis), from the start."""
+    for i, item in enumerate(reward_dirs or ()):
+        vec, sign = item
+        assert sign in (-1, 0, 1), f"reward_directions[{i}]: sign must be +1, -1 or 0, got {sign!r}"
+        u, name = _unit(vec, MOTION_NAMES, f"reward_directions[{i}]")
+        rows = np.stack([-DELTA * u, np.zeros(6), DELTA * u])
+        lo, mid, hi = (float(task.reward(rows[k : k + 1], TaskState())[0]) for k in range(3))
+        if not _order(lo, mid, hi, sign):
+            raise AssertionError(
+                f"{label}: the reward should {_WORDS[int(sign)]} a step along {name} (declared sign {sign:+g}): reward at "
+                f"-{DELTA}, 0, +{DELTA} along it: {lo:.4g}, {mid:.4g}, {hi:.4g}")
+    for i, item in enumerate(score_dirs or ()):
+        vec, sign = item
+        assert sign in (-1, 0, 1), f"score_directions[{i}]: sign must be +1, -1 or 0, got {sign!r}"
+        u, name = _unit(vec, SCORE_ARGS, f"score_directions[{i}]")
+        lo, mid, hi = (task.score(*(v * u)) for v in (-0.5, 0.0, 0.5))
+        if not _order(lo, mid, hi, sign):
+            raise AssertionError(
+                f"{label}: the score should {_WORDS[int(sign)]} a displacement along {name} (declared sign {sign:+g}): "
+                f"score at -0.5, 0, +0.5 along it: {lo:.4g}, {mid:.4g}, {hi:.4g}")
+
+
+def _check_episode_metrics(task: Task, factory: Callable[[], Task]) -> None:
+    fn = getattr(task, "episode_metrics", None)
+    if fn is None:
+        return
+    path = np.array([[0.0, 0.0, 0.0], [0.05, 0.3, 0.1], [0.1, 0.6, 0.2]])
+    names = None
+    for args in [(0.0, 0.0, 0.0), (0.1, 0.6, 0.2), (-1000.0, 1000.0, -100.0)]:
+        m = fn(*args, path=path)
+        assert isinstance(m, dict), f"episode_metrics{args} returned {type(m).__name__}, not a dict"
+        for k, v in m.items():
+            assert isinstance(k, str) and k, f"episode_metrics: names must be non-empty strings, got {k!r}"
+            assert isinstance(v, int | float | bool | np.number) and np.isfinite(float(v)), f"episode_metrics{args}[{k!r}] = {v!r} is not a finite number"
+        assert m == factory().episode_metrics(*args, path=path), "episode_metrics is not deterministic"
+        assert names is None or set(m) == names, "episode_metrics returns different names for different episodes"
+        names = set(m)
+    if names:
+        assert set(fn(0.0, 0.0, 0.0, path=None)) == names, "episode_metrics must give the same names without a path"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import attrs
 
-from egoframe.config import field
+from egoframe.config import check_cross_fields, field
 
 
 @attrs.frozen
@@ -36,3 +36,44 @@ class TaskConfig:
         ge=0,
     )
     turn_weight: float = field(1.0, "weight of the yaw change in the turning rewards (eqs. 5, 6: 1)", gt=0)
+
+
+@attrs.frozen
+class GotoConfig:
+    """Walk to a goal given in the episode's start heading frame and be there when the episode ends.
+
+    The goal is ``distance`` m away at ``bearing`` degrees (0 straight ahead, positive to the
+    left), or ``goal: [ahead, left]`` in metres. Step reward (MPC and gait design): the progress
+    toward the goal, ``progress_weight·(d_before − d_after)``, where the position comes from the
+    state — in a control episode the controller's own odometry, integrated from its self-model's
+    predictions, never the simulator's pose. Episode score on the true final position:
+    ``a·(d_start − d_end)``; success when the final true distance is within ``radius``.
+    """
+
+    distance: float = field(1.5, "distance of the goal from the start, m", gt=0, le=100)
+    bearing: float = field(0.0, "bearing of the goal, degrees (0: straight ahead; positive: to the left)", ge=-180, le=180)
+    goal: tuple[float, float] | None = field(
+        None, "the goal as [ahead, left] metres in the start heading frame (overrides distance and bearing)")
+    radius: float = field(0.3, "success radius around the goal, m", gt=0)
+    progress_weight: float = field(2.0, "weight of the step's progress toward the goal in the reward (2: as forward's 2·δy)", gt=0)
+    a: float = field(10.0, "score weight of the progress toward the goal over the episode (10: as forward's a·y)", gt=0)
+    label: str | None = field(
+        None, "the task's name in results (control.<label>.…, its gait); None: 'goto' (repeated: goto_2, …)")
+
+    def __attrs_post_init__(self):
+        """Cross-field rules: the goal lies outside the success radius; a label names a folder."""
+        import math
+        import re
+
+        g = self.goal
+        problems = []
+        if g is not None and (len(g) != 2 or not all(math.isfinite(v) for v in g)):
+            problems.append(("goal", f"expected [ahead, left] in metres, got {g!r}"))
+        else:
+            d = math.hypot(*g) if g is not None else self.distance
+            if d <= self.radius:
+                problems.append(("goal" if g is not None else "distance",
+                                 f"the goal ({d:.3g} m away) must lie outside the success radius ({self.radius} m)"))
+        if self.label is not None and not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,63}", self.label):
+            problems.append(("label", f"use a letter, then letters, digits and '_' (at most 64), got {self.label!r}"))
+        check_cross_fields(problems)

@@ -17,3 +17,10 @@ def egoframe_register(registrar):
                   description="turn left: reward dyaw (eq. 5), score a + b*yaw (eq. 9)")
     registrar.add("task", "turn_right", "egoframe_tasks.tasks:TurnRight", config=_CFG,
                   description="turn right: reward -dyaw (eq. 6), score a - b*yaw (eq. 10)")
+    registrar.add("task", "sidestep_left", "egoframe_tasks.tasks:SidestepLeft", config=_CFG,
+                  description="walk sideways left: reward -2dx - |dy|, score -a*x - b*|yaw|")
+    registrar.add("task", "sidestep_right", "egoframe_tasks.tasks:SidestepRight", config=_CFG,
+                  description="walk sideways right: reward 2dx - |dy|, score a*x - b*|yaw|")
+    registrar.add("task", "goto", "egoframe_tasks.tasks:Goto", config="egoframe_tasks.config:GotoConfig",
+                  description="reach a goal in the start frame by the robot's own odometry: reward the progress toward it, "
+                              "score a*(d_start - d_end), success within a radius")

@@ -1,12 +1,16 @@
-"""The four tasks of the supplement (§4): rewards eqs. (4)-(7), scores eqs. (8)-(11)."""
+"""The four tasks of the supplement (§4): rewards eqs. (4)-(7), scores eqs. (8)-(11); and beyond
+the paper, ``sidestep_left`` / ``sidestep_right`` (the walking rewards turned sideways) and
+``goto`` (reach a goal given in the start frame, steering with the controller's own odometry)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from egoframe.interfaces import Task, TaskState
 
-from .config import TaskConfig
+from .config import GotoConfig, TaskConfig
 
 
 def _motions(motion: np.ndarray) -> np.ndarray:
@@ -76,3 +80,86 @@ class TurnRight(TurnLeft):
     sign = -1.0
     reward_signs = {"dyaw": -1.0}
     score_signs = {"yaw": -1.0}
+
+
+class SidestepLeft(_BaseTask):
+    """Walk sideways to the left: reward −2δx − |δy| (the forward reward turned a quarter to the
+    left: ``progress_weight`` on the leftward step, ``lateral_weight`` on |δy|); score −a·x − b·|yaw|."""
+
+    name = "sidestep_left"
+    direction = -1.0  # left is −x
+    reward_signs = {"dx": -1.0, "dy": 0.0}
+    score_signs = {"x": -1.0, "yaw": 0.0}
+
+    def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
+        m = _motions(motion)
+        c = self.config
+        r = self.direction * c.progress_weight * m[:, 0] - c.lateral_weight * np.abs(m[:, 1])
+        if c.heading_weight:
+            r = r - c.heading_weight * np.abs(state.yaw + m[:, 5])
+        return r
+
+    def score(self, x: float, y: float, yaw: float) -> float:
+        return float(self.direction * self.config.a * x - self.config.b * abs(yaw))
+
+
+class SidestepRight(SidestepLeft):
+    """Walk sideways to the right: reward 2δx − |δy|; score a·x − b·|yaw|."""
+
+    name = "sidestep_right"
+    direction = 1.0
+    reward_signs = {"dx": 1.0, "dy": 0.0}
+    score_signs = {"x": 1.0, "yaw": 0.0}
+
+
+class Goto(Task):
+    """Reach a goal in the start heading frame (:class:`~egoframe_tasks.config.GotoConfig`).
+
+    The reward is the progress toward the goal of a step taken from ``state``: in a control
+    episode ``state`` is the controller's own pose estimate (integrated from its self-model's
+    predictions), so the robot steers by its own odometry; the simulator's pose only scores the
+    episode afterwards."""
+
+    name = "goto"
+
+    def __init__(self, config: GotoConfig | None = None):
+        self.config = c = config or GotoConfig()
+        if c.goal is not None:
+            ahead, left = (float(v) for v in c.goal)
+        else:
+            b = math.radians(c.bearing)
+            ahead, left = c.distance * math.cos(b), c.distance * math.sin(b)
+        #: the goal (x lateral right, y forward) in the start heading frame
+        self.goal = (-left, ahead)
+        self.start_distance = math.hypot(*self.goal)
+        ux, uy = self.goal[0] / self.start_distance, self.goal[1] / self.start_distance
+        # from the start: a step toward the goal is rewarded, one across the line to it is not
+        self.reward_directions = [({"dx": ux, "dy": uy}, 1.0), ({"dx": uy, "dy": -ux}, 0.0)]
+        # the score grows along the line to the goal up to twice its distance (the contract probes ±0.5 m)
+        self.score_directions = [({"x": uy, "y": -ux}, 0.0)] + ([({"x": ux, "y": uy}, 1.0)] if self.start_distance > 0.25 else [])
+
+    def __repr__(self) -> str:
+        return f"Goto({self.config})"
+
+    def _distance(self, x, y):
+        return np.hypot(self.goal[0] - x, self.goal[1] - y)
+
+    def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
+        m = _motions(motion)
+        c, s = math.cos(state.yaw), math.sin(state.yaw)
+        x1 = state.x + c * m[:, 0] - s * m[:, 1]  # = TaskState.advance, vectorised
+        y1 = state.y + s * m[:, 0] + c * m[:, 1]
+        before = float(self._distance(state.x, state.y))
+        return self.config.progress_weight * (before - self._distance(x1, y1))
+
+    def score(self, x: float, y: float, yaw: float) -> float:
+        return float(self.config.a * (self.start_distance - float(self._distance(x, y))))
+
+    def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:
+        final = float(self._distance(x, y))
+        closest = final
+        if path is not None and len(path):
+            p = np.asarray(path, np.float64)
+            closest = min(final, float(np.min(self._distance(p[:, 0], p[:, 1]))))
+        r = self.config.radius
+        return {"final_distance": final, "success": float(final <= r), "closest_distance": closest, "reached": float(closest <= r)}

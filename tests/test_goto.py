@@ -1,0 +1,244 @@
+"""The ``goto`` task (and the sidestep tasks): reward, score and metrics, the Task contract for
+any direction, steering by the controller's own odometry only, and the control stage's
+per-task gaits and goal-reaching results (fake world from tests/control_fakes.py)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+
+import attrs
+import numpy as np
+import pytest
+
+from egoframe.control import MPCController, OpenLoopController, run_control_episode
+from egoframe.errors import ConfigError
+from egoframe.interfaces import TaskState
+from egoframe.registry import Registry
+from egoframe.scenario_schema import ComponentSpec, Scenario
+from egoframe.stages.configs import ControlStageConfig, StagesConfig
+from egoframe.testing.task import check_task
+from egoframe_tasks.tasks import Goto
+
+from .control_fakes import FakeGait, FakeModel, FakeModelConfig, FakePlugin, FakeSim
+
+BEARINGS = (0.0, 30.0, -30.0)
+
+
+@pytest.fixture(scope="module")
+def registry():
+    import egoframe_mpc.plugin
+    import egoframe_tasks.plugin
+
+    reg = Registry()
+    reg.register_module(egoframe_mpc.plugin, "mpc", "egoframe")
+    reg.register_module(egoframe_tasks.plugin, "tasks", "egoframe")
+    reg.register_module(FakePlugin, "fakes", "tests")
+    return reg
+
+
+def goto(registry, **cfg):
+    return registry.build("task", "goto", cfg)
+
+
+# ------------------------------------------------------------------- the task itself
+def test_goal_reward_score_and_metrics(registry):
+    t = goto(registry, goal=[1.5, 0.5])  # 1.5 m ahead, 0.5 m to the left
+    assert t.goal == (-0.5, 1.5) and t.start_distance == pytest.approx(math.hypot(0.5, 1.5))
+    b = goto(registry, distance=2.0, bearing=30.0)
+    assert b.goal == pytest.approx((-1.0, math.sqrt(3.0)))
+    # the reward is the progress toward the goal (weight 2) of a step taken from the state's pose
+    step = np.array([[0.0, 0.1, 0, 0, 0, 0.0]])
+    assert t.reward(step, TaskState())[0] == pytest.approx(2 * (t.start_distance - math.hypot(0.5, 1.4)))
+    # from a state facing the goal's left (yaw +π/2), a body-forward step moves along −x: toward this goal's x
+    r_turned = t.reward(step, TaskState(yaw=math.pi / 2))[0]
+    assert r_turned == pytest.approx(2 * (t.start_distance - math.hypot(0.4, 1.5)))
+    # past the goal, walking on is punished
+    assert t.reward(step, TaskState(-0.5, 1.5, 0.0))[0] == pytest.approx(-0.2)
+    assert t.score(0.0, 0.0, 1.0) == 0.0 and t.score(-0.5, 1.5, 0.0) == pytest.approx(10 * t.start_distance)
+    m = t.episode_metrics(-0.4, 1.4, 0.3, path=np.array([[0, 0, 0], [-0.5, 1.5, 0], [-0.4, 1.4, 0.3]]))
+    assert m == pytest.approx({"final_distance": math.hypot(0.1, 0.1), "success": 1.0, "closest_distance": 0.0, "reached": 1.0})
+    far = t.episode_metrics(0.0, 0.5, 0.0, path=np.array([[0, 0, 0], [-0.5, 1.5, 0], [0.0, 0.5, 0]]))
+    assert far["success"] == 0.0 and far["reached"] == 1.0 and far["final_distance"] > 0.3
+    with pytest.raises(ConfigError, match="success radius"):
+        goto(registry, distance=0.2)
+    with pytest.raises(ConfigError, match="label"):
+        goto(registry, label="goto left")
+
+
+@pytest.mark.parametrize("cfg", [{}, {"bearing": 30.0}, {"bearing": -30.0}, {"goal": [1.5, 0.5]}, {"goal": [-1.0, 0.0]},
+                                 {"distance": 0.4, "bearing": 120.0}])
+def test_goto_passes_the_task_contract_in_any_direction(registry, cfg):
+    check_task(lambda: goto(registry, **cfg))
+
+
+@pytest.mark.parametrize("name", ["sidestep_left", "sidestep_right"])
+def test_sidestep_contract(registry, name):
+    check_task(lambda: registry.build("task", name))
+    t = registry.build("task", name)
+    left = np.array([[-0.1, 0.0, 0, 0, 0, 0]])
+    assert (t.reward(left, TaskState())[0] > 0) == (name == "sidestep_left")
+
+
+class Away(Goto):
+    """A goto whose reward points away from its goal."""
+
+    def reward(self, motion, state):
+        return -super().reward(motion, state)
+
+
+class Lazy(Goto):
+    """A goto whose score ignores the goal."""
+
+    def score(self, x, y, yaw):
+        return 0.0
+
+
+def test_the_contract_catches_a_wrong_direction(registry):
+    """The direction check has teeth: a goto whose reward or score does not point at its goal fails it."""
+    with pytest.raises(AssertionError, match="along"):
+        check_task(lambda: Away(goto(registry, bearing=30.0).config))
+    with pytest.raises(AssertionError, match="score"):
+        check_task(lambda: Lazy(goto(registry).config))
+
+
+# ------------------------------------------------------------------- in the loop
+def run(registry, controller, task, seed, steps=30, sim=None, gait=(0.3, 0.0)):
+    g = FakeGait().with_params(np.array(gait))
+    return run_control_episode(sim or FakeSim(), None, controller, g, seed=seed, steps=steps, task=task)
+
+
+def mpc(registry, task, model=None):
+    return MPCController(model or FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake")
+
+
+@pytest.mark.parametrize("bearing", BEARINGS)
+def test_mpc_steers_to_the_goal_with_its_own_odometry(registry, bearing):
+    task = goto(registry, distance=0.6, bearing=bearing)
+    ol = [run(registry, OpenLoopController(), task, s) for s in range(2)]
+    good = [run(registry, mpc(registry, task), task, s) for s in range(2)]
+    assert all(e.metrics["success"] == 1.0 for e in good), [e.metrics for e in good]
+    assert np.mean([e.metrics["final_distance"] for e in good]) < np.mean([e.metrics["final_distance"] for e in ol])
+    assert all(e.score > o.score for e, o in zip(good, ol, strict=True)) or bearing == 30.0  # the fake gait veers left itself
+    # the drift: the controller's estimate against the truth at the end — small with the perfect model
+    assert all(e.drift[0] < 0.05 for e in good) and all(math.isnan(o.drift[0]) for o in ol)
+
+
+def test_a_biased_self_model_drifts(registry):
+    """The drift is the controller's own estimate against the truth at the end: a model with a yaw
+    bias drifts by about the integrated bias in heading, and its position estimate wanders off."""
+    task = goto(registry, distance=0.6, bearing=0.0)
+    biased = run(registry, mpc(registry, task, FakeModel(FakeModelConfig(yaw_bias=0.03))), task, 0)
+    est = biased.estimates[-1]
+    assert biased.drift == pytest.approx((math.hypot(est[0] - biased.x, est[1] - biased.y), est[2] - biased.yaw))
+    assert biased.drift[0] > 0.1 and biased.drift[1] == pytest.approx(30 * 0.03, abs=0.1)
+
+
+class CorruptPoseSim(FakeSim):
+    """The fake world, but the privileged pose and motion it reports are garbage (its own RNG: the
+    sensed frames, IMU and the dynamics are untouched)."""
+
+    def reset(self, seed):
+        self._garbage = np.random.default_rng([int(seed), 99])
+        return self._corrupt(super().reset(seed))
+
+    def step(self, action):
+        return self._corrupt(super().step(action))
+
+    def _corrupt(self, obs):
+        pose = np.concatenate([self._garbage.uniform(-50, 50, 3), self._garbage.normal(size=4)])
+        pose[3:] /= np.linalg.norm(pose[3:])
+        return attrs.evolve(obs, base_pose=pose, motion=self._garbage.normal(size=6))
+
+
+@pytest.mark.parametrize("bearing", [30.0, -30.0])
+def test_goto_steering_reads_no_privileged_pose(registry, bearing):
+    """With the simulator's reported pose corrupted the controller does exactly the same: same
+    actions, same own estimates; only the score (taken from the reported pose afterwards) changes."""
+    task = goto(registry, distance=0.6, bearing=bearing)
+    a = run(registry, mpc(registry, task), task, 4, steps=20)
+    b = run(registry, mpc(registry, task), task, 4, steps=20, sim=CorruptPoseSim())
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.estimates, b.estimates)
+    assert a.score != b.score and not np.allclose(a.poses, b.poses)
+
+
+# ------------------------------------------------------------------- the control stage
+def goto_scenario(episodes=2, steps=30):
+    tasks = (ComponentSpec("task", "forward", None),
+             ComponentSpec("task", "goto", {"distance": 0.6, "bearing": 30.0, "label": "goto_left30"}))
+    return Scenario(
+        name="t", seed=3,
+        simulator=ComponentSpec("simulator", "fakesim", None),
+        textures=(ComponentSpec("texture", "faketexture", None),),
+        randomizers=(ComponentSpec("randomizer", "fakefriction", None),),
+        gait=ComponentSpec("gait", "fakegait", None),
+        models={"good": ComponentSpec("self_model", "fakemodel", None), "blind": ComponentSpec("self_model", "fakemodel", {"scale": 0.0})},
+        planner=ComponentSpec("planner", "mpc", None),
+        tasks=tasks,
+        executor=ComponentSpec("executor", "local", None),
+        stages=StagesConfig(control=ControlStageConfig(episodes=episodes, steps=steps, video=False)),
+    )
+
+
+def test_control_stage_walks_each_task_around_its_own_gait(registry, tmp_path, monkeypatch):
+    import egoframe.stages.control as stage
+    from egoframe.pipeline_context import StageContext
+
+    monkeypatch.setattr(stage, "load_model_from", lambda ctx, key: registry.build(
+        "self_model", "fakemodel", ctx.scenario.models[key].config))
+    gdir = tmp_path / "gait"
+    gdir.mkdir()
+    fwd, gto = [0.1, 0.0], [0.3, 0.05]
+    (gdir / "gait.json").write_text(json.dumps({"plugin": "fakegait", "name": "forward", "params": fwd,
+                                                "gaits": {"forward": "gait.json", "goto_left30": "gait_goto_left30.json"}}))
+    (gdir / "gait_goto_left30.json").write_text(json.dumps({"plugin": "fakegait", "name": "goto_left30", "params": gto}))
+    out = tmp_path / "out"
+    FakeSim.log.clear()
+    ctx = StageContext(goto_scenario(), registry, out, {"gait": gdir, "train": tmp_path}, seed=9, log=logging.getLogger("test"))
+    stage.run(ctx)
+    traj = np.load(out / "trajectories.npz")
+    for task, params, other in (("forward", fwd, gto), ("goto_left30", gto, fwd)):
+        own, alt = FakeGait().with_params(np.array(params)), FakeGait().with_params(np.array(other))
+        acts = traj[f"{task}/open_loop/0/actions"]
+        np.testing.assert_array_equal(acts, np.stack([own.action(t) for t in range(len(acts))]))  # the open loop is the task's gait
+        # the MPC samples around the task's own gait (the blind model cannot prefer any candidate)
+        mp = traj[f"{task}/mpc+blind/0/actions"]
+        d_own = np.abs(mp - np.stack([own.action(t) for t in range(len(mp))])).mean()
+        d_alt = np.abs(mp - np.stack([alt.action(t) for t in range(len(mp))])).mean()
+        assert d_own < d_alt, (task, d_own, d_alt)
+    data = json.loads((out / "control.json").read_text())
+    p = "control.goto_left30"
+    for c in ("open_loop", "mpc+good", "mpc+blind"):
+        assert 0 <= data[f"{p}.{c}.success_mean"] <= 1 and len(data[f"{p}.{c}.final_distance_episodes"]) == 2
+        assert data[f"{p}.{c}.final_distance_min"] <= data[f"{p}.{c}.final_distance_median"] <= data[f"{p}.{c}.final_distance_max"]
+    assert data[f"{p}.mpc+good.success_mean"] == 1.0
+    assert data[f"{p}.mpc+good.final_distance_mean"] < data[f"{p}.open_loop.final_distance_mean"]
+    assert "drift_m_mean" not in " ".join(k for k in data if ".open_loop." in k)
+    # the friction randomizer slows the robot behind the models' backs: every model's odometry drifts, the blind one most
+    assert 0 < data[f"{p}.mpc+good.drift_m_mean"] < data[f"{p}.mpc+blind.drift_m_mean"]
+    assert len(data[f"{p}.mpc+good.drift_m_episodes"]) == 2
+    assert "final_distance_mean" not in " ".join(k for k in data if k.startswith("control.forward."))
+    md = (out / "scores.md").read_text()
+    assert "| x (m) | y (m) | yaw (rad) | drift (m) |" in md and "Goal reaching" in md and "goto_left30 | mpc+good | 100 %" in md
+    assert (out / "trajectories_goto_left30.png").stat().st_size > 1000
+    # every controller and task met the same seeds and start states
+    assert len({repr(e) for e in FakeSim.log}) == 2
+
+
+def test_report_metrics_of_every_tasks_gait(tmp_path):
+    """metrics.json: the first gait as before (gait.reward, gait.verify.…) and, with a gait per
+    task, each one's result under gait.task.<name>.…"""
+    from egoframe.stages.report import collect_metrics
+
+    g = tmp_path / "gait"
+    g.mkdir()
+    (g / "gait.json").write_text(json.dumps({"name": "goto_ahead", "reward": 5.0, "verify": {"forward_m_mean": 1.2},
+                                             "gaits": {"goto_ahead": "gait.json", "goto_left30": "gait_goto_left30.json"}}))
+    (g / "gait_goto_left30.json").write_text(json.dumps({"name": "goto_left30", "reward": 4.0, "verify": {"yaw_rad_mean": 0.4}}))
+    m = collect_metrics({"gait": g}, {})
+    assert m["gait.reward"] == 5.0 and m["gait.verify.forward_m_mean"] == 1.2
+    assert m["gait.task.goto_ahead.reward"] == 5.0 and m["gait.task.goto_left30.verify.yaw_rad_mean"] == 0.4
+    (g / "gait.json").write_text(json.dumps({"name": "forward", "reward": 5.0, "gaits": {"forward": "gait.json"}}))
+    assert not any(k.startswith("gait.task.") for k in collect_metrics({"gait": g}, {}))
