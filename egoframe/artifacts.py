@@ -217,6 +217,19 @@ def check_finite(arr: Any, what: str, *, fix: str = "", block_bytes: int = 32 <<
 
 
 # ------------------------------------------------------------------ disk full
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (on this machine)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OSError:
+        return False
+    return True
+
+
 def is_disk_full(exc: BaseException) -> bool:
     """Whether ``exc`` or an exception it was raised from is ENOSPC (also when a worker's
     error came back as text, e.g. from Ray)."""

@@ -107,7 +107,7 @@ import attrs
 import yaml
 
 from . import __version__
-from .artifacts import MARKER, DiskFullError, FileLock, file_digest, folder_size, is_disk_full, read_marker, record_folder, verify_folder
+from .artifacts import MARKER, DiskFullError, FileLock, file_digest, folder_size, is_disk_full, pid_alive, read_marker, record_folder, verify_folder
 from .errors import ArtifactError, ConfigError, EgoframeError
 from .pipeline_context import StageContext
 from .registry import Registry, default_registry
@@ -659,7 +659,7 @@ class Pipeline:
                 pid = int(p.name.rsplit("-", 1)[1])
             except ValueError:
                 continue
-            if not _pid_alive(pid):
+            if not pid_alive(pid):
                 shutil.rmtree(p, ignore_errors=True)
 
     def _logger(self) -> logging.Logger:
@@ -728,16 +728,6 @@ def _cache_env(cache: Path):
                     os.environ.pop(CACHE_ENV, None)
                 else:
                     os.environ[CACHE_ENV] = previous
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def write_atomic(path: Path, text: str) -> None:

@@ -30,6 +30,7 @@ from typing import Any
 
 import attrs
 
+from .artifacts import pid_alive
 from .errors import EgoframeError
 
 _START = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)\S* INFO \S+: egoframe \S+: scenario \S+ \((.*)\), run \S+\s*$")
@@ -93,18 +94,6 @@ def _mtime(path: Path) -> float | None:
         return None
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    except OSError:
-        return False
-    return True
-
-
 def run_status(run_dir: Path, metrics: dict[str, Any] | None = None) -> str:
     """One of :data:`STATUSES` (module docstring)."""
     from .pipeline import RUN_LOCK
@@ -115,7 +104,7 @@ def run_status(run_dir: Path, metrics: dict[str, Any] | None = None) -> str:
             pid = int(lock.read_text().strip() or 0)
         except (OSError, ValueError):
             pid = 0
-        if pid > 0 and _pid_alive(pid):
+        if pid > 0 and pid_alive(pid):
             return "running"
     began = _mtime(run_dir / "scenario.yaml")
     stages, report = _mtime(run_dir / "stages.json"), _mtime(run_dir / "report.md")
