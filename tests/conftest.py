@@ -87,3 +87,15 @@ def fake_stages(monkeypatch):
             monkeypatch.setitem(sys.modules, mod.__name__, mod)
     monkeypatch.setattr(pipeline_mod, "STAGES", stages)
     return fake
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Tiny models: one torch thread is fastest, and robust when the cores are shared
+    (use with ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

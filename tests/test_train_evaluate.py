@@ -23,15 +23,7 @@ TINY = {"max_seconds": None, "max_epochs": 2}
 TINY_CNN = {"input_size": 32, "channels": [4, 8, 8, 16], "pair_dim": 16, "emb_dim": 16, **TINY}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """Tiny models: one thread is fastest, and robust when the cores are shared."""
-    import torch
-
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _registry() -> Registry:

@@ -23,12 +23,7 @@ from egoframe_cnn.model import CnnModel  # noqa: E402
 TINY = {"input_size": 32, "channels": (4, 8, 8, 16), "pair_dim": 32, "emb_dim": 32, "base": None, "max_epochs": 1}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
