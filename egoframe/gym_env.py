@@ -2,14 +2,28 @@
 
 ::
 
-    from egoframe.gym_env import EgoframeEnv
-    sim = registry.build("simulator", "dart", {})
-    env = EgoframeEnv(sim, texture=registry.build("texture", "grass").generate(0), max_steps=200)
+    import gymnasium
+    env = gymnasium.make("egoframe.gym_env:egoframe/A1-v0")   # or Dart-v0, Laikago-v0, MiniCheetah-v0
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
+or, around a simulator built any other way::
+
+    from egoframe.gym_env import EgoframeEnv
+    env = gymnasium.wrappers.TimeLimit(EgoframeEnv(sim, texture=texture), max_episode_steps=56)
+
 Gymnasium is an optional extra (``pip install egoframe[gym]``); it is imported when this
 module is imported, never by the core.
+
+* **registered ids** — ``egoframe/Dart-v0`` (the built-in robot) and one per robot preset
+  (``egoframe/A1-v0``, ``egoframe/Laikago-v0``, ``egoframe/MiniCheetah-v0``; they need the
+  robots extra), registered when this module is imported — ``gymnasium.make`` imports it
+  itself for an id written ``"egoframe.gym_env:egoframe/A1-v0"`` (gymnasium ≥ 1.0 loads no
+  plugin entry points) — so that ``gymnasium.make`` applies its own wrappers: the passive
+  environment checker, order enforcing and ``TimeLimit`` (56 steps = 14 s, the control stage's
+  episode; ``gymnasium.make(id, max_episode_steps=N)`` changes it). Keyword arguments of
+  ``make`` reach :func:`make_env` (``texture``, ``texture_seed``, ``simulator_config``,
+  ``randomizers``, ``render_mode``).
 
 * **observation** — ``Dict(frames=Box(0, 255, (F, H, W), uint8), imu=Box((S, 6), float32),
   joints=Box((n_joints,), float32))``: what the robot senses, nothing privileged. IMU and
@@ -21,8 +35,9 @@ module is imported, never by the core.
   *simulator* reward may use ground truth (that is what a simulator is for); the policy only
   ever sees the sensed observation above. ``info`` carries the privileged ``base_pose`` and
   ``motion`` for analysis, under names that say so.
-* **terminated** when the robot falls (|roll| or |pitch| beyond the limit) or the physics turns
-  unstable; **truncated** after ``max_steps`` control steps.
+* **terminated** when the robot falls (tilted beyond the limit, or sunk below the fall height)
+  or the physics turns unstable. The adapter itself never truncates: the episode length is
+  gymnasium's ``TimeLimit`` wrapper's (applied by ``gymnasium.make``), as the conventions ask.
 * ``reset(seed=s)`` is deterministic: the episode seed (simulator reset and randomizer draws)
   comes from the environment's seeded generator.
 * Randomizers (optional) run through :class:`~egoframe.randomization.RandomizationSchedule`,
@@ -61,17 +76,13 @@ class EgoframeEnv(gym.Env):
         texture: TextureImage | None = None,
         randomizers: Sequence[Randomizer] = (),
         reward_fn: RewardFn | None = None,
-        max_steps: int = 200,
         render_mode: str | None = None,
         include_training_augmentation: bool = False,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         self.sim = sim
         self.reward_fn = reward_fn or forward_progress
-        self.max_steps = int(max_steps)
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=max(1, round(1.0 / float(sim.control_dt))))
         if texture is not None:
@@ -138,8 +149,7 @@ class EgoframeEnv(gym.Env):
         self._last = o
         reward = float(self.reward_fn(o))
         terminated = bool(o.fallen or o.unstable)
-        truncated = bool(self._steps >= self.max_steps and not terminated)
-        return self._obs(o), reward, terminated, truncated, self._info(o)
+        return self._obs(o), reward, terminated, False, self._info(o)
 
     def render(self):
         """``rgb_array``: the last camera frame of the last step as (H, W, 3) uint8."""
@@ -152,3 +162,37 @@ class EgoframeEnv(gym.Env):
 
     def close(self):
         self.sim.close()
+
+
+#: registered id → the simulator plugin it builds
+ROBOT_IDS = {"egoframe/Dart-v0": "dart", "egoframe/A1-v0": "a1", "egoframe/Laikago-v0": "laikago",
+             "egoframe/MiniCheetah-v0": "mini_cheetah"}
+#: the registered ids' episode length: the control stage's 56 steps (14 s at 0.25 s per step)
+EPISODE_STEPS = 56
+
+
+def make_env(robot: str = "dart", *, texture: str | None = "grass", texture_seed: int = 0,
+             simulator_config: dict | None = None, randomizers: Sequence[str] = (),
+             render_mode: str | None = None, reward_fn: RewardFn | None = None) -> EgoframeEnv:
+    """An :class:`EgoframeEnv` built from registered plugins: the ``robot`` simulator (with
+    ``simulator_config`` overrides), the ``texture`` plugin's tile ``texture_seed`` (None: a
+    plain ground) and the named randomizers with their default settings. The entry point of
+    the registered ids; errors name the plugin and its valid choices (``ConfigError``)."""
+    from .registry import default_registry
+
+    reg = default_registry()
+    sim = reg.build("simulator", robot, dict(simulator_config or {}))
+    tex = reg.build("texture", texture, {}).generate(int(texture_seed)) if texture is not None else None
+    rs = [reg.build("randomizer", name, {}) for name in randomizers]
+    return EgoframeEnv(sim, texture=tex, randomizers=rs, reward_fn=reward_fn, render_mode=render_mode)
+
+
+def register_envs() -> None:
+    """Register :data:`ROBOT_IDS` with gymnasium (done when this module is imported; again is a no-op)."""
+    for env_id, robot in ROBOT_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="egoframe.gym_env:make_env", kwargs={"robot": robot},
+                         max_episode_steps=EPISODE_STEPS)
+
+
+register_envs()

@@ -275,3 +275,31 @@ def test_egoframe_passes_the_frame_index_to_randomizers_that_take_it():
     sim.step(np.zeros(12))
     assert seen == [0, 1, 2]
     assert apply_frame_at(old_style, np.full((4, 4), 10, np.uint8), {"factor": 2.0}, 3).tolist() == [[20] * 4] * 4
+
+
+# ---------------------------------------------------------------- simulators
+
+
+try:
+    from egoframe_dart.simulator import DartSimulator
+except ImportError:  # dartpy missing: the test below skips
+    DartSimulator = object
+
+
+class SpawnPose(DartSimulator):  # module level: the suite pickles it
+    def reset(self, seed):
+        obs = super().reset(seed)
+        return attrs.evolve(obs, base_pose=obs.base_pose + np.array([0, 0, 0.002, 0, 0, 0, 0]))
+
+
+def test_a_reset_pose_from_before_settling_is_caught():
+    """The bug the dart simulator had: reset() reported the spawn pose, not the settled one, so
+    the first step's motion did not match the poses either side of it."""
+    pytest.importorskip("dartpy")
+    from egoframe.testing.simulator import check_simulator
+    from egoframe_dart.config import CameraConfig, DartConfig
+
+    cfg = DartConfig(camera=CameraConfig(width=16, height=16), settle_substeps=30)
+    check_simulator(lambda: DartSimulator(cfg), steps=2)
+    with pytest.raises(AssertionError, match="before settling"):
+        check_simulator(lambda: SpawnPose(cfg), steps=2)

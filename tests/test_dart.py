@@ -14,6 +14,8 @@ from egoframe.testing.simulator import check_simulator  # noqa: E402
 from egoframe_dart.config import CameraConfig, DamageConfig, DartConfig, ImuConfig, ShankScale, WeakMotor  # noqa: E402
 from egoframe_dart.simulator import DartSimulator  # noqa: E402
 
+from tests.urdf_quad import write_urdf  # noqa: E402
+
 NOCAM = CameraConfig(enabled=False)
 
 
@@ -144,45 +146,9 @@ def test_damage_variants():
     assert abs(weak[2] - ok[2]) > 0.05 and np.allclose(np.delete(weak, 2)[1::3], np.delete(ok, 2)[1::3], atol=0.05)
 
 
-URDF_LEG = """
-  <link name="{leg}_hip"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="{hx} 0 0"/><geometry><box size="{l0} 0.02 0.02"/></geometry></collision></link>
-  <link name="{leg}_thigh"><inertial><origin xyz="0 0 -{h1}"/><mass value="0.06"/><inertia ixx="2e-5" iyy="2e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="0 0 -{h1}"/><geometry><box size="0.02 0.02 {l1}"/></geometry></collision></link>
-  <link name="{leg}_shank"><inertial><origin xyz="0 0 -{h2}"/><mass value="0.05"/><inertia ixx="2e-5" iyy="2e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="0 0 -{h2}"/><geometry><box size="0.02 0.02 {l2}"/></geometry></collision>
-    <collision><origin xyz="0 0 -{l2}"/><geometry><sphere radius="0.012"/></geometry></collision></link>
-  <joint name="{leg}_abd" type="revolute"><parent link="base"/><child link="{leg}_hip"/><origin xyz="{x} {y} 0"/>
-    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="2" velocity="5"/></joint>
-  <joint name="{leg}_hip_pitch" type="revolute"><parent link="{leg}_hip"/><child link="{leg}_thigh"/><origin xyz="{ex} 0 0" rpy="0.6 0 0"/>
-    <axis xyz="1 0 0"/><limit lower="-1.2" upper="1.2" effort="2" velocity="5"/></joint>
-  <joint name="{leg}_knee" type="revolute"><parent link="{leg}_thigh"/><child link="{leg}_shank"/><origin xyz="0 0 -{l1}" rpy="-1.1 0 0"/>
-    <axis xyz="1 0 0"/><limit lower="-0.3" upper="0.3" effort="2" velocity="5"/></joint>
-"""
-
-
-def _write_urdf(path):
-    legs = []
-    l0, l1, l2 = 0.05, 0.1, 0.14  # not the built-in robot's lengths
-    for leg, (sx, sy) in zip(("lh", "lf", "rf", "rh"), ((-1, -1), (-1, 1), (1, 1), (1, -1))):
-        legs.append(URDF_LEG.format(leg=leg, x=0.08 * sx, y=0.13 * sy, hx=sx * l0 / 2, ex=sx * l0, l0=l0, l1=l1, h1=l1 / 2,
-                                    l2=l2, h2=l2 / 2))
-    text = f"""<?xml version="1.0"?>
-<robot name="other_quad">
-  <link name="base"><inertial><mass value="1.2"/><inertia ixx="0.005" iyy="0.003" izz="0.007" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><geometry><box size="0.16 0.3 0.05"/></geometry></collision></link>
-  <link name="cam"/>
-  <joint name="cam_mount" type="fixed"><parent link="base"/><child link="cam"/><origin xyz="0 0.15 0.03"/></joint>
-  {''.join(legs)}
-</robot>"""
-    path.write_text(text)
-    joints = [f"{leg}_{j}" for leg in ("lh", "lf", "rf", "rh") for j in ("abd", "hip_pitch", "knee")]
-    return joints
-
-
 def test_non_builtin_urdf_loads_and_steps(tmp_path):
     urdf = tmp_path / "other_quad.urdf"
-    joints = _write_urdf(urdf)
+    joints = write_urdf(urdf)
     cfg = DartConfig(urdf=str(urdf), joint_map=tuple(joints), camera_link="cam",
                      camera=CameraConfig(position=(0, 0, 0), width=48, height=48))
     check_simulator(lambda: DartSimulator(cfg), steps=3)

@@ -64,14 +64,14 @@ class TinySim(Simulator):
 
 
 def test_check_env_fake_simulator():
-    env = EgoframeEnv(TinySim(), max_steps=20)
+    env = EgoframeEnv(TinySim())
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker's warnings are failures too
         check_env(env, skip_render_check=True)
 
 
 def test_spaces_reward_termination_truncation():
-    env = EgoframeEnv(TinySim(), max_steps=5, render_mode="rgb_array")
+    env = gym.wrappers.TimeLimit(EgoframeEnv(TinySim(), render_mode="rgb_array"), max_episode_steps=5)
     assert env.observation_space["frames"].shape == (2, 8, 10)
     assert env.observation_space["imu"].shape == (4, 6)
     assert env.action_space.shape == (3,) and env.action_space.dtype == np.float32
@@ -83,7 +83,7 @@ def test_spaces_reward_termination_truncation():
     assert env.render().shape == (8, 10, 3)
     for _ in range(4):
         *_, term, trunc, _ = env.step(np.zeros(3, np.float32))
-    assert trunc and not term  # max_steps reached
+    assert trunc and not term  # TimeLimit's 5 steps reached (the adapter never truncates itself)
     env.reset(seed=0)
     outs = [env.step(np.array([1.0, 0, 0], np.float32)) for _ in range(3)]
     assert [o[2] for o in outs] == [False, False, True]  # fell on the third push
@@ -94,7 +94,7 @@ def test_spaces_reward_termination_truncation():
     o = Observation(np.zeros((1, 2, 2)), np.zeros((1, 6)), np.zeros(3), np.zeros(7), [0.1, 0.25, 0, 0, 0, 0.3])
     assert forward_progress(o) == 0.25  # dy, not dx or yaw
     env.close()
-    assert env.sim.closed
+    assert env.unwrapped.sim.closed
 
 
 def test_reset_is_deterministic_and_seeds_differ():
@@ -110,7 +110,7 @@ def test_with_randomizers_draws_are_reported():
 
     reg = default_registry()
     rs = [reg.build("randomizer", "position_noise"), reg.build("randomizer", "brightness", {"at": "collect", "probability": 1.0})]
-    env = EgoframeEnv(TinySim(), randomizers=rs, max_steps=4)
+    env = EgoframeEnv(TinySim(), randomizers=rs)
     env.reset(seed=2)
     *_, info = env.step(np.zeros(3, np.float32))
     names = {d.randomizer for d in info["randomizer_draws"]}
@@ -130,10 +130,30 @@ def test_check_env_dart():
         pytest.skip("the dart simulator plugin is not available")
     sim = reg.build("simulator", "dart", {})
     tex = reg.build("texture", "rug", {"size": 256}).generate(0)
-    env = EgoframeEnv(sim, texture=tex, max_steps=10)
+    env = EgoframeEnv(sim, texture=tex)
     check_env(env, skip_render_check=True)
     obs, _ = env.reset(seed=0)
     assert obs["frames"].shape == (sim.frames_per_step, *sim.frame_shape)
     assert obs["frames"].std() > 0  # the textured ground is visible
     obs, r, term, trunc, info = env.step(np.zeros(sim.n_joints, np.float32))
     assert np.isfinite(r) and env.observation_space.contains(obs)
+
+
+def test_registered_ids_follow_gymnasium_conventions():
+    """gymnasium.make builds the registered ids with its own wrappers (passive checker, order
+    enforcing, TimeLimit at 56 steps); the adapter reports truncation only through TimeLimit."""
+    pytest.importorskip("dartpy")
+    import egoframe.gym_env as ge
+
+    assert {"egoframe/Dart-v0", "egoframe/A1-v0", "egoframe/Laikago-v0", "egoframe/MiniCheetah-v0"} <= set(gym.registry)
+    env = gym.make("egoframe.gym_env:egoframe/Dart-v0", max_episode_steps=3,
+                   simulator_config={"camera": {"width": 16, "height": 16}, "settle_substeps": 10})
+    assert "TimeLimit" in str(env) and "PassiveEnvChecker" in str(env)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(12, np.float32))[2:4] for _ in range(3)]
+    assert flags == [(False, False), (False, False), (False, True)]
+    assert gym.spec("egoframe/Dart-v0").max_episode_steps == ge.EPISODE_STEPS
+    from egoframe.errors import EgoframeError
+
+    with pytest.raises(EgoframeError, match="did you mean 'rug'"):
+        gym.make("egoframe/Dart-v0", texture="rugg")

@@ -22,6 +22,7 @@ NAMES = (
     "brightness",
     "blur",
     "torque_limit",
+    "torque_scale",
     "position_noise",
     "friction",
 )
@@ -53,6 +54,7 @@ def test_moments_probabilities_and_where_applied(registry):
         "brightness": ("frame", 0.5, True),
         "blur": ("frame", 0.5, True),
         "torque_limit": ("step", 1.0, False),
+        "torque_scale": ("step", 1.0, False),
         "position_noise": ("step", 1.0, False),
         "friction": ("episode", 1.0, False),
     }
@@ -71,6 +73,7 @@ TABLE_1 = [
     ("brightness", lambda v: v["factor"], lambda: stats.uniform(0.1, 9.9)),
     ("blur", lambda v: v["sigma"], lambda: stats.uniform(0.1, 4.9)),
     ("torque_limit", lambda v: v["value"], lambda: stats.uniform(1.5, 0.5)),
+    ("torque_scale", lambda v: v["value"], lambda: stats.uniform(0.833, 0.278)),
     ("friction", lambda v: v["value"], lambda: stats.uniform(0.5, 0.49)),
 ]
 
@@ -197,3 +200,19 @@ def test_bad_configs(registry):
         build(registry, "blur", {"kernel_max": 40})
     with pytest.raises(ConfigError, match="collect"):
         build(registry, "brightness", {"at": "never"})
+
+
+def test_torque_scale_multiplies_the_robots_own_limits(registry):
+    """torque_scale acts on the simulator's nominal limits (a URDF robot's efforts), so the same
+    randomizer fits a 1.8 N·m robot and a 55 N·m one."""
+    from egoframe_dart.config import DartConfig
+    from egoframe_dart.simulator import DartSimulator
+
+    r = build(registry, "torque_scale")
+    values = r.sample(np.random.default_rng(3))
+    sim = DartSimulator(DartConfig(torque_limit=10.0))
+    sim.reset(0)
+    r.apply(sim.knobs, values)
+    sim.step(np.zeros(12))
+    applied = sim._robot.skeleton.getForceUpperLimits()[sim._robot.dof_indices]
+    np.testing.assert_allclose(applied, 10.0 * np.asarray(values["value"]))

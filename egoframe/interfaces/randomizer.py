@@ -57,6 +57,9 @@ class WorldKnobs:
     friction: float | None = None
     #: Per-joint motor torque limit, N·m: a scalar or an array of n_joints.
     torque_limit: Any = None
+    #: Multiplier of the robot's own torque limits (after ``torque_limit``): a scalar or an
+    #: array of n_joints; the form that carries over between robots of different sizes.
+    torque_scale: Any = None
     #: Std of Gaussian noise added to every joint target each step, rad.
     position_noise_std: float = 0.0
     #: Texture placement: the fraction of the texture (side length ratio) that is used,

@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..interfaces import Simulator
-from ..records import Observation
+from ..records import Observation, motion_target
 
 
 def check_observation(sim: Simulator, obs: Observation, where: str = "") -> None:
@@ -74,6 +74,8 @@ def check_simulator(factory: Callable[[], Simulator] | tuple, *, steps: int = 6,
     * the simulator is picklable before its first reset;
     * reset/step observations have the declared shapes and dtypes (frames uint8 F×H×W,
       IMU S×6 finite float32, joint positions n_joints) and nothing non-finite;
+    * each step's ``motion`` is the move between the previous observation's ``base_pose`` and
+      its own (so the reset pose is the settled pose the first step starts from);
     * actions are normalised: out-of-range and non-finite actions are accepted (clipped);
       a wrongly sized action raises;
     * determinism: the same seed and actions give identical arrays;
@@ -103,6 +105,14 @@ def check_simulator(factory: Callable[[], Simulator] | tuple, *, steps: int = 6,
     for t, a in enumerate(actions):
         o = sim.step(a)
         check_observation(sim, o, f"step {t}")
+        prev = run1[-1]
+        if not (o.unstable or prev.unstable):
+            # the motion label is the move between consecutive poses: the reset pose must be
+            # where the robot is when the first step starts (after any settling), not its spawn pose
+            between = motion_target(prev.base_pose, o.base_pose)
+            assert np.allclose(between, o.motion, atol=1e-6), (
+                f"step {t}: motion {np.round(o.motion, 6)} is not the move between the previous observation's base_pose "
+                f"and this one's ({np.round(between, 6)}){' — is reset() reporting the pose from before settling?' if t == 0 else ''}")
         run1.append(o)
         if o.done:
             break
@@ -134,6 +144,10 @@ def check_simulator(factory: Callable[[], Simulator] | tuple, *, steps: int = 6,
     weak = _rollout(sim, seed, actions)
     sim.knobs.reset()
     assert _differs(base, weak), "knobs.torque_limit had no effect"
+    sim.knobs.torque_scale = 0.03
+    weak = _rollout(sim, seed, actions)
+    sim.knobs.reset()
+    assert _differs(base, weak), "knobs.torque_scale had no effect"
     sim.knobs.position_noise_std = 0.3
     noisy = _rollout(sim, seed, actions)
     noisy2 = _rollout(sim, seed, actions)

@@ -14,6 +14,9 @@ import attrs
 
 from egoframe.config import check_cross_fields, field
 
+#: choices of DartConfig.forward_axis
+FORWARD_AXES = ("+y", "+x", "-y", "-x")
+
 
 @attrs.frozen
 class RobotSpec:
@@ -135,6 +138,29 @@ class DartConfig:
     joint_map: tuple[str, ...] | None = field(None, "URDF joint names in action order (required with urdf)")
     camera_link: str | None = field(None, "URDF link carrying the camera (default: the root link)")
     base_link: str | None = field(None, "URDF link whose pose/IMU is reported (default: the root link)")
+    joint_neutral: tuple[float, ...] | None = field(
+        None, "URDF joint angles, rad, that action 0 commands: the robot's neutral stance, in joint_map order "
+        "(None: the URDF's joint zero)")
+    joint_scale: tuple[float, ...] | None = field(
+        None, "rad per action unit for each joint (joint_map order), signed so that the action conventions hold on this "
+        "robot: inner > 0 splays the foot outward, middle > 0 swings it forward, outer > 0 bends the knee (None: "
+        "action_scale on every joint)")
+    forward_axis: str = field(
+        "+y", "axis of the base link that points forward; the reported pose, the IMU, the tilt and the camera mount are "
+        "turned so that forward is +y (URDF robots usually face +x)", choices=FORWARD_AXES)
+    effort_limits: bool = field(
+        True, "with urdf: a joint's torque limit is its URDF effort limit (torque_limits overrides; a joint without "
+        "one takes torque_limit)")
+    fall_height_fraction: float | None = field(
+        None, "the episode also ends (fallen) when the base sinks below this fraction of its height at spawn (None: 0.5 "
+        "for a URDF robot; the built-in robot's tilt test alone)", gt=0, lt=1)
+
+    @property
+    def fall_height(self) -> float | None:
+        """The fraction of the spawn height below which the robot has fallen (None: no height test)."""
+        if self.fall_height_fraction is not None:
+            return self.fall_height_fraction
+        return 0.5 if self.urdf is not None else None
 
     @property
     def n_joints(self) -> int:
@@ -151,7 +177,8 @@ class DartConfig:
         * every ``frame_substeps`` entry is a sub-step of the control step (≤ ``substeps``),
           strictly increasing, and there is at least one (a frame is captured after each);
         * ``urdf`` and ``joint_map`` come together; ``camera_link`` and ``base_link`` need ``urdf``;
-        * ``torque_limits`` has one value per joint;
+        * ``torque_limits``, ``joint_neutral`` and ``joint_scale`` have one value per joint, and
+          ``joint_scale`` no zero; ``joint_neutral``, ``joint_scale`` and ``forward_axis`` need ``urdf``;
         * ``damage.frozen_joint`` / ``damage.weak_motor.joint`` name an existing joint;
           ``damage.shank_scale`` needs the built-in robot.
         """
@@ -166,14 +193,20 @@ class DartConfig:
         if frames != sorted(set(frames)):
             out.append(("frame_substeps", f"must be strictly increasing, got {tuple(frames)}"))
         if self.urdf is None:
-            for name in ("joint_map", "camera_link", "base_link"):
+            for name in ("joint_map", "camera_link", "base_link", "joint_neutral", "joint_scale"):
                 if getattr(self, name) is not None:
                     out.append((name, f"needs urdf (the built-in robot has fixed joints and links), got {getattr(self, name)!r}"))
+            if self.forward_axis != "+y":
+                out.append(("forward_axis", f"needs urdf (the built-in robot faces +y), got {self.forward_axis!r}"))
         elif not self.joint_map:
             out.append(("joint_map", "required with urdf: list the robot's joint names in action order"))
         n = self.n_joints
-        if self.torque_limits is not None and len(self.torque_limits) != n:
-            out.append(("torque_limits", f"must have one value per joint ({n}), got {len(self.torque_limits)}"))
+        for name in ("torque_limits", "joint_neutral", "joint_scale"):
+            values = getattr(self, name)
+            if values is not None and len(values) != n:
+                out.append((name, f"must have one value per joint ({n}), got {len(values)}"))
+        if self.joint_scale is not None and any(v == 0 for v in self.joint_scale):
+            out.append(("joint_scale", "must not contain 0 (that joint would never move; freeze it with damage.frozen_joint)"))
         d = self.damage
         if d.frozen_joint is not None and d.frozen_joint >= n:
             out.append(("damage.frozen_joint", f"must be < {n} (the robot's joints), got {d.frozen_joint}"))
@@ -182,3 +215,40 @@ class DartConfig:
         if d.shank_scale is not None and self.urdf is not None:
             out.append(("damage.shank_scale", "works on the built-in robot only (edit the URDF instead)"))
         return out
+
+    def scenario_checks(self) -> list[tuple[tuple, str]]:
+        """Checks of the URDF file itself, run by ``egoframe validate`` (they read files, so they
+        are not cross-field rules): the file exists and parses; every mesh it names exists (a
+        ``package://`` or relative path is resolved against the URDF's folder); every
+        ``joint_map`` name is a movable joint; ``camera_link`` and ``base_link`` are links;
+        ``joint_neutral`` lies within each joint's limits."""
+        if self.urdf is None:
+            return []
+        from .urdf_info import read_urdf, resolve_urdf
+
+        try:
+            info = read_urdf(resolve_urdf(self.urdf))
+        except Exception as exc:  # noqa: BLE001 - ConfigError, or an OS error naming the path
+            return [(("urdf",), str(exc).removeprefix("urdf: "))]
+        out: list[tuple[tuple, str]] = []
+        missing = list({m.filename: m for m in info.missing_meshes()}.values())
+        if missing:
+            shown = ", ".join(f"{m.filename!r} (link {m.link}, {m.role}: looked for {m.path})" for m in missing[:5])
+            more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+            out.append((("urdf",), f"{info.path.name} names mesh files that do not exist: {shown}{more}"))
+        movable = info.movable_joints
+        for i, name in enumerate(self.joint_map or ()):
+            if name not in movable:
+                out.append((("joint_map", i), f"'{name}' is not a movable joint of {info.path.name}; its movable joints: "
+                                               f"{', '.join(movable) or 'none'}"))
+        for key in ("camera_link", "base_link"):
+            link = getattr(self, key)
+            if link is not None and link not in info.links:
+                out.append(((key,), f"no link '{link}' in {info.path.name}; links: {', '.join(info.links)}"))
+        if self.joint_neutral is not None and self.joint_map:
+            for i, (name, q) in enumerate(zip(self.joint_map, self.joint_neutral, strict=False)):
+                j = info.joints.get(name)
+                if j is not None and not j.lower - 1e-9 <= q <= j.upper + 1e-9:
+                    out.append((("joint_neutral", i), f"{q} is outside joint '{name}''s limits [{j.lower}, {j.upper}]"))
+        return out
+

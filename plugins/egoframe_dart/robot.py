@@ -20,6 +20,7 @@ import numpy as np
 from egoframe.errors import ConfigError
 
 from .config import DamageConfig, RobotSpec
+from .urdf_info import read_urdf, resolve_urdf
 
 #: Leg names in leg-major order (reference control.py).
 LEG_NAMES = ("left_hind", "left_front", "right_front", "right_hind")
@@ -38,6 +39,10 @@ class RobotModel:
     joints: list  # 12 Joint objects in action order
     dof_indices: np.ndarray  # skeleton DOF index of each action joint
     collision_shape_nodes: list  # every ShapeNode with a collision aspect (friction is set on these)
+    #: URDF effort limit of each action joint, N·m (NaN: none given); None for the built-in robot
+    efforts: np.ndarray | None = None
+    #: whether any collision shape is a mesh (slow with the ``dart`` collision detector)
+    mesh_collisions: bool = False
 
 
 def iso(translation=(0.0, 0.0, 0.0), rotation=None):
@@ -134,20 +139,45 @@ def build_quadruped(spec: RobotSpec, damage: DamageConfig | None = None) -> Robo
     return RobotModel(skel, torso, torso, joints, dofs, shapes)
 
 
+#: parsed URDFs (path, size, mtime) → the skeleton as loaded; each reset clones it instead of
+#: parsing the file and its meshes again (a mesh robot's parse costs more than its settle)
+_PARSED: dict[tuple, object] = {}
+
+
+def _parsed(p: Path, info):
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    skel = _PARSED.get(key)
+    if skel is None:
+        loader = dart.utils.DartLoader()
+        loader.addPackageDirectory("", str(p.parent))
+        for name, folder in info.packages.items():
+            loader.addPackageDirectory(name, str(folder))
+        skel = loader.parseSkeleton(dart.common.Uri("file://" + str(p.resolve())))
+        if skel is None:
+            raise ConfigError(f"dart: urdf: DART could not parse {p} (its XML reads, so look for an unsupported element or a broken mesh)")
+        if len(_PARSED) >= 8:
+            _PARSED.pop(next(iter(_PARSED)))
+        _PARSED[key] = skel
+    return skel
+
+
 def load_urdf(path: str, joint_map, camera_link: str | None = None, base_link: str | None = None) -> RobotModel:
-    """Any legged robot from a URDF. ``joint_map`` names the revolute joints in action order.
-    Position limits are switched on (DART leaves them off after loading) and every collision
-    shape gets a dynamics aspect (so friction can be set on it)."""
-    p = Path(path).expanduser()
-    if not p.is_file():
-        raise ConfigError(f"dart: urdf: file not found: {p}")
+    """Any legged robot from a URDF (``path`` as :func:`~egoframe_dart.urdf_info.resolve_urdf`
+    reads it). ``joint_map`` names the movable joints in action order. Position limits are
+    switched on (DART leaves them off after loading), every collision shape gets a dynamics
+    aspect (so friction can be set on it), and each joint's URDF effort limit is kept
+    (``RobotModel.efforts``). A missing mesh is named before DART is asked to parse."""
     if not joint_map:
         raise ConfigError("dart: urdf given without joint_map: list the robot's joints in action order")
-    loader = dart.utils.DartLoader()
-    loader.addPackageDirectory("", str(p.parent))
-    skel = loader.parseSkeleton(dart.common.Uri("file://" + str(p.resolve())))
-    if skel is None:
-        raise ConfigError(f"dart: urdf: could not parse {p}")
+    info = read_urdf(resolve_urdf(path))
+    p = info.path
+    missing = info.missing_meshes()
+    if missing:
+        m = missing[0]
+        raise ConfigError(f"dart: urdf: {p.name}: mesh file {m.filename!r} (link {m.link}) not found; looked for {m.path}"
+                          + (f" (and {len(missing) - 1} more missing)" if len(missing) > 1 else ""))
+    skel = _parsed(p, info).clone()
     names = [skel.getJoint(i).getName() for i in range(skel.getNumJoints())]
     joints = []
     for name in joint_map:
@@ -175,7 +205,10 @@ def load_urdf(path: str, joint_map, camera_link: str | None = None, base_link: s
                     sn.createDynamicsAspect()
                 shapes.append(sn)
     dofs = np.array([j.getIndexInSkeleton(0) for j in joints], dtype=np.int64)
-    return RobotModel(skel, body(base_link, "base_link"), body(camera_link, "camera_link"), joints, dofs, shapes)
+    efforts = np.array([np.nan if info.joints[n].effort is None else info.joints[n].effort for n in joint_map]) \
+        if all(n in info.joints for n in joint_map) else np.full(len(joint_map), np.nan)
+    return RobotModel(skel, body(base_link, "base_link"), body(camera_link, "camera_link"), joints, dofs, shapes, efforts,
+                      len(info.collision_meshes) > 0)
 
 
 def build_ground(size: float, thickness: float = 0.1):

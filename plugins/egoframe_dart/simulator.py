@@ -11,6 +11,7 @@ relative to the step being predicted, as in the reference).
 
 from __future__ import annotations
 
+import logging
 import math
 
 import dartpy as dart
@@ -32,6 +33,19 @@ from .config import DartConfig
 from .robot import build_ground, build_quadruped, load_urdf, lowest_point
 
 _GRAVITY = np.array([0.0, 0.0, -9.81])
+log = logging.getLogger("egoframe")
+
+
+def forward_rotation(axis: str) -> np.ndarray | None:
+    """The rotation (link ← robot frame) whose columns are the robot's right (+x), forward
+    (+y) and up (+z) axes in the base link's coordinates, for a link whose ``axis`` points
+    forward; None for "+y" (no turn)."""
+    if axis == "+y":
+        return None
+    sign = -1.0 if axis[0] == "-" else 1.0
+    fwd = sign * (np.array([1.0, 0, 0]) if axis[1] == "x" else np.array([0.0, 1, 0]))
+    up = np.array([0.0, 0, 1])
+    return np.column_stack([np.cross(fwd, up), fwd, up])
 _DETECTORS = {
     "dart": lambda: dart.collision.DARTCollisionDetector(),
     "fcl": lambda: dart.collision.FCLCollisionDetector(),
@@ -87,6 +101,10 @@ class DartSimulator(Simulator):
         self.frames_per_step = len(cfg.frame_substeps)
         self.imu_samples_per_step = cfg.substeps
         self.frame_shape = (cfg.camera.height, cfg.camera.width)
+        self._joint_neutral = None if cfg.joint_neutral is None else np.asarray(cfg.joint_neutral, np.float64)
+        self._joint_scale = None if cfg.joint_scale is None else np.asarray(cfg.joint_scale, np.float64)
+        self._R_fwd = forward_rotation(cfg.forward_axis)
+        self._mesh_warned = False
         self.knobs = WorldKnobs()
         self.frame_hook = None
         self.step_hook = None
@@ -127,16 +145,16 @@ class DartSimulator(Simulator):
         self._step_index = -1  # frames of the settling period are reported to frame_hook as step -1
         self._done_obs = None
         self._applied_limits = None
-        self._apply_torque_limits(None)
+        self._apply_torque_limits(None, None)
         n = max(cfg.settle_substeps, 1) if cfg.settle_substeps else 0
-        zero = np.zeros(self.n_joints)
-        pose0 = self._base_pose()
         with cv_single_thread():
             if n:
-                frames, imu, fallen, unstable, info = self._run(zero, n)
+                frames, imu, fallen, unstable, info = self._run(self._neutral_target(), n)
             else:
                 frames, imu, fallen, unstable, info = self._still_observation()
-        obs = self._observation(frames, imu, pose0, pose0, fallen, unstable, info, zero_motion=True)
+        # the pose the robot has settled into: the first step's motion starts from it
+        pose = self._base_pose()
+        obs = self._observation(frames, imu, pose, pose, fallen, unstable, info, zero_motion=True)
         self._step_index = 0
         if obs.unstable:
             self._done_obs = obs
@@ -154,11 +172,14 @@ class DartSimulator(Simulator):
             self._step_index += 1
             return self._done_obs  # physics is gone: keep reporting the flagged observation
         a = np.where(np.isfinite(a), a, 0.0)
-        target = np.clip(a, -1.0, 1.0) * self.config.action_scale
+        if self._joint_neutral is None and self._joint_scale is None:
+            target = np.clip(a, -1.0, 1.0) * self.config.action_scale
+        else:
+            target = self._neutral_target() + np.clip(a, -1.0, 1.0) * self._scale_vector()
         std = float(self.knobs.position_noise_std or 0.0)
         if std > 0:
             target = target + self._rng.normal(0.0, std, self.n_joints)
-        self._apply_torque_limits(self.knobs.torque_limit)
+        self._apply_torque_limits(self.knobs.torque_limit, self.knobs.torque_scale)
         pose0 = self._base_pose()
         with cv_single_thread():
             frames, imu, fallen, unstable, info = self._run(target, self.config.substeps)
@@ -190,6 +211,11 @@ class DartSimulator(Simulator):
         else:
             robot = build_quadruped(cfg.robot, cfg.damage)
         self._robot = robot
+        if robot.mesh_collisions and cfg.collision_detector == "dart" and not self._mesh_warned:
+            self._mesh_warned = True
+            log.warning("dart: %s has mesh collision shapes and collision_detector is 'dart', which is 19-74x slower than "
+                        "'fcl' or 'ode' on meshes and can let them sink into the ground: set simulator collision_detector: fcl",
+                        cfg.urdf)
         sk = robot.skeleton
         for k, j in enumerate(robot.joints):
             j.setActuatorType(dart.dynamics.ActuatorType.SERVO)
@@ -207,11 +233,15 @@ class DartSimulator(Simulator):
         self._friction = mu
         # spawn: neutral joints, upright, lowest collision point just above the ground
         q = np.zeros(sk.getNumDofs())
+        if self._joint_neutral is not None:
+            q[robot.dof_indices] = self._joint_neutral
         sk.setPositions(q)
         sk.setVelocities(np.zeros(sk.getNumDofs()))
         z = lowest_point(robot.collision_shape_nodes)
         q[5] = cfg.spawn_clearance - z
         sk.setPositions(q)
+        fraction = cfg.fall_height
+        self._fall_z = None if fraction is None else fraction * float(robot.base.getWorldTransform().translation()[2])
         w = dart.simulation.World()
         w.setTimeStep(cfg.dt)
         w.setGravity(_GRAVITY)
@@ -234,7 +264,12 @@ class DartSimulator(Simulator):
         c = cfg.camera
         T_bc[:3, :3] = camera_rotation(math.radians(c.pitch_down_deg), math.radians(c.yaw_deg), math.radians(c.roll_deg))
         T_bc[:3, 3] = c.position
+        if self._R_fwd is not None:  # the mount is given in the forward-turned frame of its link
+            T_f = np.eye(4)
+            T_f[:3, :3] = self._R_fwd
+            T_bc = T_f @ T_bc
         self._T_bc = T_bc
+        self._camera_on_base = robot.camera_body is robot.base or robot.camera_body.getName() == robot.base.getName()
 
     def _setup_camera(self) -> None:
         c = self.config.camera
@@ -264,12 +299,33 @@ class DartSimulator(Simulator):
             raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
         self._camera.set_placement(Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation))))
 
-    def _apply_torque_limits(self, knob) -> None:
+    def nominal_torque_limits(self) -> np.ndarray:
+        """Each joint's torque limit before knobs and damage, N·m: ``torque_limits``, else the
+        URDF's effort limits (``effort_limits``; ``torque_limit`` where a joint has none), else
+        ``torque_limit``."""
+        cfg = self.config
+        if cfg.torque_limits is not None:
+            return np.array(cfg.torque_limits, float)
+        robot = getattr(self, "_robot", None)
+        efforts = None if robot is None else robot.efforts
+        if cfg.effort_limits and efforts is not None:
+            return np.where(np.isfinite(efforts), efforts, cfg.torque_limit)
+        return np.full(self.n_joints, cfg.torque_limit)
+
+    def _neutral_target(self) -> np.ndarray:
+        return np.zeros(self.n_joints) if self._joint_neutral is None else self._joint_neutral.copy()
+
+    def _scale_vector(self) -> np.ndarray:
+        return np.full(self.n_joints, self.config.action_scale) if self._joint_scale is None else self._joint_scale
+
+    def _apply_torque_limits(self, knob, scale) -> None:
         cfg = self.config
         if knob is None:
-            lim = np.array(cfg.torque_limits, float) if cfg.torque_limits is not None else np.full(self.n_joints, cfg.torque_limit)
+            lim = self.nominal_torque_limits()
         else:
             lim = np.broadcast_to(np.asarray(knob, dtype=float), (self.n_joints,)).copy()
+        if scale is not None:
+            lim = lim * np.broadcast_to(np.asarray(scale, dtype=float), (self.n_joints,))
         if cfg.damage.weak_motor is not None:
             lim[cfg.damage.weak_motor.joint] *= cfg.damage.weak_motor.factor
         lim = np.maximum(lim, 0.0)
@@ -319,6 +375,9 @@ class DartSimulator(Simulator):
         # bound methods, looked up once (pybind attribute lookups cost ~0.2 µs each)
         get_q, get_v, set_cmd, world_step = sk.getPositions, sk.getVelocities, sk.setCommands, w.step
         get_T, get_twist, get_acc = base.getWorldTransform, base.getSpatialVelocity, base.getLinearAcceleration
+        get_cam_T = None if self._camera_on_base else self._robot.camera_body.getWorldTransform
+        R_fwd = self._R_fwd  # None: the base link already faces +y
+        fall_z = self._fall_z
         subtract, multiply, minimum, maximum = np.subtract, np.multiply, np.minimum, np.maximum
         for i in range(n):
             subtract(target, get_q()[sel], out=buf)
@@ -340,11 +399,15 @@ class DartSimulator(Simulator):
                 R = T.rotation()
                 # the body twist (ω, v) relative to the world in body coordinates: its ω is
                 # getAngularVelocity(World, base), bit for bit, at half the cost
-                gyro[k] = get_twist()[:3]
+                if R_fwd is None:
+                    gyro[k] = get_twist()[:3]
+                else:
+                    R = R @ R_fwd
+                    gyro[k] = get_twist()[:3] @ R_fwd
                 lin[k] = get_acc()
                 Rs[k] = R
                 if i in frame_at:
-                    M = T.matrix()
+                    M = T.matrix() if get_cam_T is None else get_cam_T().matrix()
                     if not np.isfinite(M).all():
                         unstable = True
                         break
@@ -357,10 +420,10 @@ class DartSimulator(Simulator):
                     unstable = True
                     break
                 if R is None:
-                    R = get_T().rotation()
+                    R = get_T().rotation() if R_fwd is None else get_T().rotation() @ R_fwd
                 roll, pitch = tilt_angles(R)
                 tilt_max = max(tilt_max, abs(roll), abs(pitch))
-                if tilt_max > fall_lim:
+                if tilt_max > fall_lim or (fall_z is not None and get_T().translation()[2] < fall_z):
                     fallen = True
         true = np.empty((S, 6))
         true[:, :3] = gyro
@@ -380,17 +443,18 @@ class DartSimulator(Simulator):
             info["peak_torque_ratio"] = peak_ratio
         return np.stack(frames), imu, fallen, unstable, info
 
-    def _render(self, T_wb: np.ndarray, index: int) -> np.ndarray:
+    def _render(self, T_wl: np.ndarray, index: int) -> np.ndarray:
+        """The frame of a camera whose mount link is at ``T_wl`` (world ← link)."""
         if self._camera is None:
             f = np.zeros(self.frame_shape, np.uint8)
         else:
-            f = self._camera.render(T_wb @ self._T_bc)
+            f = self._camera.render(T_wl @ self._T_bc)
         if self.frame_hook is not None:
             f = np.asarray(self.frame_hook(f, self._step_index, index), dtype=np.uint8)
         return f
 
     def _render_current(self) -> np.ndarray:
-        M = self._robot.base.getWorldTransform().matrix()
+        M = self._robot.camera_body.getWorldTransform().matrix()
         if not np.isfinite(M).all():
             return np.zeros(self.frame_shape, np.uint8)
         return self._render(M, 0)
@@ -399,6 +463,8 @@ class DartSimulator(Simulator):
         f = self._render_current()
         S = self.config.substeps
         R = self._robot.base.getWorldTransform().rotation()
+        if self._R_fwd is not None:
+            R = R @ self._R_fwd
         true = np.tile(np.concatenate([np.zeros(3), R.T @ -_GRAVITY]), (S, 1))
         return np.stack([f] * self.frames_per_step), self._imu.measure(true), False, False, {"tilt_max": 0.0}
 
@@ -438,12 +504,15 @@ class DartSimulator(Simulator):
         M = self._robot.base.getWorldTransform().matrix()
         if not np.isfinite(M).all():
             return np.array([0.0, 0, 0, 1, 0, 0, 0])
-        return np.concatenate([M[:3, 3], _quat_wxyz(M[:3, :3])])
+        R = M[:3, :3] if self._R_fwd is None else M[:3, :3] @ self._R_fwd
+        return np.concatenate([M[:3, 3], _quat_wxyz(R)])
 
     def _observation(self, frames, imu, pose0, pose1, fallen, unstable, info, zero_motion=False) -> Observation:
         q = self._robot.skeleton.getPositions()[self._robot.dof_indices]
         roll, pitch = tilt_angles(_quat_to_R(pose1))
         if abs(roll) > math.radians(self.config.fall_angle_deg) or abs(pitch) > math.radians(self.config.fall_angle_deg):
+            fallen = True
+        if self._fall_z is not None and pose1[2] < self._fall_z:
             fallen = True
         if unstable or not np.isfinite(q).all():
             unstable = True

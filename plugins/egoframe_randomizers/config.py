@@ -106,6 +106,17 @@ class TorqueLimitConfig:
 
 
 @attrs.frozen
+class TorqueScaleConfig:
+    probability: float = _p(1.0)
+    low: float = field(0.833, "smallest multiplier of the robot's own torque limits (default: 1.5/1.8, Table 1's low end on the built-in robot)", gt=0)
+    high: float = field(1.111, "largest multiplier (default: 2.0/1.8)", gt=0)
+    n_joints: int = field(12, "number of joints: one multiplier is drawn per joint (0: one shared by all)", ge=0, le=1000)
+
+    def __attrs_post_init__(self):
+        _range_check()(self, None, None)
+
+
+@attrs.frozen
 class PositionNoiseConfig:
     probability: float = _p(1.0)
     std: float = field(

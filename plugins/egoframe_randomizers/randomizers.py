@@ -11,6 +11,7 @@ texture_translation       episode   U[-3, 3] m, x and y                knobs.tex
 brightness                frame     factor U[0.1, 10], p 0.5           each frame: clip(f·I)
 blur                      frame     odd k U{3..41}, σ U[0.1, 5], p 0.5 each frame: GaussianBlur
 torque_limit              step      U[1.5, 2] N·m per joint            knobs.torque_limit
+torque_scale              step      U[0.833, 1.111] per joint          knobs.torque_scale
 position_noise            step      N(0, 0.05) rad (the std is set)    knobs.position_noise_std
 friction                  episode   U[0.5, 0.99]                       knobs.friction
 ========================  ========  =================================  =========================
@@ -91,6 +92,15 @@ class TorqueLimit(_Base):
     def apply(self, knobs, values):
         v = values["value"]
         knobs.torque_limit = float(v) if np.isscalar(v) else np.asarray(v, dtype=np.float64)
+
+
+class TorqueScale(TorqueLimit):
+    """Table 1's torque range as a multiplier of the robot's own limits (its URDF efforts),
+    for robots whose motors are not the built-in robot's 1.8 N·m."""
+
+    def apply(self, knobs, values):
+        v = values["value"]
+        knobs.torque_scale = float(v) if np.isscalar(v) else np.asarray(v, dtype=np.float64)
 
 
 class PositionNoise(_Base):
