@@ -19,6 +19,16 @@ A dataset is a folder::
     step.npy            (n_rows,)       int32    step index within the episode
     texture_id.npy      (n_rows,)       int16    index into meta["textures"]
 
+and, only when the simulator reported what the feet stand on (a ground of materials, e.g. the
+``patches`` texture; :data:`GROUND_ARRAYS`)::
+
+    foot_material.npy   (n_obs, n_feet) int16    PRIVILEGED material under each foot at each step's
+                                                 end: an index into the ``materials`` of the row's
+                                                 texture (-1: a ground without materials)
+    foot_friction.npy   (n_obs, n_feet) float32  PRIVILEGED friction under each foot (NaN: unknown)
+
+(an episode record's ``materials`` names the indices, when its reset observation said them).
+
 Transition ``r`` goes from observation ``row_obs[r]`` (its frames and IMU are the model's
 context) with ``action[r]`` to observation ``row_obs[r] + 1``. Every episode stores its
 reset observation first, so ``row_obs`` of an episode's first transition is that reset.
@@ -56,6 +66,9 @@ FORMAT_VERSION = 1
 
 OBS_ARRAYS = ("frames", "imu", "joints", "pose", "obs_episode")
 ROW_ARRAYS = ("row_obs", "action", "prev_action", "motion", "prev_motion", "prev_valid", "episode", "step", "texture_id")
+#: per-observation arrays present only when the observations carry them (module docstring)
+GROUND_ARRAYS = ("foot_material", "foot_friction")
+_GROUND_FILL = {"foot_material": (-1, np.int16), "foot_friction": (np.nan, np.float32)}
 
 
 def control_dt_of(dataset: Any) -> float:
@@ -143,19 +156,44 @@ class DatasetWriter:
         self._append("episode", np.full(n, record.episode, np.int32))
         self._append("step", np.arange(n, dtype=np.int32))
         self._append("texture_id", np.full(n, tex, np.int16))
+        self._add_ground(observations)
         self.n_obs += n + 1
         self.n_rows += n
         entry = episode_record_to_json(record)
         if gait is not None:
             entry["gait"] = str(gait)
+        if observations[0].info.get("materials") is not None:  # the names behind foot_material's indices
+            entry["materials"] = [str(m) for m in observations[0].info["materials"]]
         self.episodes.append(entry)
+
+    def _add_ground(self, observations: Sequence[Observation]) -> None:
+        """The optional :data:`GROUND_ARRAYS` (before ``n_obs`` counts this episode)."""
+        have = [o.info.get("foot_material") is not None for o in observations]
+        started = "foot_material" in self._shapes
+        if not any(have) and not started:
+            return
+        n_feet = self._shapes["foot_material"][0][0] if started else len(next(o for o in observations if o.info.get("foot_material") is not None).info["foot_material"])
+        for name, (fill, dtype) in _GROUND_FILL.items():
+            if not started and self.n_obs:  # earlier episodes walked a ground without materials
+                self._append(name, np.full((self.n_obs, n_feet), fill, dtype))
+            rows = [np.asarray(o.info[name], dtype) if o.info.get(name) is not None and len(o.info[name]) == n_feet
+                    else np.full(n_feet, fill, dtype) for o in observations]
+            self._append(name, np.stack(rows))
 
     def close(self) -> Path:
         """Finish: convert raw streams to .npy (header prepended), write meta, rename."""
         for f in self._files.values():
             f.close()
-        counts = {name: (self.n_obs if name in OBS_ARRAYS else self.n_rows) for name in OBS_ARRAYS + ROW_ARRAYS}
-        for name in OBS_ARRAYS + ROW_ARRAYS:
+        if "foot_material" in self._shapes:  # the last episodes walked a ground without materials
+            for name in GROUND_ARRAYS:
+                written = (self.tmp / f"{name}.raw").stat().st_size // np.dtype(self._shapes[name][1]).itemsize // self._shapes[name][0][0]
+                if written < self.n_obs:
+                    fill, dtype = _GROUND_FILL[name]
+                    with open(self.tmp / f"{name}.raw", "ab") as f:
+                        f.write(np.full((self.n_obs - written, self._shapes[name][0][0]), fill, dtype).tobytes())
+        names = OBS_ARRAYS + ROW_ARRAYS + tuple(g for g in GROUND_ARRAYS if g in self._shapes)
+        counts = {name: (self.n_obs if name in OBS_ARRAYS + GROUND_ARRAYS else self.n_rows) for name in names}
+        for name in names:
             raw = self.tmp / f"{name}.raw"
             shape_tail, dtype = self._shapes.get(name, ((), np.float32))
             _raw_to_npy(raw, self.tmp / f"{name}.npy", (counts[name], *shape_tail), dtype)
@@ -218,15 +256,23 @@ class Dataset:
             )
         self._arrays: dict[str, np.ndarray] = {}
 
+    @property
+    def has_ground(self) -> bool:
+        """Whether the data records what the feet stood on (:data:`GROUND_ARRAYS`)."""
+        return (self.path / "foot_material.npy").is_file()
+
     def __getattr__(self, name: str) -> np.ndarray:
-        if name in OBS_ARRAYS or name in ROW_ARRAYS:
+        if name in GROUND_ARRAYS and not (self.path / f"{name}.npy").is_file():
+            raise ArtifactError(f"{self.path}: no '{name}': the data was collected on a ground without materials "
+                                "(use a texture with labels, e.g. 'patches')")
+        if name in OBS_ARRAYS or name in ROW_ARRAYS or name in GROUND_ARRAYS:
             arr = self._arrays.get(name)
             if arr is None:
                 try:
                     arr = np.load(self.path / f"{name}.npy", mmap_mode="r")
                 except (OSError, ValueError) as exc:
                     raise ArtifactError(f"{self.path}: array '{name}' is missing or corrupt ({exc})") from exc
-                expected = self.meta.get("n_obs" if name in OBS_ARRAYS else "n_rows")
+                expected = self.meta.get("n_rows" if name in ROW_ARRAYS else "n_obs")
                 if expected is not None and (arr.ndim == 0 or len(arr) != int(expected)):
                     raise ArtifactError(
                         f"{self.path}: array '{name}' has {len(arr) if arr.ndim else 0} entries, meta.json says {expected} (truncated or mixed files?)"
@@ -269,6 +315,24 @@ class Dataset:
         uniq, inv = np.unique(ep, return_inverse=True)
         return names[np.array([lookup[by_episode.get(int(u), "")] for u in uniq], dtype=np.int64)[inv]] if len(ep) else np.zeros(0, object)
 
+    def ground_of_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per row, from the PRIVILEGED ground arrays: the name of the material most feet stand on
+        at the context observation ('' where unknown), and whether a foot changed material during
+        the context step (it just crossed onto another patch)."""
+        mat = np.asarray(self.foot_material)
+        obs = np.asarray(self.row_obs, np.int64)
+        ep = np.asarray(self.obs_episode)
+        names_of = {int(e["episode"]): list(e.get("materials") or []) for e in self.meta["episodes"]}
+        cur = mat[obs]
+        prev = mat[np.maximum(obs - 1, 0)]
+        same_ep = (obs > 0) & (ep[np.maximum(obs - 1, 0)] == ep[obs])
+        crossed = same_ep & (cur != prev).any(axis=1) & (cur >= 0).all(axis=1) & (prev >= 0).all(axis=1)
+        majority = np.array([np.bincount(r[r >= 0]).argmax() if (r >= 0).any() else -1 for r in cur], np.int64)
+        row_ep = np.asarray(self.episode)
+        names = np.array([names_of.get(int(e), [])[k] if 0 <= k < len(names_of.get(int(e), [])) else ("" if k < 0 else str(k))
+                          for e, k in zip(row_ep, majority, strict=True)], dtype=object)
+        return names, crossed
+
     def context_frames(self, rows: np.ndarray) -> np.ndarray:
         """Frames (n, F, H, W) uint8 that precede each row's action (the model's visual input)."""
         idx = np.asarray(self.row_obs[np.asarray(rows)])
@@ -300,9 +364,11 @@ def merge(shards: Sequence[Path], out: Path, *, provenance: dict[str, Any] | Non
     tmp.mkdir(parents=True)
     n_obs = sum(int(s.meta["n_obs"]) for s in shards)
     n_rows = sum(len(s) for s in shards)
-    for name in OBS_ARRAYS + ROW_ARRAYS:
-        first = getattr(shards[0], name)
-        total = n_obs if name in OBS_ARRAYS else n_rows
+    ground = [s for s in shards if s.has_ground]
+    names = OBS_ARRAYS + ROW_ARRAYS + (GROUND_ARRAYS if ground else ())
+    for name in names:
+        first = getattr(ground[0] if name in GROUND_ARRAYS else shards[0], name)
+        total = n_rows if name in ROW_ARRAYS else n_obs
         dst_path = tmp / f"{name}.npy"
         header = np.lib.format.open_memmap(dst_path, mode="w+", dtype=first.dtype, shape=(total, *first.shape[1:]))
         offset = header.offset
@@ -315,6 +381,9 @@ def merge(shards: Sequence[Path], out: Path, *, provenance: dict[str, Any] | Non
                 src_path = s.path / f"{name}.npy"
                 if name == "row_obs":
                     dst.write((np.asarray(np.load(src_path)) + obs_base).astype(first.dtype).tobytes())
+                elif name in GROUND_ARRAYS and not s.has_ground:  # a shard on a ground without materials
+                    fill, dtype = _GROUND_FILL[name]
+                    dst.write(np.full((int(s.meta["n_obs"]), *first.shape[1:]), fill, dtype).tobytes())
                 elif name == "texture_id":
                     block = np.asarray(np.load(src_path))
                     remap = np.array([textures.index(t) for t in s.textures] or [0], np.int16)

@@ -22,7 +22,7 @@ from .randomizer import Moment, Randomizer, WorldKnobs
 from .selfmodel import FitReport, SelfModel
 from .simulator import Simulator
 from .task import Task, TaskState
-from .texture import Texture, TextureImage
+from .texture import Material, Texture, TextureImage
 
 #: Registry kind name → interface class.
 KINDS: dict[str, type] = {
@@ -53,5 +53,6 @@ __all__ = [
     "TaskState",
     "Texture",
     "TextureImage",
+    "Material",
     "WorldKnobs",
 ]

@@ -53,7 +53,9 @@ class WorldKnobs:
     own default". Randomizers write them; a simulator plugin must honour every field.
     """
 
-    #: Ground friction coefficient (the simulator's default when None).
+    #: Ground friction coefficient (the simulator's default when None). On a ground of
+    #: materials (a texture with ``labels``) it scales every material's friction by its
+    #: ratio to the simulator's default, keeping what each patch looks like tied to how it grips.
     friction: float | None = None
     #: Per-joint motor torque limit, N·m: a scalar or an array of n_joints.
     torque_limit: Any = None

@@ -90,6 +90,29 @@ class Placement:
     translation: tuple[float, float] = (0.0, 0.0)
 
 
+def world_to_texel(texel_size: float, placement: Placement) -> np.ndarray:
+    """The 3×3 map of world ground points (X, Y, 1) to texel-centre coordinates (col, row, 1)
+    under ``placement``: texel (row i, col j) is the one whose centre is nearest, i.e.
+    ``j = floor(col + 0.5)`` and ``i = floor(row + 0.5)``, both modulo the tile (it repeats)."""
+    s = texel_size / placement.crop  # metres per texel on the ground (magnified by 1/crop)
+    c, sn = math.cos(placement.rotation), math.sin(placement.rotation)
+    tx, ty = placement.translation
+    # world (X, Y, 1) -> texture frame metric (R^T (p - t)) -> texel (col, row) centres
+    R_inv = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])
+    T_inv = np.array([[1.0, 0.0, -tx], [0.0, 1.0, -ty], [0.0, 0.0, 1.0]])
+    A = np.array([[1.0 / s, 0.0, -0.5], [0.0, 1.0 / s, -0.5], [0.0, 0.0, 1.0]])
+    return A @ R_inv @ T_inv
+
+
+def texel_at(M: np.ndarray, xy, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the texels under world points ``xy`` ((N, 2)) for the map ``M`` of
+    :func:`world_to_texel` on a tile of ``shape`` (H, W)."""
+    xy = np.atleast_2d(np.asarray(xy, np.float64))
+    col = M[0, 0] * xy[:, 0] + M[0, 1] * xy[:, 1] + M[0, 2]
+    row = M[1, 0] * xy[:, 0] + M[1, 1] * xy[:, 1] + M[1, 2]
+    return np.floor(row + 0.5).astype(np.int64) % shape[0], np.floor(col + 0.5).astype(np.int64) % shape[1]
+
+
 def checker(size: int = 256, cells: int = 8, texel_size: float = 0.005):
     """A small gray checkerboard TextureImage (for tests and the no-texture fallback)."""
     from ..interfaces.texture import TextureImage
@@ -162,14 +185,7 @@ class GroundCamera:
         if not 0 < placement.crop <= 1:
             raise ValueError(f"texture crop must be in (0, 1]: {placement.crop}")
         self.placement = placement
-        s = self.texel_size / placement.crop  # metres per texel on the ground (magnified by 1/crop)
-        c, sn = math.cos(placement.rotation), math.sin(placement.rotation)
-        tx, ty = placement.translation
-        # world (X, Y, 1) -> texture frame metric (R^T (p - t)) -> texel (col, row) centres
-        R_inv = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])
-        T_inv = np.array([[1.0, 0.0, -tx], [0.0, 1.0, -ty], [0.0, 0.0, 1.0]])
-        A = np.array([[1.0 / s, 0.0, -0.5], [0.0, 1.0 / s, -0.5], [0.0, 0.0, 1.0]])
-        self._world_to_texel = A @ R_inv @ T_inv
+        self._world_to_texel = world_to_texel(self.texel_size, placement)
 
     # ------------------------------------------------------------------ geometry
     def project(self, T_wc: np.ndarray, points_world: np.ndarray) -> np.ndarray:

@@ -121,7 +121,7 @@ class DartConfig:
     friction: float = field(0.9, "friction of ground and feet when the knob is unset (pair uses the min)", gt=0)
     torque_limit: float = field(1.8, "motor torque limit when the knob is unset, N·m", gt=0)
     torque_limits: tuple[float, ...] | None = field(None, "per-joint torque limits (12 values) instead of torque_limit", gt=0)
-    kv: float = field(2.2, "servo gain: velocity command = kv·(target − q), 1/s (2.2: tuned with σ = 0.2 action noise, benchmarks/tune_gait.py)", gt=0)
+    kv: float = field(2.2, "servo gain: velocity command = kv·(target − q), 1/s (2.2: tuned with σ = 0.2 action noise, experiments/tune_gait.py)", gt=0)
     max_joint_speed: float = field(3.0, "clip of the servo velocity command, rad/s", gt=0)
     joint_damping: float = field(0.0, "implicit joint damping, N·m·s/rad", ge=0)
     action_scale: float = field(math.pi / 3, "joint target = action · action_scale, rad", gt=0)
@@ -129,6 +129,9 @@ class DartConfig:
     unstable_speed: float = field(100.0, "joint or base speed (rad/s or m/s) above which the physics is called unstable", gt=0)
     ground_gray: int = field(128, "gray value of the ground when no texture is set", ge=0, le=255)
     ground_size: float = field(400.0, "side of the ground box, m", gt=1)
+    material_update_substeps: int = field(
+        1, "on a ground of materials (a texture with labels, e.g. 'patches'), every this many sub-steps each foot gets "
+        "the friction of the texel under it", ge=1, le=10000)
     measure_torques: bool = field(False, "record the peak |joint torque| / limit per step in Observation.info (slower)")
     robot: RobotSpec = field(factory=RobotSpec, help="built-in robot geometry")
     camera: CameraConfig = field(factory=CameraConfig, help="egocentric camera")

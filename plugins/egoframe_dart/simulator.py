@@ -26,6 +26,7 @@ from egoframe.sensors.ground_camera import (
     Placement,
     camera_rotation,
     cv_single_thread,
+    world_to_texel,
 )
 from egoframe.sensors.imu import ImuModel, spec_from
 
@@ -117,16 +118,19 @@ class DartSimulator(Simulator):
         self._camera = None  # built lazily (it holds a texture pyramid)
         self._camera_key = None
         self._world = None
+        self._ground_map = None
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self):
         state = self.__dict__.copy()
-        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_camera_cache", "_imu", "_torso_T", "_link_layout"):
+        for k in ("_world", "_robot", "_ground_shape", "_camera", "_camera_key", "_camera_cache", "_imu", "_torso_T", "_link_layout",
+                  "_feet", "_foot_shapes", "_ground_map"):
             state.pop(k, None)
         state["_world"] = None
         state["_camera"] = None
         state["_camera_key"] = None
         state["_link_layout"] = None
+        state["_ground_map"] = None
         return state
 
     # ------------------------------------------------------------------ interface
@@ -154,6 +158,8 @@ class DartSimulator(Simulator):
                 frames, imu, fallen, unstable, info = self._still_observation()
         # the pose the robot has settled into: the first step's motion starts from it
         pose = self._base_pose()
+        if self._ground_map is not None:  # what the material indices of this episode's observations name
+            info = dict(info, materials=[m.name for m in self._texture.materials])
         obs = self._observation(frames, imu, pose, pose, fallen, unstable, info, zero_motion=True)
         self._step_index = 0
         if obs.unstable:
@@ -231,6 +237,17 @@ class DartSimulator(Simulator):
         for sn in [gshape, *robot.collision_shape_nodes]:
             sn.getDynamicsAspect().setFrictionCoeff(mu)
         self._friction = mu
+        self._ground_map = None
+        tex = self._texture
+        if tex is not None and getattr(tex, "labels", None) is not None:
+            # a ground of materials: the ground shape is the grippiest, so that each contact's
+            # friction (DART takes the pair's minimum) is the material's under each foot
+            mus = np.array([m.friction for m in tex.materials], np.float64)
+            if self.knobs.friction is not None:  # the knob scales every material (a wetter or drier day)
+                mus = mus * (mu / cfg.friction)
+            gshape.getDynamicsAspect().setFrictionCoeff(float(mus.max()))
+            self._ground_map = [tex.labels, mus, None]  # the texel map is set with the placement
+            self._foot_mu = None
         # spawn: neutral joints, upright, lowest collision point just above the ground
         q = np.zeros(sk.getNumDofs())
         if self._joint_neutral is not None:
@@ -240,6 +257,7 @@ class DartSimulator(Simulator):
         z = lowest_point(robot.collision_shape_nodes)
         q[5] = cfg.spawn_clearance - z
         sk.setPositions(q)
+        self._find_feet()
         fraction = cfg.fall_height
         self._fall_z = None if fraction is None else fraction * float(robot.base.getWorldTransform().translation()[2])
         w = dart.simulation.World()
@@ -273,6 +291,14 @@ class DartSimulator(Simulator):
 
     def _setup_camera(self) -> None:
         c = self.config.camera
+        k = self.knobs
+        if self._ground_map is not None:
+            crop = float(k.texture_crop)
+            if not 0 < crop <= 1:
+                raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
+            placement = Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation)))
+            self._ground_map[2] = world_to_texel(self._texture.texel_size, placement)
+            self._update_foot_friction()
         if not c.enabled:
             self._camera = None
             return
@@ -298,6 +324,46 @@ class DartSimulator(Simulator):
         if not 0 < crop <= 1:
             raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
         self._camera.set_placement(Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation))))
+
+    def _find_feet(self) -> None:
+        """The feet: the leaf bodies that touch the ground at the neutral stance (their lowest
+        collision point within 2 cm of the robot's lowest). Per foot, its collision shape farthest
+        from the body's origin (the built-in robot's sphere foot) locates it, and every collision
+        shape of that body takes the material under it."""
+        leaves: dict[str, list] = {}
+        for sn in self._robot.collision_shape_nodes:
+            body = sn.getBodyNodePtr()
+            if body.getNumChildBodyNodes() == 0:
+                leaves.setdefault(body.getName(), []).append(sn)
+        low = {name: lowest_point(sns) for name, sns in leaves.items()}
+        floor = min(low.values(), default=0.0)
+        feet = [sns for name, sns in leaves.items() if low[name] <= floor + 0.02]
+        self._foot_shapes = feet
+        self._feet = [max(sns, key=lambda sn: float(np.linalg.norm(sn.getRelativeTransform().translation()))) for sns in feet]
+
+    def _update_foot_friction(self) -> np.ndarray:
+        """Give each foot the friction of the material under it (a ground of materials only);
+        returns the material index under each foot. Plain Python arithmetic on the four feet:
+        it runs every sub-step, where numpy's per-call overhead would dominate."""
+        labels, mus, M = self._ground_map
+        h, w = labels.shape
+        (a, b, c), (d, e, f) = M[0].tolist(), M[1].tolist()
+        if self._foot_mu is None:
+            self._foot_mu = [math.nan] * len(self._feet)
+        current = self._foot_mu
+        ids = []
+        for k, sn in enumerate(self._feet):
+            x, y = sn.getWorldTransform().translation()[:2].tolist()
+            i = math.floor(d * x + e * y + f + 0.5) % h
+            j = math.floor(a * x + b * y + c + 0.5) % w
+            m = int(labels[i, j])
+            ids.append(m)
+            mu = float(mus[m])
+            if mu != current[k]:
+                current[k] = mu
+                for shape in self._foot_shapes[k]:
+                    shape.getDynamicsAspect().setFrictionCoeff(mu)
+        return np.array(ids, np.int64)
 
     def nominal_torque_limits(self) -> np.ndarray:
         """Each joint's torque limit before knobs and damage, N·m: ``torque_limits``, else the
@@ -379,7 +445,11 @@ class DartSimulator(Simulator):
         R_fwd = self._R_fwd  # None: the base link already faces +y
         fall_z = self._fall_z
         subtract, multiply, minimum, maximum = np.subtract, np.multiply, np.minimum, np.maximum
+        ground_map = self._ground_map is not None
+        every = cfg.material_update_substeps
         for i in range(n):
+            if ground_map and i % every == 0:
+                self._update_foot_friction()
             subtract(target, get_q()[sel], out=buf)
             multiply(buf, kv, out=buf)
             minimum(buf, vmax, out=buf)
@@ -439,6 +509,10 @@ class DartSimulator(Simulator):
             frames.append(frames[-1] if frames else self._render_current())
         imu = self._imu.measure(true) if not unstable else true
         info = {"tilt_max": tilt_max}
+        if ground_map and not unstable:
+            # PRIVILEGED: what each foot stands on at the step's end (analysis and oracles only)
+            info["foot_material"] = self._update_foot_friction().astype(np.int64).tolist()
+            info["foot_friction"] = list(self._foot_mu)
         if measure:
             info["peak_torque_ratio"] = peak_ratio
         return np.stack(frames), imu, fallen, unstable, info

@@ -25,6 +25,8 @@ import attrs
 from egoframe.errors import ConfigError
 
 SCHEME = "python://"
+#: a URDF is XML text naming its meshes: anything larger is not one (and would be parsed whole)
+MAX_URDF_BYTES = 64 << 20
 #: the optional extra that installs ``pybullet_data`` (the robot presets' URDFs)
 ROBOTS_EXTRA = "pip install -e '.[robots]'  (or: pip install pybullet)"
 
@@ -126,6 +128,10 @@ def read_urdf(path: Path) -> UrdfInfo:
     """Parse ``path``; ConfigError naming the file when it is missing or not URDF XML."""
     if not path.is_file():
         raise ConfigError(f"urdf: file not found: {path}")
+    size = path.stat().st_size
+    if size > MAX_URDF_BYTES:
+        raise ConfigError(f"urdf: {path} is {size / 2**20:.0f} MiB; a URDF larger than {MAX_URDF_BYTES >> 20} MiB is refused "
+                          "(meshes belong in their own files)")
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError, UnicodeDecodeError) as exc:

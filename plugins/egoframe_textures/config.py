@@ -11,7 +11,7 @@ from pathlib import PurePath
 
 import attrs
 
-from egoframe.config import field
+from egoframe.config import check_cross_fields, field
 
 
 @attrs.frozen
@@ -103,3 +103,40 @@ class ImageConfig:
         except BadPicture as exc:
             return [(("path",), str(exc))]
         return []
+
+
+#: the built-in families a patch terrain mixes
+PATCH_FAMILIES = ("rug", "grids", "color_dots", "grass")
+#: default Coulomb friction of a robot's foot on each family (docs/textures.md, "Patch terrains":
+#: chosen to span slippery to grippy; a modelling choice, not a measurement of these textures)
+FAMILY_FRICTION = {"rug": 0.9, "grass": 0.45, "grids": 0.25, "color_dots": 0.12}
+
+
+@attrs.frozen
+class PatchesConfig(ProceduralConfig):
+    """A ground of patches, each rendering one texture family and made of that family's material."""
+
+    families: tuple[str, ...] = field(PATCH_FAMILIES, "texture families of the patches (each a built-in procedural texture)")
+    frictions: tuple[float, ...] | None = field(
+        None, "foot friction on each family, in families order (None: the defaults rug 0.9, grass 0.45, grids 0.25, "
+        "color_dots 0.12)", gt=0, le=5)
+    layout: str = field("voronoi", "patch shapes: voronoi regions, a checker of square cells, or strips across x",
+                        choices=("voronoi", "checker", "strips"))
+    patch_size: tuple[float, float] = field((0.3, 1.5), "range of a patch's side (voronoi: of the mean region's), m", gt=0)
+
+    def __attrs_post_init__(self):
+        problems = []
+        unknown = [f for f in self.families if f not in PATCH_FAMILIES]
+        if unknown or not self.families:
+            problems.append(("families", f"must name built-in procedural textures ({', '.join(PATCH_FAMILIES)}), got "
+                                         f"{list(self.families)}"))
+        if len(self.families) > 255:
+            problems.append(("families", f"at most 255 families, got {len(self.families)}"))
+        if self.frictions is not None and len(self.frictions) != len(self.families):
+            problems.append(("frictions", f"must have one value per family ({len(self.families)}), got {len(self.frictions)}"))
+        lo, hi = self.patch_size
+        if lo > hi:
+            problems.append(("patch_size", f"must be (low, high) with low <= high, got {self.patch_size}"))
+        if hi > self.size * self.texel_size:
+            problems.append(("patch_size", f"must fit the tile ({self.size * self.texel_size:g} m), got {self.patch_size}"))
+        check_cross_fields(problems)

@@ -11,6 +11,7 @@ _TEXTURES = {
     "grids": ("grids:GridsTexture", "GridsConfig", "regular straight lines forming a checkerboard-like structure"),
     "color_dots": ("color_dots:ColorDotsTexture", "ColorDotsConfig", "scattered saturated circular colour dots on white"),
     "grass": ("grass:GrassTexture", "GrassConfig", "natural grassy surface: green/dry fractal noise plus curved blade strokes"),
+    "patches": ("patches:PatchesTexture", "PatchesConfig", "patches (voronoi, checker or strips) of the four families, each made of its material: the look carries the foot friction"),
     "image": ("image:ImageTexture", "ImageConfig", "a user's picture file with a given metric scale"),
 }
 
