@@ -4,7 +4,7 @@
     python benchmarks/bench_collect.py --steps 0 --gait-generations 2   # hill climbing only
     python benchmarks/bench_collect.py --steps 20000 --workers 2 --memory-only
 
-Runs the real ``collect`` and ``gait`` stages on a scenario (default
+Runs the real ``collect`` and ``gait`` stages (``egoframe.pipeline.run_stage``) on a scenario (default
 ``scenarios/forward_rug.yaml``: the dart robot, 128×128 camera, Table 1 randomizers) with
 the ``local`` executor. ``--steps`` is the collection budget in control steps (episodes of
 ``max_steps`` steps; an episode that falls is shorter, so the row count is reported as
@@ -14,7 +14,8 @@ measured). Prints one JSON line per measurement:
 * the CPU time of the whole collection (this process and its workers, user + system,
   ``resource.getrusage``), as CPU-seconds per sample and samples per CPU-second — the
   per-core throughput, which does not depend on how loaded a shared machine is;
-* the machine's load average before and after each measurement;
+* the machine (CPU, cores, versions: ``egoframe.bench.machine_facts``, the harness that
+  ``egoframe bench`` runs) and its load average before and after each measurement;
 * hill-climbing generations per minute (population and rollout steps of the scenario, or
   ``--gait-population`` / ``--gait-rollout-steps``);
 * peak resident memory of the parent and of the largest worker process
@@ -27,8 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import platform
 import resource
 import shutil
 import sys
@@ -36,50 +35,34 @@ import tempfile
 import time
 from pathlib import Path
 
+from egoframe.bench import cpu_seconds, load_avg, machine_facts
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
 
 def machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()}
+    return machine_facts()
 
 
-def build_ctx(scenario_path: str, overrides: list[str], out: Path, inputs: dict, workers: int):
-    from egoframe.pipeline_context import StageContext
+def load(scenario_path: str, overrides: list[str], workers: int):
+    """The scenario with the local executor of ``workers`` workers."""
     from egoframe.registry import default_registry
     from egoframe.scenario import load_scenario
 
-    reg = default_registry()
-    sc = load_scenario(scenario_path, [*overrides, "executor.plugin=local", f"executor.workers={workers}"], registry=reg)
-    return StageContext(scenario=sc, registry=reg, out=out, inputs=inputs, seed=sc.seed, log=logging.getLogger("bench"))
+    return load_scenario(scenario_path, [*overrides, "executor.plugin=local", f"executor.workers={workers}"], registry=default_registry())
+
+
+def run_one(stage: str, sc, out: Path, inputs: dict):
+    """Run ``stage`` of ``sc`` into ``out`` (``egoframe.pipeline.run_stage``; the scenario's own seed,
+    as these figures always used); its executor is closed (its workers reaped) when it returns."""
+    from egoframe.pipeline import run_stage
+
+    return run_stage(sc, stage, out, inputs=inputs, seed=sc.seed, log=logging.getLogger("bench"))
 
 
 def maxrss_mib(who) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: KiB
-
-
-def cpu_seconds() -> float:
-    """User + system CPU time of this process and of its reaped children (the workers)."""
-    t = 0.0
-    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
-        r = resource.getrusage(who)
-        t += r.ru_utime + r.ru_stime
-    return t
-
-
-def load_avg() -> list[float]:
-    try:
-        return [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        return []
 
 
 def main() -> None:
@@ -98,7 +81,6 @@ def main() -> None:
     tmp = Path(args.keep or tempfile.mkdtemp(prefix="egoframe-bench-"))
     tmp.mkdir(parents=True, exist_ok=True)
     print(json.dumps({"machine": machine(), "scenario": args.scenario}), flush=True)
-    from egoframe.stages import collect, gait
 
     # a gait artifact to collect with (generations=0: the built-in hand-tuned gait, verified briefly)
     gait_dir = tmp / "gait"
@@ -108,14 +90,11 @@ def main() -> None:
         gait_over.append(f"stages.gait.population={args.gait_population}")
     if args.gait_rollout_steps:
         gait_over.append(f"stages.gait.rollout_steps={args.gait_rollout_steps}")
-    ctx = build_ctx(args.scenario, [*gait_over, "stages.collect.max_steps=8"], gait_dir, {}, max(args.workers))
+    sc = load(args.scenario, [*gait_over, "stages.collect.max_steps=8"], max(args.workers))
     t0 = time.perf_counter()
-    try:
-        doc = gait.run(ctx)
-    finally:
-        ctx.close()
+    doc = run_one("gait", sc, gait_dir, {})
     if gen:
-        cfg = ctx.scenario.stages.gait
+        cfg = sc.stages.gait
         print(json.dumps({
             "measure": "hill_climbing", "workers": max(args.workers), "generations": len(doc["history"]),
             "population": cfg.population, "rollout_steps": cfg.rollout_steps, "seconds": doc["seconds"],
@@ -132,13 +111,10 @@ def main() -> None:
         shutil.rmtree(out, ignore_errors=True)
         over = [*args.set, f"stages.collect.episodes={episodes}", f"stages.collect.max_steps={args.max_steps}",
                 "stages.collect.holdout_episodes=0", f"stages.collect.shards={2 * max(args.workers)}"]
-        ctx = build_ctx(args.scenario, over, out, {"gait": gait_dir}, w)
+        sc = load(args.scenario, over, w)
         load0 = load_avg()
         t0, c0 = time.perf_counter(), cpu_seconds()
-        try:
-            s = collect.run(ctx)
-        finally:
-            ctx.close()  # reaps the workers, so their CPU time is in RUSAGE_CHILDREN
+        s = run_one("collect", sc, out, {"gait": gait_dir})  # reaps the workers: their CPU time is in RUSAGE_CHILDREN
         wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
         size = sum(f.stat().st_size for f in (out / "dataset").glob("*.npy"))
         rates[w] = s["rows"] / wall

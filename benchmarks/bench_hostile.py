@@ -167,6 +167,9 @@ def main() -> None:
         d = Path(tmp)
         cases = make_cases(d)
         names = [n for n in cases if (not args.quick or n in QUICK) and args.only in n]
+        from egoframe.bench import machine_line
+
+        print(machine_line())
         print(f"{len(names)} cases; each `egoframe validate` limited to {args.memory_gib:g} GiB and {args.timeout:g} s\n")
         print(f"{'case':24s} {'exit':>7s} {'clean':>5s} {'time s':>7s} {'peak MiB':>8s}  message")
         results = {}

@@ -44,6 +44,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=100, help="episodes of 100 steps per shard")
     args = ap.parse_args()
+    from egoframe.bench import machine_line
+
+    print(machine_line())
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-c", MAKE, tmp, str(args.episodes)], check=True)
         subprocess.run([sys.executable, "-c", MERGE, tmp], check=True)

@@ -9,7 +9,8 @@ training samples/s (forward+backward+step, CPU), time to score 50 and 1,000 cand
 one observation (encoder once, N head passes), and with --memory the peak resident memory
 of a training run streaming frames from the memory-mapped dataset (anonymous and
 file-backed pages reported separately: file-backed pages of the memmap are page cache that
-the kernel can reclaim).
+the kernel can reclaim). The machine, its load and the versions come first and the load at the
+end last (``egoframe.bench``, the harness ``egoframe bench`` runs).
 """
 
 from __future__ import annotations
@@ -68,11 +69,13 @@ def main() -> None:
 
     import torch
 
+    from egoframe.bench import load_avg, machine_line
     from egoframe.dataset import Dataset, split_by_episode
     from egoframe.testing.selfmodel import episode_observations, make_synthetic_dataset
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    print(machine_line(), flush=True)
     path = Path(args.data) / f"r{args.rows}_s{args.size}"
     if not (path / "meta.json").is_file():
         shutil.rmtree(path, ignore_errors=True)
@@ -137,6 +140,7 @@ def main() -> None:
         m.predict_rows(ds, sp.test)
         res["predict_rows_per_s"] = round(len(sp.test) / (time.perf_counter() - t0), 1)
         print(json.dumps(res), flush=True)
+    print(json.dumps({"load_after": load_avg()}))
     if os.environ.get("EGOFRAME_BENCH_KEEP") != "1" and args.rows >= 50000:
         shutil.rmtree(path, ignore_errors=True)
 

@@ -2,21 +2,27 @@
 
 Two predictors: ``linear`` (a trivial model: the planner's and the score function's own
 overhead) and ``cnn`` (the default visual self-model of the ``cnn`` plugin with untrained
-weights, a 5×128×128 context — timing does not depend on the weights). Prints one line per
-(predictor, planner mode): mean and p95 milliseconds per step, 
+weights, a 5×128×128 context — timing does not depend on the weights). Prints the machine, its
+load and the versions, then one line per (predictor, planner mode): mean and p95 milliseconds
+per step. The timing loop is the harness's (``egoframe.bench.time_mpc``, also behind the
+``plan`` figure of ``egoframe bench``, which times the default greedy planner with a trained cnn).
 
-    python benchmarks/bench_planning.py [--steps 30] [--threads 2]
+    python benchmarks/bench_planning.py [--steps 30] [--threads 2] [--warmup 3]
+
+The first few dozen cnn plans of a process are several times slower than the later ones (the
+allocator and oneDNN warming up: measured 190 ms → 10–25 ms per greedy step after ~30 plans on
+the 2-core machine); ``--warmup 40`` measures the steady state, the default 3 the figures in
+docs/control.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
-import time
 
 import numpy as np
 
-from egoframe.control import MPCController, SensedObservation
+from egoframe.bench import load_avg, machine_line, time_mpc
+from egoframe.control import MPCController
 from egoframe.records import Observation
 from egoframe.registry import Registry
 
@@ -67,6 +73,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--warmup", type=int, default=3, help="untimed plans before each mode's timed ones (default 3)")
     args = ap.parse_args()
     import egoframe_mpc.plugin
     import egoframe_tasks.plugin
@@ -78,7 +85,7 @@ def main():
     reg = Registry()
     reg.register_module(egoframe_mpc.plugin, "mpc")
     reg.register_module(egoframe_tasks.plugin, "tasks")
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    print(machine_line())
     models = {"linear": (Linear(), 0, None)}
     try:
         models["cnn"] = cnn_model()
@@ -91,17 +98,14 @@ def main():
             planner = reg.build("planner", "mpc", cfg)
             ctrl = MPCController(model, planner, reg.build("task", "forward"))
             rng = np.random.default_rng(0)
-            ctrl.start_episode()
-            times = []
-            for t in range(args.steps + 3):
-                ctrl.observe(SensedObservation(obs(rng)), rng.uniform(-1, 1, 12))
-                nominal = np.clip(rng.normal(0, 0.3, (planner.horizon, 12)), -1, 1)
-                t0 = time.perf_counter()
-                ctrl.act(t, nominal, rng)
-                if t >= 3:  # warm-up steps excluded
-                    times.append(time.perf_counter() - t0)
+            n = args.steps + args.warmup
+            observations = [obs(rng) for _ in range(n)]
+            actions = [rng.uniform(-1, 1, 12) for _ in range(n)]
+            nominals = [np.clip(rng.normal(0, 0.3, (planner.horizon, 12)), -1, 1) for _ in range(n)]
+            times, _cpu, _observe = time_mpc(ctrl, observations, actions, lambda t: nominals[t], args.steps, warmup=args.warmup)
             ms = np.array(times) * 1e3
             print(f"{mname:7s} {label:20s} plan+exec-predict {ms.mean():7.2f} ms/step (p95 {np.percentile(ms, 95):7.2f})")
+    print(f"load average at the end: {(load_avg() or ['?'])[0]}")
 
 
 if __name__ == "__main__":

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -22,7 +20,7 @@ import cv2  # noqa: E402
 
 cv2.setNumThreads(1)
 
-from egoframe import __version__  # noqa: E402
+from egoframe.bench import Timer, load_avg, machine_line  # noqa: E402
 from egoframe.registry import default_registry  # noqa: E402
 
 ROBOTS = ("dart", "a1", "laikago", "mini_cheetah")
@@ -32,21 +30,18 @@ def measure(reg, robot: str, steps: int, texture) -> dict:
     sim = reg.build("simulator", robot, {})
     sim.set_texture(texture)
     gait = reg.build("gait", "cpg", {})
-    t0 = time.process_time()
-    sim.reset(0)
-    first_reset = time.process_time() - t0
-    t0 = time.process_time()
-    sim.reset(1)
-    reset = time.process_time() - t0
+    with Timer() as first:
+        sim.reset(0)
+    with Timer() as again:
+        sim.reset(1)
     falls = 0
-    t0 = time.process_time()
-    for t in range(steps):
-        o = sim.step(gait.action(t))
-        if o.fallen:
-            falls += 1
-            sim.reset(2 + t)
-    step = (time.process_time() - t0) / steps
-    return {"robot": robot, "first_reset_s": first_reset, "reset_s": reset, "step_ms": 1000 * step, "falls": falls,
+    with Timer() as tm:
+        for t in range(steps):
+            o = sim.step(gait.action(t))
+            if o.fallen:
+                falls += 1
+                sim.reset(2 + t)
+    return {"robot": robot, "first_reset_s": first.cpu, "reset_s": again.cpu, "step_ms": 1000 * tm.cpu / steps, "falls": falls,
             "detector": sim.config.collision_detector}
 
 
@@ -58,8 +53,7 @@ def main(argv=None) -> int:
     reg = default_registry()
     texture = reg.build("texture", "grass", {"size": 512}).generate(0)
     robots = ["dart", *[r for r in (args.robots or ROBOTS[1:]) if r != "dart"]]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}; "
-          f"python {platform.python_version()}, egoframe {__version__}")
+    print(machine_line())
     base = None
     for robot in robots:
         try:
@@ -71,6 +65,7 @@ def main(argv=None) -> int:
         print(f"{robot:>13}: {r['step_ms']:6.1f} ms CPU per control step ({1000 / r['step_ms']:5.1f} steps per CPU-second, "
               f"{r['step_ms'] / base:4.2f}x the built-in robot), reset {r['reset_s']:.2f} s (first {r['first_reset_s']:.2f} s), "
               f"detector {r['detector']}, falls {r['falls']} in {args.steps} steps")
+    print(f"load average at the end: {(load_avg() or ['?'])[0]}")
     return 0
 
 

@@ -18,7 +18,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=20)
     args = ap.parse_args()
 
-    from egoframe.pipeline import STAGES, Pipeline
+    from egoframe.pipeline import Pipeline
     from egoframe.registry import default_registry
     from egoframe.scenario import load_scenario
 
@@ -29,20 +29,23 @@ def main() -> None:
     def all_keys() -> float:
         t = time.perf_counter()
         pipe.keys.clear()
-        for s in STAGES:
+        for s in pipe.stages:
             pipe.keys[s.name] = pipe.stage_key(s)
         return time.perf_counter() - t
 
     def identities() -> float:
         t = time.perf_counter()
-        for s in STAGES:
+        for s in pipe.stages:
             pipe.code_identities(s)
         return time.perf_counter() - t
 
     first = all_keys()
     again = [all_keys() for _ in range(args.repeat)]
     ident = [identities() for _ in range(args.repeat)]
-    print(f"{args.scenario}: {len(STAGES)} stage keys")
+    from egoframe.bench import machine_line
+
+    print(machine_line())
+    print(f"{args.scenario}: {len(pipe.stages)} stage keys")
     print(f"  first computation in this process: {1000 * first:.1f} ms (hashes the plugins' sources)")
     print(f"  later computations: median {1000 * statistics.median(again):.1f} ms (max {1000 * max(again):.1f})")
     print(f"  of which the plugins' code identities: median {1000 * statistics.median(ident):.1f} ms")

@@ -40,7 +40,9 @@ def main() -> None:
     args = ap.parse_args()
     base = _time(["--version"], 3)  # warm the OS file cache
     del base
-    print(f"python {sys.version.split()[0]}; {args.repeat} runs each")
+    from egoframe.bench import machine_line  # (in this process only: the timed commands run in fresh ones)
+
+    print(f"{machine_line()}; {args.repeat} runs each")
     for cmd in (["--help"], ["plugins"]):
         times = _time(cmd, args.repeat)
         print(f"egoframe {' '.join(cmd):10s} median {statistics.median(times) * 1000:6.0f} ms  min {min(times) * 1000:6.0f} ms  heavy modules imported: {_heavy_imports(cmd) or 'none'}")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 
@@ -56,20 +55,13 @@ def bench(size: int, seeds: int) -> dict:
     return out
 
 
-def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+def machine(facts: dict | None = None) -> str:
+    """The harness's machine line (egoframe.bench: CPU, cores, load, versions) and OpenCV's threads."""
     import cv2
-    import numpy as np
 
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads)"
+    from egoframe.bench import machine_line
+
+    return f"{machine_line(facts).removeprefix('machine: ')}, OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads)"
 
 
 def preview(path: str, size: int) -> None:
@@ -123,9 +115,11 @@ def main() -> None:
     ap.add_argument("--preview", default="docs/img/textures_preview.png")
     ap.add_argument("--no-preview", action="store_true")
     args = ap.parse_args()
-    load = os.getloadavg()[0]
+    from egoframe.bench import machine_facts
+
+    facts = machine_facts()  # its load: before the run
     res = bench(args.size, args.seeds)
-    print(f"machine: {machine()}; load average before the run {load:.2f}")
+    print(f"machine: {machine(facts)}; load average before the run {facts['load'][0] if facts['load'] else '?'}")
     print(f"size {args.size}² texels; warm = {args.seeds} further seeds (each a new tile)\n")
     print("| texture | tile | cold first call: wall / CPU (s) | warm median: wall / CPU (s) | warm max wall (s) | LRU hit (ms) | disk-cache load (ms) |")
     print("|---|---|---|---|---|---|---|")

@@ -4,7 +4,9 @@ hand-written trot used to show the robot can walk.
     python benchmarks/bench_world.py            # all sections
     python benchmarks/bench_world.py --quick    # fewer repetitions
 
-Prints the figures (one process, one core). Nothing here is a test.
+Prints the figures (one process, one core) with the machine, its load and the versions; the
+timer, the camera workload and the machine facts are the harness's (egoframe/bench.py, which
+``egoframe bench`` runs as a fixed suite). Nothing here is a test.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -22,10 +23,9 @@ import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
 
-from egoframe.interfaces.texture import TextureImage  # noqa: E402
+from egoframe.bench import Timer, load_avg, machine_line, noise_texture, time_camera  # noqa: E402
 from egoframe.randomization import RandomizationSchedule  # noqa: E402
 from egoframe.registry import Registry  # noqa: E402
-from egoframe.sensors.ground_camera import GroundCamera, camera_rotation  # noqa: E402
 from egoframe_dart.config import CameraConfig, DartConfig, ImuConfig  # noqa: E402
 from egoframe_dart.simulator import DartSimulator  # noqa: E402
 
@@ -37,20 +37,8 @@ TROT = dict(T=4, hip_a=0.676, knee_a=0.297, knee_phase=0.723, hip_c_front=0.005,
 CRAWL = dict(T=6, hip_a=0.758, knee_a=0.193, knee_phase=1.332, hip_c_front=0.357, hip_c_hind=0.109, knee_c=0.169, abd_c=0.696)
 
 
-class Timer:
-    """Wall-clock and process CPU time of a block; CPU time is what one core delivers when
-    other processes share the machine (the wall figure is then lower)."""
-
-    def __enter__(self):
-        self.w0, self.c0 = time.perf_counter(), time.process_time()
-        return self
-
-    def __exit__(self, *exc):
-        self.wall, self.cpu = time.perf_counter() - self.w0, time.process_time() - self.c0
-
-
 def rate(n, t: Timer) -> str:
-    return f"{n / t.cpu:,.1f} per CPU-second ({n / t.wall:,.1f} per wall second)"
+    return t.rate(n)
 
 
 def trot_action(t: int, p=TROT) -> np.ndarray:
@@ -63,12 +51,6 @@ def trot_action(t: int, p=TROT) -> np.ndarray:
     return np.clip(q / (math.pi / 3), -1, 1)
 
 
-def noise_texture(n=4096, seed=0):
-    rng = np.random.default_rng(seed)
-    img = cv2.GaussianBlur(rng.integers(0, 256, (n, n), dtype=np.uint8), (0, 0), 3)
-    return TextureImage(cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX), 0.0025)
-
-
 def bench_physics(n_steps):
     sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False), imu=ImuConfig(preset="ideal")))
     sim.reset(0)
@@ -79,18 +61,7 @@ def bench_physics(n_steps):
 
 
 def bench_camera(n_frames, antialias=True):
-    cam = GroundCamera(noise_texture(), antialias=antialias)
-    rng = np.random.default_rng(0)
-    poses = []
-    for _ in range(64):
-        T = np.eye(4)
-        T[:3, :3] = camera_rotation(math.radians(41 + rng.normal(0, 5)), yaw=rng.uniform(-3, 3), roll=rng.normal(0, 0.1))
-        T[:3, 3] = [rng.uniform(-3, 3), rng.uniform(-3, 3), 0.23]
-        poses.append(T)
-    with Timer() as tm:
-        for i in range(n_frames):
-            cam.render(poses[i % 64])
-    return rate(n_frames, tm)
+    return rate(n_frames, time_camera(n_frames, noise_texture(), antialias=antialias))
 
 
 def bench_full(n_steps):
@@ -176,13 +147,8 @@ def main():
               f"{unstable} flagged unstable, {falls} episodes ended by a fall")
         return
     k = 0.25 if args.quick else 1.0
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, python {platform.python_version()}")
-    print(f"load average at start: {os.getloadavg()[0]:.2f} (wall-clock figures drop when other processes share the cores)")
-    try:
-        with open("/proc/cpuinfo") as f:
-            print("cpu:", next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name")))
-    except (OSError, StopIteration):
-        pass
+    print(machine_line())
+    print("(wall-clock figures drop when other processes share the cores; per CPU-second figures do not)")
     n = int(400 * k)
     if args.walk_only:
         return walk(k)
@@ -193,6 +159,7 @@ def main():
     tm, names, t_first = bench_full(n)
     print(f"full control steps (camera 5 frames/step + IMU mpu6050 + randomizers {names}): {rate(n, tm)}")
     print(f"  first reset incl. texture pyramid: {t_first * 1000:.0f} ms")
+    print(f"load average at the end: {(load_avg() or ['?'])[0]}")
     walk(k)
 
 

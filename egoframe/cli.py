@@ -31,6 +31,7 @@ examples:
   egoframe compare runs/forward_grass/a runs/forward_grass/b   paired tables of two runs
   egoframe runs                                      past runs: status, wall time, headline figures
   egoframe report runs/forward_grass/a               remake a run's report.md / report.html / metrics.json
+  egoframe bench --quick                             this machine's speed: steps/s per core, frames/s, samples/s, ms per plan
 
 environment:
   EGOFRAME_STRICT_PLUGINS=1           a plugin that fails to load is an error
@@ -54,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "run",
-        help="run a scenario's pipeline (gait → collect → train → evaluate → control → adapt → report)",
+        help="run a scenario's pipeline (gait → collect → train → evaluate → control → odometry → adapt → report)",
         description="Run every stage of a scenario. Artifacts are cached by a hash of the configuration "
         "that made them: a second run reuses them, an interrupted run resumes at the first missing stage.",
     )
@@ -70,7 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
 
     pl = sub.add_parser("plugins", help="list installed plugins and components", description="List every component with its kind, plugin, distribution, version and status.")
-    pl.add_argument("--kind", default=None, help="only this kind (simulator, texture, randomizer, gait, self_model, planner, task, executor)")
+    pl.add_argument("--kind", default=None, help="only this kind (simulator, texture, randomizer, gait, self_model, planner, task, executor, "
+                    "or stage: the pipeline stages, in the order a run takes them)")
 
     d = sub.add_parser("describe", help="show a plugin's configuration fields", description="Show a component's configuration fields with types, defaults and help.")
     d.add_argument("kind", help="component kind, e.g. texture")
@@ -105,6 +107,18 @@ def _parser() -> argparse.ArgumentParser:
         "nothing is recomputed; metrics.json comes out as the run wrote it.",
     )
     rp.add_argument("run", metavar="RUN", help="run folder, e.g. runs/forward_grass/<run-id>")
+    b = sub.add_parser(
+        "bench", help="measure this machine on one core: physics and control steps, camera frames, collection, training, planning",
+        description="Run a fixed small benchmark suite on one core (one torch and one OpenCV thread, collection with one "
+        "worker) and print each figure per CPU-second (what one core delivers, whatever else runs) and per wall second, "
+        "with the machine, its load at the start and end, and the versions: DART sub-steps (the physics limit), full control "
+        "steps with camera and IMU, camera frames, collection samples, training samples of the cnn and an MLP, and ms per MPC "
+        "plan with the cnn. Figures, never a pass/fail: see docs/core.md, 'Benchmarks and experiments'.",
+    )
+    b.add_argument("--quick", action="store_true", help="smaller sizes (well under a minute on 2 cores; the default takes a few minutes)")
+    b.add_argument("--only", nargs="+", action="extend", default=None, metavar="NAME",
+                   help="run only these: physics, control, camera, collect, train, plan")
+    b.add_argument("--json", default=None, metavar="FILE", help="also write the figures, machine, load and versions to FILE as JSON")
     return p
 
 
@@ -166,6 +180,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _cmd_runs(args)
     if args.command == "report":
         return _cmd_report(args)
+    if args.command == "bench":
+        return _cmd_bench(args)
     raise AssertionError(args.command)
 
 
@@ -174,15 +190,18 @@ def _cmd_plugins(args) -> int:
     from .registry import default_registry, unknown_message
 
     reg = default_registry()
-    if args.kind is not None and args.kind not in KINDS:
-        raise EgoframeError(unknown_message("kind", args.kind, KINDS))
+    if args.kind is not None and args.kind not in (*KINDS, "stage"):
+        raise EgoframeError(unknown_message("kind", args.kind, (*KINDS, "stage")))
     rows = [("KIND", "NAME", "PLUGIN", "DISTRIBUTION", "VERSION", "STATUS")]
-    for c in reg.components(args.kind):
-        rows.append((c.kind, c.name, c.plugin, c.distribution, c.version, "ok"))
-    for (kind, name), comps in sorted(reg.conflicts().items()):
-        if args.kind in (None, kind):
-            who = " / ".join(c.distribution for c in comps)
-            rows.append((kind, name, ",".join(c.plugin for c in comps), who, "-", "conflict: claimed by " + who))
+    if args.kind != "stage":
+        for c in reg.components(args.kind):
+            rows.append((c.kind, c.name, c.plugin, c.distribution, c.version, "ok"))
+        for (kind, name), comps in sorted(reg.conflicts().items()):
+            if args.kind in (None, kind):
+                who = " / ".join(c.distribution for c in comps)
+                rows.append((kind, name, ",".join(c.plugin for c in comps), who, "-", "conflict: claimed by " + who))
+    if args.kind in (None, "stage"):
+        rows += _stage_rows(reg)
     widths = [max(len(str(r[i])) for r in rows) for i in range(5)]
     for r in rows:
         print("  ".join(str(x).ljust(w) for x, w in zip(r[:5], widths, strict=True)) + "  " + r[5])
@@ -192,6 +211,25 @@ def _cmd_plugins(args) -> int:
         for p in broken:
             print(f"  {p.plugin} ({p.distribution} {p.version}): broken: {p.error}")
     return 0
+
+
+def _stage_rows(reg) -> list[tuple[str, ...]]:
+    """``egoframe plugins`` rows of the pipeline stages: in run order, or (when the stages cannot
+    be ordered: a conflict, an unknown input, a cycle) as registered, with the problem."""
+    from .errors import ConfigError
+    from .pipeline import stage_table
+
+    try:
+        stages, problem = stage_table(reg), ""
+    except ConfigError as exc:
+        stages, problem = reg.stages(), str(exc)
+    rows = [("stage", s.name, s.plugin, s.distribution, s.version, "ok" if not problem else "not run: see below") for s in stages]
+    for name, claims in sorted(reg.stage_conflicts().items()):
+        who = " / ".join(s.distribution for s in claims)
+        rows.append(("stage", name, ",".join(s.plugin for s in claims), who, "-", "conflict: claimed by " + who))
+    if problem:
+        rows.append(("stage", "-", "-", "-", "-", "the pipeline refuses to run: " + problem))
+    return rows
 
 
 def _cmd_describe(args) -> int:
@@ -293,6 +331,32 @@ def _cmd_report(args) -> int:
     for name in ("report.md", "report.html", "metrics.json"):
         if (run_dir / name).exists():
             print(f"  {run_dir / name}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from . import bench
+
+    try:
+        items = bench.check_items(args.only)
+    except ValueError as exc:
+        raise EgoframeError(f"--only: {exc}") from None
+    if args.json is not None:
+        parent = Path(args.json).parent
+        if Path(args.json).is_dir() or not parent.is_dir():
+            raise EgoframeError(f"--json {args.json}: " + ("is a folder" if Path(args.json).is_dir() else f"no folder {parent}"))
+    bench.one_core()
+    facts = bench.machine_facts()
+    for line in bench.header_lines(facts, args.quick, items):
+        print(line, flush=True)
+    report = bench.run_suite(quick=args.quick, only=items, echo=lambda m: print(m, flush=True), facts=facts)
+    print(bench.footer_line(report))
+    if args.json is not None:
+        try:
+            Path(args.json).write_text(bench.report_json(report))
+        except OSError as exc:
+            raise EgoframeError(f"--json {args.json}: cannot write: {exc.strerror or exc}") from None
+        print(f"  {args.json}")
     return 0
 
 

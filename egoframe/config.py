@@ -30,6 +30,12 @@ reports each problem at its key (``file:line: simulator.frame_substeps: …``). 
 ``ValueError("'key' must …")`` from ``__attrs_post_init__`` works too (one problem, the key
 read from its message).
 
+**Moved and renamed keys.** A config class may map the keys of older scenarios to where they
+live now, relative to the class: ``MOVED_KEYS: ClassVar[dict[str, str]] = {"detect_window":
+"detect.window", "objective": "score_on"}``. :func:`structure` refuses such an old key with the
+hint ``unknown key 'detect_window': moved to stages.adapt.detect.window`` (``renamed to …`` when
+it stays in the same section) instead of the list of valid keys.
+
 Checks that look beyond the values (a file exists and is a picture, a folder stays inside
 the project) do not belong in a validator, which runs whenever a config is built; a config
 class may define ``scenario_checks(self) -> [(key path, message)]``, which
@@ -244,8 +250,14 @@ def _fields_of(cls) -> dict[str, attrs.Attribute]:
 def _collect(exc: BaseException, cls: Any, path: tuple, out: list, data: Any) -> None:
     if isinstance(exc, cattrs.ForbiddenExtraKeysError):
         known = sorted(_fields_of(exc.cl)) if exc.cl is not None else []
+        moved = getattr(exc.cl, "MOVED_KEYS", None) or {}
         for key in sorted(exc.extra_fields):
             msg = f"unknown key '{key}'"
+            if key in moved:
+                new = str(moved[key])
+                where = ".".join(map(str, path + tuple(new.split("."))))
+                out.append((path + (key,), f"{msg}: {'renamed' if '.' not in new else 'moved'} to {where}"))
+                continue
             if known:
                 msg += f"; valid keys: {', '.join(known)}"
                 close = difflib.get_close_matches(str(key), known, n=1)

@@ -17,11 +17,11 @@ the predicted motions. The self-model interface predicts one step ahead from a r
 observation, so this is an approximation: it assumes the next H steps look like the present
 one. With H = 1 (the reference's greedy MPC) it is exact.
 
-Span scoring (``objective="span"``, H = 1): a model with ``span = k > 1`` predicts the motion over
+Span scoring (``score_on="span"``, H = 1): a model with ``span = k > 1`` predicts the motion over
 the k steps that start with the candidate (egoframe/learn/span.py); the candidate is scored on the
 task reward of that motion. With a servo slower than the control period, the next step shows only
 part of an action's effect, and choosing on it alone is harmful even with perfect predictions
-(benchmarks/oracle_mpc.py, docs/control.md).
+(experiments/oracle_mpc.py, docs/control.md).
 """
 
 from __future__ import annotations
@@ -34,8 +34,10 @@ from typing import Any
 import attrs
 import numpy as np
 
+from . import planar
 from .interfaces import Planner, ScoreFn, SelfModel, Simulator, Task, TaskState
-from .records import Observation, heading_of, motion_target, quat_to_matrix
+from .records import Observation, motion_target
+from .rollout import StepController, run_steps
 from .seeding import rng_for
 
 
@@ -80,40 +82,29 @@ class SensedObservation:
 
 
 # ------------------------------------------------------------------------ scoring
-def integrate_states(state: TaskState, motions: np.ndarray, x=None, y=None, yaw=None):
-    """Vectorised :meth:`TaskState.advance`: arrays (x, y, yaw) after one step of each motion row."""
-    n = motions.shape[0]
-    x = np.full(n, state.x) if x is None else x
-    y = np.full(n, state.y) if y is None else y
-    yaw = np.full(n, state.yaw) if yaw is None else yaw
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx, dy = motions[:, 0], motions[:, 1]
-    return x + c * dx - s * dy, y + s * dx + c * dy, yaw + motions[:, 5]
+SCORE_ON = ("span", "step")
 
 
-OBJECTIVES = ("span", "step")
-
-
-def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, objective: str = "step") -> ScoreFn:
+def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step") -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
     task reward of the model's predicted motion, starting from ``state`` (the heading integrated
     from the model's own predictions). See the module docstring for the H > 1 approximation and
-    for ``objective="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1)."""
-    if objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    for ``score_on="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1)."""
+    if score_on not in SCORE_ON:
+        raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
 
     def score(seqs: np.ndarray) -> np.ndarray:
         seqs = np.asarray(seqs, dtype=np.float64)
         if seqs.ndim != 3:
             raise ValueError(f"score function expects sequences of shape (N, H, n_joints), got {seqs.shape}")
         n, horizon = seqs.shape[:2]
-        if objective == "span" and horizon == 1 and getattr(model, "span", 1) > 1:
+        if score_on == "span" and horizon == 1 and getattr(model, "span", 1) > 1:
             motion = np.asarray(model.predict_span(seqs[:, 0]), dtype=np.float64)
             if motion.shape != (n, 6):
                 raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
             return np.asarray(task.reward(motion, state), dtype=np.float64)
         total = np.zeros(n)
-        x = y = yaw = None
+        x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
         for h in range(horizon):
             motion = np.asarray(model.predict(seqs[:, h]), dtype=np.float64)
             if motion.shape != (n, 6):
@@ -126,7 +117,7 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
                 )
             total += (discount**h) * r
             if h + 1 < horizon:
-                x, y, yaw = integrate_states(state, motion, x, y, yaw)
+                x, y, yaw = planar.advance(x, y, yaw, motion[:, 0], motion[:, 1], motion[:, 5])
         return total
 
     return score
@@ -171,10 +162,10 @@ class MPCController(Controller):
     executed action (made with the context the action was chosen in), never from the truth.
     """
 
-    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", objective: str = "step"):
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-        self.model, self.planner, self.task, self.name, self.objective = model, planner, task, name, objective
+    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step"):
+        if score_on not in SCORE_ON:
+            raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
+        self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
         self.horizon = int(getattr(planner, "horizon", 1))
         self.state = TaskState()
 
@@ -191,7 +182,7 @@ class MPCController(Controller):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
 
     def act(self, t, nominal, rng):
-        score = make_score_fn(self.model, self.task, self.state, objective=self.objective)
+        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
         t0 = time.perf_counter()
         action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
         self.last_plan_seconds = time.perf_counter() - t0
@@ -252,20 +243,58 @@ def net_motion(poses: np.ndarray) -> tuple[float, float, float]:
     more than half a circle is counted in full."""
     poses = np.asarray(poses, dtype=np.float64)
     d = motion_target(poses[0], poses[-1])
-    heads = np.array([heading_of(quat_to_matrix(p[3:7])) for p in poses])
-    steps = np.angle(np.exp(1j * np.diff(heads)))
-    return float(d[0]), float(d[1]), float(np.sum(steps))
+    return float(d[0]), float(d[1]), float(np.sum(planar.heading_changes(poses)))
 
 
 def true_path(poses: np.ndarray) -> np.ndarray:
     """(T, 3): the true (x lateral, y forward, yaw) at every pose, in the first pose's heading frame
-    (yaw summed from the wrapped per-step heading changes, as :func:`net_motion`)."""
-    poses = np.asarray(poses, dtype=np.float64)
-    heads = np.array([heading_of(quat_to_matrix(p[3:7])) for p in poses])
-    yaw = np.concatenate([[0.0], np.cumsum(np.angle(np.exp(1j * np.diff(heads))))])
-    c, s = np.cos(heads[0]), np.sin(heads[0])
-    d = poses[:, :2] - poses[0, :2]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], yaw], axis=1)
+    (yaw summed from the wrapped per-step heading changes, as :func:`net_motion`):
+    :func:`egoframe.planar.start_frame_path`."""
+    return planar.start_frame_path(poses)
+
+
+class _ClosedLoop(StepController):
+    """A :class:`Controller` in the episode loop (:func:`egoframe.rollout.run_steps`): it sees only
+    :class:`SensedObservation` views, gets the gait's nominal actions of its horizon and the planner's
+    generator; the true poses (and frames) of every step are kept to score the episode afterwards."""
+
+    def __init__(self, sim: Simulator, controller: Controller, gait: Any, seed, record_frames: bool,
+                 on_step: Callable[[int], None] | None):
+        self.sim, self.controller, self.gait, self.seed = sim, controller, gait, seed
+        self.record_frames, self.on_step = record_frames, on_step
+
+    def start(self, obs):
+        ctrl = self.controller
+        self.n_joints = int(getattr(self.sim, "n_joints", 12))
+        self.poses = [np.array(obs.base_pose, dtype=np.float64)]
+        self.frames = [np.array(obs.frames)] if self.record_frames else None
+        ctrl.start_episode()
+        ctrl.observe(SensedObservation(obs), np.zeros(self.n_joints))
+        self.estimates = [ctrl.estimate]
+        self.rng = rng_for(self.seed, "control", "planner")
+        self.horizon = max(int(ctrl.horizon), 1)
+        self.plan_s: list[float] = []
+
+    def act(self, t, obs):
+        ctrl = self.controller
+        nominal = np.stack([np.asarray(self.gait.action(t + h), dtype=np.float64) for h in range(self.horizon)])
+        ctrl.last_plan_seconds = float("nan")
+        action = np.asarray(ctrl.act(t, nominal, self.rng), dtype=np.float64)
+        if action.shape != (self.n_joints,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"controller {ctrl.name} returned an invalid action of shape {action.shape}")
+        return action
+
+    def stepped(self, t, obs, action):
+        ctrl = self.controller
+        self.plan_s.append(ctrl.last_plan_seconds)
+        self.poses.append(np.array(obs.base_pose, dtype=np.float64))
+        if self.record_frames:
+            self.frames.append(np.array(obs.frames))
+        self.estimates.append(ctrl.estimate)
+        if self.on_step is not None:
+            self.on_step(t)
+        if not obs.done:
+            ctrl.observe(SensedObservation(obs), action)
 
 
 def run_control_episode(
@@ -286,44 +315,15 @@ def run_control_episode(
 
     Everything random comes from ``seed`` only (randomizations via ``schedule.begin_episode``,
     the simulator's reset, the planner's generator), so every controller given the same seed
-    meets the same start state, world and perturbations. ``schedule`` may be None.
+    meets the same start state, world and perturbations. ``schedule`` may be None. The steps run
+    in the one episode loop, :func:`egoframe.rollout.run_steps`.
     """
     if texture is not None:
         sim.set_texture(texture)
-    if schedule is not None:
-        schedule.begin_episode(seed)
-    obs = sim.reset(seed)
-    n_joints = int(getattr(sim, "n_joints", 12))
-    poses = [np.array(obs.base_pose, dtype=np.float64)]
-    frames = [np.array(obs.frames)] if record_frames else None
-    controller.start_episode()
-    controller.observe(SensedObservation(obs), np.zeros(n_joints))
-    estimates = [controller.estimate]
-    rng = rng_for(seed, "control", "planner")
-    H = max(int(controller.horizon), 1)
-    actions, plan_s = [], []
-    fell = unstable = False
-    for t in range(steps):
-        nominal = np.stack([np.asarray(gait.action(t + h), dtype=np.float64) for h in range(H)])
-        controller.last_plan_seconds = float("nan")
-        action = np.asarray(controller.act(t, nominal, rng), dtype=np.float64)
-        if action.shape != (n_joints,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"controller {controller.name} returned an invalid action of shape {action.shape}")
-        action = np.clip(action, -1.0, 1.0)
-        obs = sim.step(action)
-        actions.append(action)
-        plan_s.append(controller.last_plan_seconds)
-        poses.append(np.array(obs.base_pose, dtype=np.float64))
-        if record_frames:
-            frames.append(np.array(obs.frames))
-        estimates.append(controller.estimate)
-        if on_step is not None:
-            on_step(t)
-        if obs.done:
-            fell, unstable = bool(obs.fallen), bool(obs.unstable)
-            break
-        controller.observe(SensedObservation(obs), action)
-    poses_a = np.stack(poses)
+    loop = _ClosedLoop(sim, controller, gait, seed, record_frames, on_step)
+    done = run_steps(sim, loop, seed=seed, max_steps=steps, schedule=schedule)
+    actions, fell, unstable = done.actions, done.fell, done.unstable
+    poses_a = np.stack(loop.poses)
     # an unstable step's arrays are sanitised but meaningless: score where the robot was before it
     scored = poses_a[:-1] if unstable and len(poses_a) > 1 else poses_a
     x, y, yaw = net_motion(scored)
@@ -342,9 +342,9 @@ def run_control_episode(
         yaw=yaw,
         score=float(task.score(x, y, yaw)),
         poses=poses_a,
-        actions=np.stack(actions) if actions else np.zeros((0, n_joints)),
-        estimates=np.asarray(estimates, dtype=np.float64),
-        plan_seconds=np.asarray(plan_s, dtype=np.float64),
-        frames=np.stack(frames) if record_frames else None,
+        actions=np.stack(actions) if actions else np.zeros((0, loop.n_joints)),
+        estimates=np.asarray(loop.estimates, dtype=np.float64),
+        plan_seconds=np.asarray(loop.plan_s, dtype=np.float64),
+        frames=np.stack(loop.frames) if record_frames else None,
         metrics=metrics,
     )

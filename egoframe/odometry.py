@@ -20,7 +20,10 @@ used for training only). Joint positions are deliberately *not* inputs: they enc
 phase, and an estimator that learned "gait phase → motion" would predict the intact robot's
 motion on a damaged robot and hide the mismatch it exists to expose.
 
-Persistence: numpy ``.npz`` without pickles (:meth:`Odometry.save` / :meth:`Odometry.load`).
+Persistence: numpy ``.npz`` without pickles (:meth:`Odometry.save` / :meth:`Odometry.load`). The
+pipeline fits it once per dataset in the ``odometry`` stage (:mod:`egoframe.stages.adapt.odometry`),
+cached like any stage; a saved model of another :data:`FEATURE_VERSION` is refused on loading
+(an ArtifactError: rerun with ``--force odometry``), so bump egoframe's version with it.
 
 Mismatch monitor (:class:`Calibration`, :func:`discrepancy_statistic`): the per-step error
 ``e_t = model prediction for the executed action − odometry estimate of the observed
@@ -58,6 +61,7 @@ from typing import Any
 import attrs
 import numpy as np
 
+from .accuracy import r2_per_output, rmse_per_output  # the one definition (still importable from here)
 from .errors import ArtifactError
 from .records import MOTION_NAMES
 
@@ -130,7 +134,17 @@ def frame_features(frames: np.ndarray, prev_frame: np.ndarray | None) -> np.ndar
 
 
 def imu_features(imu: np.ndarray, control_dt: float) -> np.ndarray:
-    """Gyro integrated per quarter step (rad), accelerometer mean per quarter, gyro/accel std."""
+    """The odometry's IMU features of one step's own samples (S, 6): the gyro integrated over each
+    quarter of the step (rad), the accelerometer mean of each quarter, the per-axis gyro and
+    accelerometer std — 30 values, stateless (nothing carried from earlier steps).
+
+    Not the self-models' IMU inputs (:mod:`egoframe.learn.imu_features`: chunk means in rad/s in
+    another order, plus an attitude/velocity EKF run through the episode). The two are different
+    features for different jobs, so both exist: these estimate the motion *of the step that
+    produced* the samples from that step alone, and saved odometry models (:data:`FEATURE_VERSION`)
+    are fitted on exactly this layout; those describe the *context* a self-model predicts a
+    candidate action's motion from, and trained checkpoints are normalised on their 38 values.
+    """
     imu = np.asarray(imu, np.float64)
     if imu.ndim != 2 or imu.shape[1] != 6 or len(imu) == 0:
         return np.zeros(n_imu_features())
@@ -187,18 +201,6 @@ def dataset_features(dataset, rows: np.ndarray, *, control_dt: float | None = No
         if progress is not None:
             progress(len(idx))
     return feats[inv]
-
-
-# ----------------------------------------------------------------------------- metrics
-def r2_per_output(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
-    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
-    ss_res = ((y - pred) ** 2).sum(axis=0)
-    ss_tot = ((y - y.mean(axis=0)) ** 2).sum(axis=0)
-    return 1.0 - ss_res / np.maximum(ss_tot, 1e-12)
-
-
-def rmse_per_output(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
-    return np.sqrt(((np.asarray(y, np.float64) - np.asarray(pred, np.float64)) ** 2).mean(axis=0))
 
 
 # ----------------------------------------------------------------------------- the model

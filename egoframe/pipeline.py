@@ -37,6 +37,17 @@ computing all seven stage keys of the main scenario (``scenarios/forward_rug.yam
 the first computation in a process, which hashes the plugins' sources
 (``benchmarks/bench_stage_keys.py``).
 
+Stages
+------
+
+The stages are registered components (:mod:`egoframe.stage_def`): every plugin's
+``egoframe_stages`` hook adds its own, egoframe's (gait → collect → train → evaluate → control
+→ odometry → adapt → report) through the built-in plugin :mod:`egoframe.stages.plugin`. A pipeline runs
+every registered stage in the order of their inputs (:func:`stage_table`); :func:`run_stage`
+runs one stage into a folder of one's choosing (benchmarks, experiments). A stage from
+outside egoframe's core package has its own code identity in its key (its distribution,
+version and, for local code, a hash of its package's source), as a component has.
+
 Declared reads
 --------------
 
@@ -48,8 +59,8 @@ that is not in the key can never change a result silently (the rules — dotted 
 ``-`` exclusions, ``"*"`` — are in the view's docstring).
 
 Replicates (``study.replicates: N``): replicate 0 is the plain run; replicates 1 … N−1 rerun
-the replicated stages (train, evaluate, control, and collect when ``study.share_dataset`` is
-false) with seeds of their own (:func:`egoframe.seeding.stage_seed`), each cached under a key
+the replicated stages (:attr:`StageDef.replicate`: train, evaluate, control, and collect when
+``study.share_dataset`` is false) with seeds of their own (:func:`egoframe.seeding.stage_seed`), each cached under a key
 that names its replicate, linked as ``replicates/r<k>/<stage>`` in the run folder. With
 ``study.parallel`` they run as jobs of the scenario's executor (local processes or Ray);
 either way every replicate gives the same bytes. The report stage sees every replicate.
@@ -91,7 +102,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import datetime as _dt
-import importlib
 import json
 import logging
 import os
@@ -103,59 +113,60 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import attrs
 import yaml
 
 from . import __version__
 from .artifacts import MARKER, DiskFullError, FileLock, file_digest, folder_size, is_disk_full, pid_alive, read_marker, record_folder, verify_folder
 from .errors import ArtifactError, ConfigError, EgoframeError
 from .pipeline_context import StageContext
-from .registry import Registry, default_registry
+from .registry import Registry, default_registry, resolve
 from .scenario import config_hash, scenario_to_data
 from .scenario_schema import TOP_LEVEL, Scenario
 from .seeding import stage_seed
+from .stage_def import StageDef, order_stages
 
 #: bump when an artifact format changes incompatibly (invalidates every cached artifact)
 ARTIFACT_VERSION = 1
 
 
-@attrs.frozen
-class StageDef:
-    name: str
-    module: str  # module with run(ctx)
-    inputs: tuple[str, ...]
-    #: which parts of the resolved scenario the stage reads (top-level keys or dotted paths;
-    #: "-a.b" leaves a.b out of what an earlier entry selected). They are hashed into the key,
-    #: and the stage's ``ctx.scenario`` hands out nothing else (``ScenarioView``)
-    reads: tuple[str, ...]
-    doc: str
+def stage_table(registry: Registry | None = None) -> tuple[StageDef, ...]:
+    """The registered stages of ``registry`` (default: the installed plugins') in pipeline order,
+    a final stage's ``"*"`` inputs spelled out; a ConfigError naming the plugins when two claim
+    one name, an input names no stage, the inputs form a cycle or a ``reads`` entry is invalid."""
+    registry = registry or default_registry()
+    conflicts = registry.stage_conflicts()
+    if conflicts:
+        name, claims = next(iter(sorted(conflicts.items())))
+        who = " and ".join(s.who() for s in claims)
+        raise ConfigError(f"stage '{name}' is registered more than once: {who}; uninstall or disable one")
+    stages = order_stages(registry.stages())
+    from .pipeline_context import read_tree
 
-    def enabled(self, scn: Scenario) -> bool:
-        if self.name == "adapt":
-            return scn.stages.adapt.enabled
-        return True
+    for s in stages:
+        bad = [r for r in s.reads if r != "*" and r.lstrip("-").split(".")[0] not in TOP_LEVEL]
+        if bad:
+            raise ConfigError(f"{s.who()}: reads {', '.join(map(repr, bad))}: not a scenario section (sections: {', '.join(TOP_LEVEL)})")
+        try:
+            read_tree(s.name, s.reads)
+        except ValueError as exc:
+            raise ConfigError(f"{s.who()}: {exc}") from None
+    return stages
 
 
-#: stages rerun by every replicate of a study (collect too when replicates do not share the dataset)
-REPLICATED = ("train", "evaluate", "control")
+def stage_names(registry: Registry | None = None) -> tuple[str, ...]:
+    """The names of :func:`stage_table`, in pipeline order."""
+    return tuple(s.name for s in stage_table(registry))
 
-#: simulator settings that change how fast a result is computed, never the result: left out of
-#: cache keys so that tuning them reuses artifacts
-NOT_RESULTS = ("-simulator.camera.pyramid_cache",)
 
-STAGES: tuple[StageDef, ...] = (
-    # the gait's rollouts read only the torso pose: its key leaves out the sensors' settings
-    # one gait per task, each climbed on its task's reward: the tasks are part of the gait's key
-    StageDef("gait", "egoframe.stages.gait", (), ("seed", "study.seed_space", "simulator", "-simulator.imu", "-simulator.camera", "gait", "randomizers", "tasks", "stages.gait", "stages.collect.sigma", "stages.collect.max_steps"), "optimise a gait per task (hill climbing)"),
-    # collect and control drive the gait generator (its plugin's code is part of their keys)
-    StageDef("collect", "egoframe.stages.collect", ("gait",), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "stages.collect"), "collect the dataset"),
-    StageDef("train", "egoframe.stages.train", ("collect",), ("seed", "study.seed_space", "models", "randomizers", "stages.train"), "train every self-model"),
-    StageDef("evaluate", "egoframe.stages.evaluate", ("collect", "train"), ("models", "stages.evaluate"), "prediction accuracy on held-out data"),
-    StageDef("control", "egoframe.stages.control", ("gait", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.control"), "MPC task control"),
-    StageDef("adapt", "egoframe.stages.adapt", ("gait", "collect", "train"), ("seed", "study.seed_space", "simulator", *NOT_RESULTS, "textures", "randomizers", "gait", "planner", "tasks", "models", "stages.adapt", "stages.collect", "stages.control", "stages.gait.objective", "stages.gait.reward_scale", "stages.gait.fall_penalty"), "damage detection and adaptation"),
-    StageDef("report", "egoframe.stages.report", ("gait", "collect", "train", "evaluate", "control", "adapt"), ("*",), "metrics.json, report.md and plots"),
-)
-STAGE_NAMES = tuple(s.name for s in STAGES)
+def __getattr__(name: str) -> Any:
+    # STAGES / STAGE_NAMES: the default registry's stages, as older code read them (a pipeline
+    # uses its own registry's: ``Pipeline.stages``)
+    if name == "STAGES":
+        return stage_table()
+    if name == "STAGE_NAMES":
+        return stage_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: scenario sections that name components → their registry kind
 COMPONENT_SECTIONS = {top: kind for top, (kind, _need, _help) in TOP_LEVEL.items() if kind is not None}
@@ -224,18 +235,84 @@ def components_read(stage: StageDef, resolved: dict) -> list[tuple[str, str]]:
     return out
 
 
-def check_stage_name(name: str, option: str) -> str:
-    if name not in STAGE_NAMES:
+def check_stage_name(name: str, option: str, names: Sequence[str] | None = None) -> str:
+    """``name`` if it names a stage (``names``, default: the installed plugins'), else a ConfigError."""
+    names = stage_names() if names is None else tuple(names)
+    if name not in names:
         import difflib
 
-        close = difflib.get_close_matches(name, STAGE_NAMES, n=1)
+        close = difflib.get_close_matches(name, names, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        raise ConfigError(f"{option} {name}: unknown stage; stages: {', '.join(STAGE_NAMES)}{hint}")
+        raise ConfigError(f"{option} {name}: unknown stage; stages: {', '.join(names)}{hint}")
     return name
 
 
+def is_core_stage(stage: StageDef) -> bool:
+    """A stage whose function lives in egoframe's core package (identified by its version alone)."""
+    from .code_identity import CORE_PACKAGE, module_of
+
+    module = module_of(stage.run_ref()) or ""
+    return module.split(".")[0] == CORE_PACKAGE
+
+
+def stage_function(stage: StageDef, registry: Registry | None = None, what: str = "run") -> Callable[..., Any]:
+    """The stage's ``run`` (or ``enabled``) function, imported now. A probed plugin's stage whose
+    reference does not import on its own (a function defined inside another) is looked up
+    in its plugin, imported here for that."""
+    ref = stage.run_ref() if what == "run" else getattr(stage, what)
+    try:
+        return resolve(ref)
+    except (ImportError, AttributeError) as exc:
+        if stage.deferred and registry is not None:
+            live = registry.stage(stage.name)
+            if not live.deferred:
+                return stage_function(live, None, what)
+        raise ConfigError(f"{stage.who()}: its {what} function {ref!r} cannot be imported: {type(exc).__name__}: {exc}") from exc
+
+
+def stage_config(stage: StageDef, scenario: Any) -> Any:
+    """What a stage gets as ``ctx.config``: its settings ``stages.<name>`` of ``scenario`` (a
+    view: read through the stage's declared reads) when the scenario has them (a built-in stage's
+    always; an outside stage's when the scenario gives them: ``Scenario.stage_settings``), else an
+    instance of its config class with the defaults; None without a config class."""
+    if stage.config is None:
+        return None
+    own = _own_settings(stage.name, scenario)
+    if own is not None:
+        return own
+    return resolve(stage.config)()
+
+
+def _own_settings(name: str, scenario: Any) -> Any:
+    import attrs
+
+    from .pipeline_context import ScenarioView
+
+    full = scenario._obj if isinstance(scenario, ScenarioView) else scenario
+    stages = getattr(full, "stages", None)
+    if stages is not None and attrs.has(type(stages)) and name in attrs.fields_dict(type(stages)):
+        return getattr(scenario.stages, name)  # through the view: the stage must declare stages.<name>
+    given = getattr(full, "stage_settings", None) or {}
+    if name not in given:
+        return None
+    if not isinstance(scenario, ScenarioView):  # reads "*", or no view
+        return given[name]
+    # an outside stage's settings, through the same rules: it must declare stages.<name> (or a part of it)
+    tree = scenario._tree.get("stages")
+    sub = tree if tree is True else tree.get(name) if isinstance(tree, dict) else None
+    if sub is None:
+        from .pipeline_context import UndeclaredReadError
+
+        raise UndeclaredReadError(
+            f"stage {scenario._stage} reads its settings stages.{name}, which it does not declare in reads; add "
+            f"'stages.{name}' to its StageDef.reads so that they are part of its cache key")
+    return given[name] if sub is True else ScenarioView(given[name], sub, scenario._stage, f"stages.{name}")
+
+
 class Pipeline:
-    """Runs a scenario's stages in order with caching."""
+    """Runs a scenario's stages in order with caching.
+
+    ``stages``: the registry's stages in pipeline order (:func:`stage_table`)."""
 
     def __init__(
         self,
@@ -250,12 +327,14 @@ class Pipeline:
     ):
         self.scenario = scenario
         self.registry = registry or default_registry()
+        self.stages: tuple[StageDef, ...] = stage_table(self.registry)
+        self.stage_names: tuple[str, ...] = tuple(s.name for s in self.stages)
         self.root = Path(runs_root)
         self.cache = self.root / ".cache"
         self.run_id = check_run_id(run_id) if run_id is not None else _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         self.run_dir = self.root / scenario.name / self.run_id
-        self.until = check_stage_name(until, "--until") if until else None
-        forced = [check_stage_name(f, "--force") for f in force]
+        self.until = check_stage_name(until, "--until", self.stage_names) if until else None
+        forced = [check_stage_name(f, "--force", self.stage_names) for f in force]
         # forcing a stage recomputes it and everything downstream of it
         self.forced = set()
         for f in forced:
@@ -275,16 +354,21 @@ class Pipeline:
         changed = True
         while changed:
             changed = False
-            for s in STAGES:
+            for s in self.stages:
                 if s.name not in out and any(i in out for i in s.inputs):
                     out.add(s.name)
                     changed = True
         return out
 
     def replicated(self) -> tuple[str, ...]:
-        """Names of the stages each replicate reruns."""
-        extra = () if self.scenario.study.share_dataset else ("collect",)
-        return extra + REPLICATED
+        """Names of the stages each replicate reruns (:attr:`StageDef.replicate`), in pipeline order."""
+        wanted = ("yes",) if self.scenario.study.share_dataset else ("yes", "unshared")
+        return tuple(s.name for s in self.stages if s.replicate in wanted)
+
+    def stage(self, name: str) -> StageDef:
+        """The stage ``name`` of this pipeline."""
+        check_stage_name(name, "stage", self.stage_names)
+        return next(s for s in self.stages if s.name == name)
 
     def stage_key(self, stage: StageDef, replicate: int = 0, keys: dict[str, str] | None = None) -> str:
         if stage.reads == ("*",):
@@ -319,6 +403,10 @@ class Pipeline:
             tag = f"{kind}:{name}"
             if tag not in out:
                 out[tag] = self.registry.code_identity(kind, name)
+        if not is_core_stage(stage):  # a stage from outside the core: its own code too
+            from .code_identity import component_identity
+
+            out[f"stage:{stage.name}"] = component_identity(stage.distribution or "?", stage.version or "?", stage.run_ref(), stage.config)
         return out
 
     # ------------------------------------------------------------------ run
@@ -349,21 +437,21 @@ class Pipeline:
         log = self._logger()
         log.info("egoframe %s: scenario %s (%s), run %s", __version__, self.scenario.name, self.scenario.source, self.run_id)
         self._clean_stale_tmp()
-        for stage in STAGES:
-            if not stage.enabled(self.scenario):
+        for stage in self.stages:
+            if not self._enabled(stage):
                 log.info("stage %s: disabled", stage.name)
                 continue
-            if stage.name == "report":
+            if stage.final:  # after every other stage: the replicates first
                 self._run_replicates(log)
             key = self.stage_key(stage)
             self.keys[stage.name] = key
-            if stage.name == "report":
-                self._run_report(stage, log)
+            if stage.final:
+                self._run_final(stage, log)
             else:
                 self._run_cached(stage, key, log)
             if self.until == stage.name:
                 log.info("stopping after stage %s (--until)", stage.name)
-                if stage.name != "report":
+                if not stage.final:
                     self._run_replicates(log)
                 break
         self._write_stages_json()
@@ -375,7 +463,7 @@ class Pipeline:
         n = self.scenario.study.replicates
         if n <= 1 or self.replicate_keys:
             return
-        todo = [s for s in STAGES if s.name in self.replicated() and s.name in self.keys]
+        todo = [s for s in self.stages if s.name in self.replicated() and s.name in self.keys]
         if not todo:
             return
         if self.scenario.study.parallel and self.scenario.study.share_dataset:
@@ -426,7 +514,7 @@ class Pipeline:
              key: str | None = None) -> StageContext:
         inputs = self.paths if inputs is None else inputs
         study = self.scenario.study
-        return StageContext(
+        ctx = StageContext(
             scenario=self.scenario,
             registry=self.registry,
             out=out,
@@ -439,6 +527,13 @@ class Pipeline:
             stage=stage.name,
             key=key if key is not None else self.keys.get(stage.name),
         )
+        ctx.config = stage_config(stage, ctx.scenario)
+        return ctx
+
+    def _enabled(self, stage: StageDef) -> bool:
+        if stage.enabled is None:
+            return True
+        return bool(stage_function(stage, self.registry, "enabled")(self.scenario))
 
     def _run_cached(
         self, stage: StageDef, key: str, log: logging.Logger, *, replicate: int = 0, inputs: dict[str, Path] | None = None,
@@ -520,8 +615,7 @@ class Pipeline:
             log.info("stage %s: running into %s", tag, tmp)
             ctx = self._ctx(stage, tmp, log, replicate, inputs, key)
             t0 = time.perf_counter()
-            module = importlib.import_module(stage.module)
-            module.run(ctx)
+            stage_function(stage, self.registry)(ctx)
             ctx.close()  # the executor's workers are done before the folder is hashed and renamed
             seconds = time.perf_counter() - t0
             th = time.perf_counter()
@@ -628,21 +722,65 @@ class Pipeline:
         os.symlink(rel, tmp)
         os.replace(tmp, link)  # atomic: the old link (if any) is swapped, never deleted first
 
-    def _run_report(self, stage: StageDef, log: logging.Logger) -> None:
-        self.echo("[report] writing metrics.json and report.md ...")
+    def _run_final(self, stage: StageDef, log: logging.Logger) -> None:
+        """Run a final stage (the report) into the run folder: uncached, with every stage's timings
+        and every replicate's stage folders (``ctx.replicates``)."""
+        self.echo(f"[{stage.name}] {stage.doc} ...")
         ctx = self._ctx(stage, self.run_dir, log)
         ctx.replicates = tuple(
             {**{k: v for k, v in self.paths.items()}, **self.replicate_paths.get(r, {})} for r in range(1 + len(self.replicate_paths))
         )
         t0 = time.perf_counter()
-        module = importlib.import_module(stage.module)
-        module.run(ctx, timings=self.timings)
-        self.timings["report"] = {"seconds": time.perf_counter() - t0, "cached": False}
+        stage_function(stage, self.registry)(ctx, timings=self.timings)
+        self.timings[stage.name] = {"seconds": time.perf_counter() - t0, "cached": False}
+
+    _run_report = _run_final  # older name
+
+    def report_only(self) -> Path:
+        """Rerun the final stages (the report) of the run folder ``run_dir`` on the artifacts its
+        stage links point to (and ``replicates/r<k>/``), with the timings of its ``stages.json``:
+        nothing else is recomputed, and metrics.json comes out as the run wrote it. A link whose
+        artifact is gone leaves that stage out (said through ``echo``). Returns the run folder."""
+        run_dir = self.run_dir
+        try:
+            stages = json.loads((run_dir / "stages.json").read_text())
+        except (OSError, ValueError):
+            stages = {}
+        if not isinstance(stages, dict):
+            stages = {}
+        if not stages:
+            self.echo(f"[report] {run_dir / 'stages.json'} is missing (an interrupted run): the report has no stage timings")
+        lock = FileLock(run_dir / RUN_LOCK)
+        if not lock.acquire(wait=False):
+            raise ConfigError(f"{run_dir} is in use by another egoframe process (pid {lock.holder() or '?'}); wait for it to finish")
+        try:
+            upstream = [s.name for s in self.stages if not s.final]
+            for name in upstream:
+                link = run_dir / name
+                if link.is_dir():
+                    self.paths[name] = link.resolve()
+                elif link.is_symlink():
+                    self.echo(f"[report] {link} points to {os.readlink(link)}, which is gone: the report leaves stage {name} out")
+                entry = stages.get(name)
+                if isinstance(entry, dict) and name in self.paths:
+                    self.timings[name] = {k: entry[k] for k in ("seconds", "cached") if k in entry}
+            k = 1
+            while (run_dir / "replicates" / f"r{k}").is_dir():
+                rep = run_dir / "replicates" / f"r{k}"
+                self.replicate_paths[k] = {p.name: p.resolve() for p in sorted(rep.iterdir()) if p.name in upstream and p.is_dir()}
+                k += 1
+            log = self._logger()
+            for stage in self.stages:
+                if stage.final and self._enabled(stage):
+                    self._run_final(stage, log)
+        finally:
+            lock.release()
+        return run_dir
 
     def _write_stages_json(self) -> None:
         data = {
             name: {"key": self.keys.get(name), "path": str(self.paths.get(name, "")), **self.timings.get(name, {})}
-            for name in STAGE_NAMES
+            for name in self.stage_names
             if name in self.keys
         }
         data["resources"] = _resources(time.perf_counter() - getattr(self, "_t0", time.perf_counter()))
@@ -694,7 +832,7 @@ def run_replicate_job(payload: dict[str, Any], r: int) -> dict[str, Any]:
     pipe.keys = dict(payload["keys"])
     pipe.paths = {k: Path(v) for k, v in payload["paths"].items()}
     log = pipe._logger()
-    todo = [s for s in STAGES if s.name in payload["todo"]]
+    todo = [s for s in pipe.stages if s.name in payload["todo"]]
     with _cache_env(pipe.cache):
         pipe.run_replicate(r, todo, log)
     return {
@@ -741,4 +879,62 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
-__all__ = ["FILE_FIELDS", "Pipeline", "STAGES", "STAGE_NAMES", "StageDef", "check_run_id", "write_atomic"]
+def run_stage(
+    scenario: Scenario,
+    stage: str | StageDef,
+    out: Path | str,
+    *,
+    inputs: dict[str, Path | str] | None = None,
+    registry: Registry | None = None,
+    seed: int | None = None,
+    replicate: int = 0,
+    log: logging.Logger | None = None,
+    run_dir: Path | str | None = None,
+) -> Any:
+    """Run one stage of ``scenario`` into the folder ``out`` (made if missing; no cache, no run
+    folder, no lock) and return what its function returns — for benchmarks and experiments that
+    want one stage's output where they choose.
+
+    ``stage``: a stage name of ``registry`` (default: the installed plugins') or a StageDef.
+    ``inputs``: the upstream stages' folders by stage name (only the stage's own inputs are
+    accepted). The context is the pipeline's: ``ctx.scenario`` shows the stage's declared reads,
+    the seed is the pipeline's stage seed (``seed`` replaces it), ``ctx.config`` the stage's
+    settings; the scenario's executor is closed when the stage returns. A final stage (the
+    report) is called with ``timings={}`` and writes into ``run_dir`` (default: ``out``)."""
+    registry = registry or default_registry()
+    if isinstance(stage, StageDef):
+        sd = stage
+    else:
+        table = stage_table(registry)
+        check_stage_name(stage, "run_stage", [s.name for s in table])
+        sd = next(s for s in table if s.name == stage)
+    given = {str(k): Path(v) for k, v in (inputs or {}).items()}
+    extra = sorted(set(given) - set(sd.inputs))
+    if extra:
+        raise ConfigError(f"{sd.who()} takes no input {', '.join(map(repr, extra))} (its inputs: {', '.join(sd.inputs) or 'none'})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    study = scenario.study
+    ctx = StageContext(
+        scenario=scenario,
+        registry=registry,
+        out=out,
+        inputs=given,
+        seed=stage_seed(scenario.seed, sd.name, space=study.seed_space, replicate=replicate) if seed is None else int(seed),
+        log=log or logging.getLogger(f"egoframe.stage.{sd.name}"),
+        run_dir=Path(run_dir) if run_dir is not None else (out if sd.final else None),
+        replicate=replicate,
+        reads=sd.reads,
+        stage=sd.name,
+    )
+    ctx.config = stage_config(sd, ctx.scenario)
+    fn = stage_function(sd, registry)
+    try:
+        return fn(ctx, timings={}) if sd.final else fn(ctx)
+    finally:
+        ctx.close()
+
+
+__all__ = [
+    "FILE_FIELDS", "Pipeline", "StageDef", "check_run_id", "check_stage_name", "run_stage", "stage_names", "stage_table", "write_atomic",
+]

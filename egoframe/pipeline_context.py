@@ -100,7 +100,8 @@ class ScenarioView:
             what = "scenario section" if not self._path else "scenario setting"
             raise UndeclaredReadError(
                 f"stage {self._stage} read {what} {where}, which it does not declare in reads; add it to StageDef.reads "
-                f"(egoframe/pipeline.py STAGES) so that it is part of the stage's cache key, or stop reading it"
+                f"(the stage's definition, registered by its plugin's egoframe_stages hook; egoframe's own are in "
+                f"egoframe/stages/plugin.py) so that it is part of the stage's cache key, or stop reading it"
             )
         value = getattr(self._obj, name)
         if sub is _ALL or not attrs.has(type(value)):
@@ -147,6 +148,9 @@ class StageContext:
     stage: str = ""
     key: str | None = None
     _full_scenario: Any = None
+    #: the stage's settings: an instance of its ``StageDef.config`` class (the scenario's
+    #: ``stages.<name>``; for an outside stage the class's defaults when the scenario gives none), or None
+    config: Any = None
 
     def __attrs_post_init__(self) -> None:
         self._full_scenario = self.scenario

@@ -86,7 +86,9 @@ def heading_of(R: np.ndarray, forward_axis: int = 1) -> float:
     """Heading (rad, about world z) of the body's forward axis projected on the ground.
 
     Heading 0 means the body's forward axis points along world +y. The robot's forward is
-    its body +y axis and its right is body +x (x lateral, y forward).
+    its body +y axis and its right is body +x (x lateral, y forward); a positive heading is a turn
+    to the left (counter-clockwise seen from above). Composing and inverting planar motions in this
+    convention: :mod:`egoframe.planar`.
     """
     f = R[:, forward_axis]
     return float(np.arctan2(-f[0], f[1]))
@@ -118,7 +120,8 @@ def motion_target(pose0: np.ndarray, pose1: np.ndarray) -> np.ndarray:
 
 
 def step_motions(poses: np.ndarray, steps: int | None = None) -> np.ndarray:
-    """Motion targets (n, 6) of consecutive torso poses (n + 1, 7); ``steps`` caps n."""
+    """Motion targets (n, 6) of consecutive torso poses (n + 1, 7); ``steps`` caps n. (The inverse,
+    step motions → a path: :func:`egoframe.planar.integrate`.)"""
     poses = np.asarray(poses, np.float64)
     n = len(poses) - 1 if steps is None else min(int(steps), len(poses) - 1)
     return np.array([motion_target(poses[t], poses[t + 1]) for t in range(max(n, 0))], np.float64).reshape(-1, 6)

@@ -21,6 +21,12 @@ and ``egoframe plugins`` need nothing more) and is imported in this process only
 its components is looked up with :meth:`Registry.get` — so ``validate``, ``run`` and
 ``describe`` import exactly the third-party plugins the scenario or command uses, each
 already checked by the probe.
+
+**Pipeline stages** are registered the same way, through the ``egoframe_stages`` hook
+(:mod:`egoframe.stage_def`): :meth:`Registry.stages` lists them (a probed plugin's from what
+the probe recorded, without importing it), :meth:`Registry.stage` looks one up (importing a
+probed plugin then). Two stages with one name are kept as a conflict, like components; the
+pipeline refuses to run while one exists.
 """
 
 from __future__ import annotations
@@ -137,6 +143,12 @@ class Registrar:
         comp = Component(kind, name, factory, config, description, self._plugin, self._distribution, self._version, self._deferred)
         self._registry._add(comp)
 
+    def add_stage(self, stage: Any) -> None:
+        """Register a pipeline stage (a :class:`~egoframe.stage_def.StageDef` or a mapping of its fields)."""
+        from .stage_def import stage_from
+
+        self._registry._add_stage(stage_from(stage, self._plugin, self._distribution, self._version, deferred=self._deferred))
+
 
 class Registry:
     """Components by (kind, name), plus the status of every plugin module."""
@@ -146,6 +158,9 @@ class Registry:
         self.pm.add_hookspecs(hookspecs)
         self._components: dict[tuple[str, str], Component] = {}
         self._conflicts: dict[tuple[str, str], list[Component]] = {}
+        #: pipeline stages by name (registration order), and names claimed more than once
+        self._stages: dict[str, Any] = {}
+        self._stage_conflicts: dict[str, list[Any]] = {}
         self.plugins: list[PluginStatus] = []
         #: probed plugins not imported in this process yet: (plugin, distribution) → entry point
         self._deferred: dict[tuple[str, str], EntryPoint] = {}
@@ -201,6 +216,8 @@ class Registry:
             registrar = Registrar(self, ep.name, dist, version, deferred=True)
             for kind, name, factory, config, description in outcome["components"]:
                 registrar.add(kind, name, factory, config=config, description=description)
+            for row in outcome.get("stages") or ():
+                registrar.add_stage(row)
         except Exception as exc:  # noqa: BLE001 - same isolation as an in-process registration
             self._forget(ep.name, dist)  # no half-registered plugin
             self.plugins.append(PluginStatus(ep.name, dist, version, "broken", f"{type(exc).__name__}: {exc}"))
@@ -222,6 +239,7 @@ class Registry:
                 self._components[key] = rest[0]
             elif rest:
                 self._conflicts[key] = rest
+        self._drop_stages(mine)
         self.plugins = [p for p in self.plugins if (p.plugin, p.distribution) != (plugin, distribution)]
 
     def _materialize(self, plugin: str, distribution: str) -> None:
@@ -263,9 +281,15 @@ class Registry:
             before = set(self._components)
             try:
                 self._call_one(module, "egoframe_register", registrar=registrar)
+                stages = self._call_one(module, "egoframe_stages")
+                if stages is not None and not isinstance(stages, list | tuple):
+                    raise PluginError(f"plugin '{plugin}': egoframe_stages must return a list of stages, got {type(stages).__name__}")
+                for stage in stages or ():
+                    registrar.add_stage(stage)
             except Exception:
                 for key in set(self._components) - before:  # no half-registered plugin
                     del self._components[key]
+                self._drop_stages(lambda s: not s.deferred and s.plugin == plugin and s.distribution == distribution)
                 raise
         except Exception as exc:  # noqa: BLE001
             self.pm.unregister(module)
@@ -291,7 +315,53 @@ class Registry:
             return
         self._components[key] = comp
 
+    def _add_stage(self, stage: Any) -> None:
+        name = stage.name
+        if name in self._stage_conflicts:
+            self._stage_conflicts[name].append(stage)
+        elif name in self._stages:
+            self._stage_conflicts[name] = [self._stages.pop(name), stage]
+        else:
+            self._stages[name] = stage
+
+    def _drop_stages(self, which: Callable[[Any], bool]) -> None:
+        """Forget the stages ``which`` selects (a plugin's, when it is forgotten or fails)."""
+        for name in [n for n, s in self._stages.items() if which(s)]:
+            del self._stages[name]
+        for name, claims in list(self._stage_conflicts.items()):
+            rest = [s for s in claims if not which(s)]
+            if len(rest) == len(claims):
+                continue
+            del self._stage_conflicts[name]
+            if len(rest) == 1:
+                self._stages[name] = rest[0]
+            elif rest:
+                self._stage_conflicts[name] = rest
+
     # ------------------------------------------------------------------ lookup
+    def stages(self) -> list[Any]:
+        """Every registered pipeline stage (:class:`~egoframe.stage_def.StageDef`) not in conflict,
+        in priority order: the built-in distribution's first, then by plugin name, each plugin's
+        in its own order (the pipeline orders them by their inputs: :func:`~egoframe.stage_def.order_stages`)."""
+        return sorted(self._stages.values(), key=lambda s: (s.distribution != BUILTIN_DISTRIBUTION, s.plugin))
+
+    def stage_conflicts(self) -> dict[str, list[Any]]:
+        """Stage name → every definition claiming it (two plugins, or one plugin twice)."""
+        return {k: list(v) for k, v in self._stage_conflicts.items()}
+
+    def stage(self, name: str) -> Any:
+        """The stage ``name``, its plugin imported in this process if only the probe had seen it."""
+        if name in self._stage_conflicts:
+            who = " and ".join(f"'{s.plugin}' ({s.distribution} {s.version})" for s in self._stage_conflicts[name])
+            raise PluginError(f"stage '{name}' is registered by more than one plugin: {who}; uninstall or disable one")
+        if name not in self._stages:
+            raise PluginError(unknown_message("stage", name, list(self._stages)))
+        stage = self._stages[name]
+        if stage.deferred:
+            self._materialize(stage.plugin, stage.distribution)
+            return self.stage(name)
+        return stage
+
     def names(self, kind: str) -> list[str]:
         return sorted(n for (k, n) in self._components if k == kind)
 
@@ -425,18 +495,47 @@ for name, value in spec["eps"]:
         send(event="error", name=name, error="invalid hooks: %s" % (exc,))
         continue
     rows = []
+    stages = []
+
+    def plain(value):
+        if value is None or isinstance(value, (bool, int, float, str)):
+            return value
+        if isinstance(value, (list, tuple)):
+            return [plain(v) for v in value]
+        return ref(value) if callable(value) else repr(value)
+
+    def stage_row(item):
+        if isinstance(item, dict):
+            return {str(k): (ref(v) if k in ("run", "enabled", "config") else plain(v)) for k, v in item.items()}
+        if not hasattr(item, "name") or not hasattr(item, "run"):
+            raise TypeError("egoframe_stages returned %s %r, not a StageDef (egoframe.stage_def)" % (type(item).__name__, item))
+        row = {}
+        for k in ("name", "run", "inputs", "reads", "doc", "enabled", "config", "final", "replicate"):
+            if hasattr(item, k):
+                v = getattr(item, k)
+                row[k] = ref(v) if k in ("run", "enabled", "config") else plain(v)
+        return row
 
     class Recorder:
         def add(self, kind, name, factory, *, config=None, description=""):
             rows.append([kind, name, ref(factory), ref(config), str(description)])
 
+        def add_stage(self, stage):
+            stages.append(stage_row(stage))
+
     try:
         api = pm.hook.egoframe_api_version()
-        pm.hook.egoframe_register(registrar=Recorder())
+        recorder = Recorder()
+        pm.hook.egoframe_register(registrar=recorder)
+        for result in pm.hook.egoframe_stages():
+            if not isinstance(result, (list, tuple)):
+                raise TypeError("egoframe_stages must return a list of stages, got %s" % type(result).__name__)
+            for item in result:
+                recorder.add_stage(item)
     except Exception as exc:
         send(event="error", name=name, error="%s: %s" % (type(exc).__name__, exc))
         continue
-    send(event="ok", name=name, api=api if api is None or isinstance(api, int) else repr(api), components=rows)
+    send(event="ok", name=name, api=api if api is None or isinstance(api, int) else repr(api), components=rows, stages=stages)
 send(event="done")
 os._exit(0)
 """

@@ -17,14 +17,14 @@ executed torso path on the ground and, dashed, the path the controller believed 
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .errors import ArtifactError, ConfigError
+from . import planar
+from .errors import ConfigError
 from .registry import default_registry
 from .rollout import run_episode
 from .scenario_schema import Scenario
@@ -32,23 +32,29 @@ from .seeding import derive_seed
 from .world import WorldSpec
 
 
-def write_video(frames: np.ndarray, path: Path, fps: float) -> Path:
-    """Write (T, H, W) uint8 frames to an mp4 (GIF when ffmpeg is unavailable), atomically.
-    Returns the path written (its suffix tells which format)."""
+def write_video(video: np.ndarray, path: Path, fps: float) -> Path:
+    """The one video writer: (T, H, W, 3) RGB or (T, H, W) grey uint8 frames → ``<path>.mp4`` (H.264,
+    yuv420p, via imageio-ffmpeg), or ``<path>.gif`` when ffmpeg is unavailable, written atomically
+    (a ``.mp4``/``.gif`` suffix of ``path`` is replaced). Returns the path written (its suffix tells
+    which format)."""
     import imageio.v2 as imageio
 
-    frames = np.asarray(frames, np.uint8)
-    up = np.repeat(np.repeat(frames, 2, axis=1), 2, axis=2)  # 2x for viewing
+    video = np.asarray(video, np.uint8)
+    if video.ndim == 3:  # grey
+        video = np.repeat(video[..., None], 3, axis=-1)
+    path = Path(path)
+    stem = path.with_suffix("") if path.suffix.lower() in (".mp4", ".gif") else path
+    tmp = stem.with_name(stem.name + f".tmp-{os.getpid()}.mp4")
     try:
-        tmp = path.with_name(path.stem + f".tmp-{os.getpid()}.mp4")
-        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1) as w:
-            for f in up:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16, pixelformat="yuv420p") as w:
+            for f in video:
                 w.append_data(f)
-        final = path.with_suffix(".mp4")
+        final = stem.with_name(stem.name + ".mp4")
     except Exception:  # noqa: BLE001 - no ffmpeg: fall back to GIF
-        tmp = path.with_name(path.stem + f".tmp-{os.getpid()}.gif")
-        imageio.mimsave(tmp, list(up), duration=1.0 / fps)
-        final = path.with_suffix(".gif")
+        tmp.unlink(missing_ok=True)
+        tmp = stem.with_name(stem.name + f".tmp-{os.getpid()}.gif")
+        imageio.mimsave(tmp, list(video), duration=1.0 / fps)
+        final = stem.with_name(stem.name + ".gif")
     os.replace(tmp, final)
     return final
 
@@ -85,12 +91,6 @@ def body_size_of(sim) -> tuple[float, float, float]:
     if size is None or getattr(cfg, "urdf", None):
         return DEFAULT_BODY
     return tuple(float(v) for v in size)
-
-
-def _heading(pose: np.ndarray) -> float:
-    from .records import heading_of, quat_to_matrix
-
-    return heading_of(quat_to_matrix(pose[3:7]))
 
 
 def _box_corners(poses: np.ndarray, size) -> np.ndarray:
@@ -201,11 +201,8 @@ def _label(img, text: str, org: tuple[int, int], scale: float = 0.4) -> None:
 
 
 def start_to_world(pose0: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(x lateral, y forward) in the start heading frame of ``pose0`` → world (x, y)."""
-    psi = _heading(pose0)
-    c, s = np.cos(psi), np.sin(psi)
-    xy = np.asarray(xy, np.float64)
-    return pose0[:2] + np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+    """(x lateral, y forward) in the start heading frame of ``pose0`` → world (x, y) (:func:`egoframe.planar.from_start_frame`)."""
+    return planar.from_start_frame(pose0, xy)
 
 
 def _stack_links(links, n: int) -> tuple[np.ndarray, tuple, tuple] | None:
@@ -241,7 +238,7 @@ def third_person_view(
         est = np.asarray(estimates, np.float64)[:T, :2]
         if len(est) and np.isfinite(est).all():
             est_world = start_to_world(poses[0], est)
-    cam = _Camera(_heading(poses[0]), size)
+    cam = _Camera(planar.heading(poses[0]), size)
     body_colour = bgr(colour)
     path_colour = _shade(body_colour, 0.8)
     out = np.empty((T * F, size, size, 3), np.uint8)
@@ -324,38 +321,19 @@ def episode_video(
     if legend:
         for img in video:
             _label(img, legend, (video.shape[2] - 8 - cv2.getTextSize(legend, cv2.FONT_HERSHEY_SIMPLEX, 0.35, 1)[0][0], VIEW - 8), 0.35)
-    return _write_rgb(video, Path(stem), fps)
-
-
-def _write_rgb(video: np.ndarray, stem: Path, fps: float) -> Path:
-    import imageio.v2 as imageio
-
-    try:
-        tmp = stem.with_name(stem.name + f".tmp-{os.getpid()}.mp4")
-        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16, pixelformat="yuv420p") as w:
-            for f in video:
-                w.append_data(f)
-        final = stem.with_name(stem.name + ".mp4")
-    except Exception:  # noqa: BLE001 - no ffmpeg: fall back to GIF
-        tmp.unlink(missing_ok=True)
-        tmp = stem.with_name(stem.name + f".tmp-{os.getpid()}.gif")
-        imageio.mimsave(tmp, list(video), duration=1.0 / fps)
-        final = stem.with_name(stem.name + ".gif")
-    os.replace(tmp, final)
-    return final
+    return write_video(video, Path(stem), fps)
 
 
 def _gait(scenario: Scenario, registry, gait_file: Path | None):
-    gait = registry.build("gait", scenario.gait.plugin, scenario.gait.config)
-    if gait_file is not None:
-        try:
-            data = json.loads(Path(gait_file).read_text())
-            gait.with_params(np.asarray(data["params"], np.float64))
-        except FileNotFoundError:
-            raise ConfigError(f"--gait {gait_file}: file not found") from None
-        except (ValueError, KeyError, TypeError) as exc:
-            raise ArtifactError(f"--gait {gait_file}: not a gait.json written by a run ({exc})") from None
-    return gait
+    """The scenario's gait, with the parameters of ``gait_file`` (a gait stage's ``gait.json``, or its
+    folder) read by the one gait-artifact reader, :func:`egoframe.stage_artifacts.load_gait`."""
+    if gait_file is None:
+        return scenario.gait.build(registry)
+    if not Path(gait_file).exists():
+        raise ConfigError(f"--gait {gait_file}: file not found")
+    from .stage_artifacts import load_gait
+
+    return load_gait(Path(gait_file), registry, scenario.gait)  # an ArtifactError names the file and what is wrong
 
 
 def render_scenario(scenario: Scenario, *, steps: int, out: Path, gait_file: Path | None = None) -> list[Path]:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -245,9 +244,7 @@ def _scenario_of(data: dict, source: str, registry, echo: Callable[[str], None])
 def regenerate_report(run_dir: Path, *, registry=None, echo: Callable[[str], None] | None = None) -> Path:
     """Rerun the report stage of the run folder ``run_dir`` from its artifacts (module docstring):
     report.md, report.html, study.md, metrics.json and plots/. Returns ``run_dir``."""
-    from .artifacts import FileLock
-    from .errors import ConfigError
-    from .pipeline import RUN_LOCK, STAGE_NAMES, STAGES, Pipeline
+    from .pipeline import Pipeline
 
     run_dir = Path(run_dir)
     echo = echo or (lambda msg: None)
@@ -260,33 +257,7 @@ def regenerate_report(run_dir: Path, *, registry=None, echo: Callable[[str], Non
     scn = _scenario_of(data, source or str(run_dir / "scenario.yaml"), registry, echo)
     pipe = Pipeline(scn, runs_root=run_dir.parent.parent, run_id=run_dir.name, registry=registry, echo=echo)
     pipe.run_dir = run_dir  # the folder given, wherever it lies
-    stages = _json(run_dir / "stages.json")
-    if not stages:
-        echo(f"[report] {run_dir / 'stages.json'} is missing (an interrupted run): the report has no stage timings")
-    lock = FileLock(run_dir / RUN_LOCK)
-    if not lock.acquire(wait=False):
-        raise ConfigError(f"{run_dir} is in use by another egoframe process (pid {lock.holder() or '?'}); wait for it to finish")
-    try:
-        for name in STAGE_NAMES:
-            if name == "report":
-                continue
-            link = run_dir / name
-            if link.is_dir():
-                pipe.paths[name] = link.resolve()
-            elif link.is_symlink():
-                echo(f"[report] {link} points to {os.readlink(link)}, which is gone: the report leaves stage {name} out")
-            entry = stages.get(name)
-            if isinstance(entry, dict) and name in pipe.paths:
-                pipe.timings[name] = {k: entry[k] for k in ("seconds", "cached") if k in entry}
-        k = 1
-        while (run_dir / "replicates" / f"r{k}").is_dir():
-            rep = run_dir / "replicates" / f"r{k}"
-            pipe.replicate_paths[k] = {p.name: p.resolve() for p in sorted(rep.iterdir()) if p.name in STAGE_NAMES and p.is_dir()}
-            k += 1
-        stage = next(s for s in STAGES if s.name == "report")
-        pipe._run_report(stage, pipe._logger())
-    finally:
-        lock.release()
+    pipe.report_only()  # the stage links, replicates/ and stages.json timings of the folder
     return run_dir
 
 

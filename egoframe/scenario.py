@@ -12,6 +12,11 @@
   ``textures.0.size=256``); ``extends`` cannot be overridden.
 * A component's config may define ``scenario_checks()`` → [(key path, message)]: checks
   of the world outside its values (a file, a folder) run at validation.
+* ``stages.<name>`` of a stage registered by a plugin (not one of egoframe's own, whose
+  settings are :class:`~egoframe.stages.configs.StagesConfig`) is validated with that stage's
+  ``StageDef.config`` class and kept in ``Scenario.stage_settings``; the stage gets it as
+  ``ctx.config`` and, declaring ``stages.<name>`` in its reads, in its key. Scenarios that give
+  no such settings resolve (and key) exactly as before.
 * Every problem of a file is reported at once, each as ``file:line: key.path: message``.
 """
 
@@ -27,6 +32,7 @@ from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import attrs
 import yaml
 
 from .config import format_problems, structure, unstructure
@@ -474,7 +480,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
                 spec = component(value, "self_model", ("models", key))
                 if spec is not None:
                     models[key] = spec
-    stages_raw = data.get("stages", {}) or {}
+    stages_raw, stage_settings = _split_stage_settings(data.get("stages", {}) or {}, registry, problems)
     stages, probs = structure(stages_raw, StagesConfig, ("stages",))
     for p, m in probs:
         problems.add(p, m)
@@ -507,9 +513,72 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
         stages=stages,
         study=study,
         description=description,
+        stage_settings=stage_settings,
         raw=canonical_data(data),
         source=source,
     )
+
+
+def _split_stage_settings(stages_raw: Any, registry: Registry, problems: _Problems) -> tuple[Any, dict[str, Any]]:
+    """The ``stages:`` section split in two: the built-in stages' part (structured into
+    :class:`StagesConfig` by the caller) and {outside stage name: its settings}, an instance of
+    that stage's ``StageDef.config`` class. An outside stage is one registered by a plugin whose
+    name is not a field of StagesConfig; its key is validated here (problems at
+    ``stages.<name>.…``); a key that names no stage at all is an unknown key listing every valid name."""
+    if not isinstance(stages_raw, Mapping):
+        return stages_raw, {}  # structure() reports it
+    builtin = list(attrs.fields_dict(StagesConfig))
+    others = [k for k in stages_raw if k not in builtin]
+    if not others:
+        return stages_raw, {}
+    outside = {s.name: s for s in registry.stages() if s.name not in builtin}
+    moved = getattr(StagesConfig, "MOVED_KEYS", None) or {}  # structure() says where an old key went
+    settings: dict[str, Any] = {}
+    for key in others:
+        if key in moved and key not in outside:
+            continue
+        if key not in outside:
+            valid = sorted([*builtin, *(n for n, sd in outside.items() if sd.config is not None)])  # the stages that take settings
+            msg = f"unknown key '{key}'; valid keys: {', '.join(valid)}"
+            close = difflib.get_close_matches(str(key), valid, n=1)
+            if close:
+                msg += f"; did you mean '{close[0]}'?"
+            problems.add(("stages", key), msg)
+            continue
+        cfg = _outside_stage_settings(outside[key], stages_raw[key], registry, problems)
+        if cfg is not None:
+            settings[key] = cfg
+    return {k: v for k, v in stages_raw.items() if k in builtin or (k in moved and k not in outside)}, dict(sorted(settings.items()))
+
+
+def _outside_stage_settings(stage: Any, value: Any, registry: Registry, problems: _Problems) -> Any:
+    """``stages.<name>`` of an outside stage validated with its config class (None and problems
+    when it cannot be)."""
+    path = ("stages", stage.name)
+    try:
+        if stage.deferred:  # probed in a subprocess: import its plugin here, now that its settings are needed
+            stage = registry.stage(stage.name)
+        cls = stage.config_class()
+    except Exception as exc:  # noqa: BLE001 - a plugin's module failed to import
+        problems.add(path, f"{stage.who()}: its settings class {stage.config!r} cannot be imported: {type(exc).__name__}: {exc}")
+        return None
+    if cls is None:
+        if value not in (None, {}):
+            problems.add(path, f"{stage.who()} takes no settings (its StageDef has no config class), got {_kind_of(value)}")
+        return None
+    if not attrs.has(cls):
+        problems.add(path, f"{stage.who()}: its config {stage.config!r} is not an attrs class, so its settings cannot be validated")
+        return None
+    if not stage.declares(f"stages.{stage.name}"):
+        problems.add(path, f"{stage.who()} does not declare 'stages.{stage.name}' in its reads, so settings given here would not "
+                           "be part of its cache key; its plugin must add it to the StageDef's reads (CONTRIBUTING.md, \"Adding a stage\")")
+        return None
+    cfg, probs = structure({} if value is None else value, cls, path)
+    if cfg is not None:
+        probs += [(path + p, m) for p, m in _scenario_checks(cfg, stage.plugin)]
+    for p, m in probs:
+        problems.add(p, m)
+    return cfg
 
 
 def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple, registry: Registry, problems: _Problems,
@@ -528,6 +597,10 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         elif getattr(models[c[4:]].config, "frames", "real") == "shuffled":
             problems.add(("stages", "control", "controllers", i),
                          f"'{c}': model '{c[4:]}' sees shuffled frames, an offline control for prediction accuracy that cannot "
+                         "run in a live episode; leave it out of the controllers")
+        elif getattr(models[c[4:]].config, "offline_only", False):
+            problems.add(("stages", "control", "controllers", i),
+                         f"'{c}': model '{c[4:]}' reads privileged data (an offline bound for prediction accuracy) and cannot "
                          "run in a live episode; leave it out of the controllers")
     terrain = stages.control.terrain
     if terrain is not None and terrain not in [t.plugin for t in textures]:
@@ -657,9 +730,19 @@ def scenario_to_data(scn: Scenario) -> dict:
         "planner": comp(scn.planner),
         "tasks": [comp(t) for t in scn.tasks],
         "executor": comp(scn.executor),
-        "stages": unstructure(scn.stages),
+        "stages": _stages_data(scn),
         "study": unstructure(scn.study),
     }
+
+
+def _stages_data(scn: Scenario) -> dict:
+    """``stages:`` resolved: the built-in stages' settings, then (only when the scenario gives
+    any: every other scenario's resolved data and stage keys stay as they were) the outside
+    stages', by name."""
+    out = unstructure(scn.stages)
+    for name, cfg in scn.stage_settings.items():
+        out[name] = unstructure(cfg)
+    return out
 
 
 def config_hash(*parts: Any) -> str:

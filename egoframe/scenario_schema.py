@@ -81,6 +81,10 @@ class Scenario:
     stages: StagesConfig = field(factory=StagesConfig)
     study: StudyConfig = field(factory=StudyConfig)
     description: str = ""
+    #: the settings ``stages.<name>`` of outside stages (registered by a plugin other than
+    #: egoframe's built-in one), each an instance of that stage's ``StageDef.config`` class, by
+    #: stage name; only the stages the scenario gives settings for (:func:`egoframe.scenario.build_scenario`)
+    stage_settings: dict[str, Any] = attrs.field(factory=dict)
     #: the plain data the scenario was built from (after extends and --set), for hashing
     raw: dict = attrs.field(factory=dict, eq=False, repr=False)
     source: str = ""

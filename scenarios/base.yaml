@@ -33,7 +33,7 @@ models:
   cnn_imu: {plugin: cnn_imu}
 
 planner:           # greedy sampling MPC, 50 candidates around the gait, scored on the models' 3-step
-  plugin: mpc      # span motion (stages.control.objective); σ 0.1 and a cost on the deviation from
+  plugin: mpc      # span motion (stages.control.score_on); σ 0.1 and a cost on the deviation from
   sigma: 0.1       # the gait instead of the reference's σ 0.2 / no cost: measured in docs/control.md
   action_cost: 2.0
 

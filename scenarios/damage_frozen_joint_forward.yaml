@@ -13,14 +13,17 @@ stages:
     model: cnn
     episodes: 20             # per condition (calibration, intact, damaged, adapted), same seeds
     steps: 56
-    detect_window: 8        # one gait period (8 control steps)
-    statistic: cusum        # CUSUM of the squared standardised error: catches a bias and a wider spread
-    calibration_quantile: 1.0
-    threshold_margin: 1.5
-    regait_generations: 6   # re-optimise the gait on the damaged robot before collecting its new data
-    regait_fitness: odometry  # the gait objective on the robot's own odometry (privileged: the upper bound)
-    adapt_episodes: 20
-    heldout_episodes: 4
-    labels: odometry
-    finetune: full
-    finetune_seconds: 120
+    detect:                 # the damage detector
+      window: 8             # one gait period (8 control steps)
+      statistic: cusum      # CUSUM of the squared standardised error: catches a bias and a wider spread
+      calibration_quantile: 1.0
+      threshold_margin: 1.5
+    regait:                 # re-optimise the gait on the damaged robot before collecting its new data
+      generations: 6        # (population: the gait stage's, stages.gait.population)
+      fitness: odometry     # the gait objective on the robot's own odometry (privileged: the upper bound)
+    fine_tune:              # new data on the damaged robot and fine-tuning on it
+      episodes: 20
+      heldout_episodes: 4
+      labels: odometry
+      mode: full
+      seconds: 120

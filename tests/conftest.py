@@ -69,24 +69,36 @@ def example_path(plugin_site, monkeypatch) -> Path:
 
 @pytest.fixture
 def fake_stages(monkeypatch):
-    """Stand-in stage modules (tests/pipeline_fake_stages.py) in place of the real ones."""
-    import attrs
-
+    """Stand-in stage modules (tests/pipeline_fake_stages.py) in place of the real ones (all but
+    the report): every pipeline's table of registered stages has their functions swapped."""
     import egoframe.pipeline as pipeline_mod
+    from egoframe.stages.plugin import STAGES
     from tests import pipeline_fake_stages as fake
 
     fake.CALLS.clear()
     fake.INTERRUPT_AT.clear()
-    stages = tuple(
-        s if s.name == "report" else attrs.evolve(s, module="tests.pipeline_fake_stages_" + s.name) for s in pipeline_mod.STAGES
-    )
-    for s in stages:
-        if s.name != "report":
+    swapped = {}
+    for s in STAGES:
+        if not s.final:
             mod = type(sys)("tests.pipeline_fake_stages_" + s.name)
             mod.run = getattr(fake, s.name)
             monkeypatch.setitem(sys.modules, mod.__name__, mod)
-    monkeypatch.setattr(pipeline_mod, "STAGES", stages)
+            swapped[s.name] = mod.__name__ + ":run"
+    monkeypatch.setattr(pipeline_mod, "stage_table", swap_stage_functions(pipeline_mod.stage_table, swapped))
     return fake
+
+
+def swap_stage_functions(table, runs: dict):
+    """``table`` (``egoframe.pipeline.stage_table``) with the built-in stages named in ``runs``
+    running the function ``runs[name]`` instead."""
+    import attrs
+
+    def swapped(registry=None):
+        return tuple(
+            attrs.evolve(s, run=runs[s.name]) if s.name in runs and s.distribution == "egoframe" else s for s in table(registry)
+        )
+
+    return swapped
 
 
 @pytest.fixture(scope="module")

@@ -26,10 +26,14 @@ def egoframe_register(registrar):
 
 
 def registry() -> Registry:
+    """The fake components and egoframe's own stages (its built-in plugin, as the entry point registers it)."""
     import sys
+
+    import egoframe.stages.plugin
 
     reg = Registry()
     reg.register_module(sys.modules[__name__], "fakes", "tests", "0")
+    reg.register_module(egoframe.stages.plugin, "stages", "egoframe", egoframe.__version__)
     return reg
 
 

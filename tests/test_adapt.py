@@ -4,9 +4,10 @@
   (synthetic errors, so the check can fail either way);
 * the damage mapping is validated against the simulator's config class;
 * odometry: fits a known linear sensor model and round-trips through its npz file;
-* the whole stage on the fake robot: gait → collect → train (action_only) → adapt with a
-  damage that scales the linear robot's motion down; the artifact has every key, the damaged
-  robot is detected, the intact one raises no alarm.
+* the whole stage on the fake robot: gait → collect → train (action_only) → odometry → adapt with
+  a damage that scales the linear robot's motion down; the artifact has every key, the damaged
+  robot is detected, the intact one raises no alarm;
+* the nested settings: an old flat key is refused with the key it moved to.
 """
 
 from __future__ import annotations
@@ -30,7 +31,16 @@ from egoframe.errors import ConfigError
 from egoframe.odometry import Calibration, Odometry, discrepancy_statistic, first_alarm, r2_per_output
 from egoframe.registry import Registry
 from egoframe.scenario_schema import ComponentSpec, Scenario
-from egoframe.stages.configs import AdaptStageConfig, CollectStageConfig, ControlStageConfig, GaitStageConfig, StagesConfig
+from egoframe.stages.configs import (
+    AdaptDetectConfig,
+    AdaptFineTuneConfig,
+    AdaptRegaitConfig,
+    AdaptStageConfig,
+    CollectStageConfig,
+    ControlStageConfig,
+    GaitStageConfig,
+    StagesConfig,
+)
 from tests import fakes
 
 
@@ -231,12 +241,14 @@ def _scenario(reg, damage: dict, monitor: str = "open_loop", regait: int = 0) ->
     # the point robot's step motion depends on that step's action only: nothing for span targets to learn
     model_cfg = structure_or_raise({"max_seconds": None, "max_epochs": 30.0, "span": 1}, reg.get("self_model", "action_only").config_class())
     stages = StagesConfig(
-        gait=GaitStageConfig(generations=0, population=2, rollout_steps=5, verify_episodes=1, verify_steps=5),
+        # (no intact hill climbing: its population is re-gait's, which takes the gait stage's)
+        gait=GaitStageConfig(generations=0, population=3, rollout_steps=5, verify_episodes=1, verify_steps=5),
         collect=CollectStageConfig(episodes=24, max_steps=20, shards=2, texture_seeds=2, holdout_texture_seeds=0, holdout_episodes=0),
         control=ControlStageConfig(episodes=2, steps=10),
-        adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", monitor=monitor, episodes=3, steps=24, detect_window=4,
-                               calibration_quantile=1.0, adapt_episodes=6, heldout_episodes=2, finetune_seconds=300.0, finetune_epochs=20,
-                               regait_generations=regait, regait_population=3, regait_steps=12),
+        adapt=AdaptStageConfig(enabled=True, damage=damage, model="m", episodes=3, steps=24,
+                               detect=AdaptDetectConfig(monitor=monitor, window=4, calibration_quantile=1.0),
+                               fine_tune=AdaptFineTuneConfig(episodes=6, heldout_episodes=2, seconds=300.0, epochs=20),
+                               regait=AdaptRegaitConfig(generations=regait, steps=12)),
     )
     return Scenario(
         name="fake_adapt",
@@ -291,6 +303,7 @@ def test_damage_key_errors_name_the_key():
 @pytest.fixture(scope="module", params=[("open_loop", 0), ("mpc", 2)], ids=["open_loop", "mpc-regait"])
 def adapt_run(tmp_path_factory, request):
     from egoframe.stages import adapt, collect, gait, train
+    from egoframe.stages.adapt import odometry
 
     reg = _registry()
     monitor, regait = request.param
@@ -299,7 +312,8 @@ def adapt_run(tmp_path_factory, request):
     _run(gait, sc, reg, root / "gait", {}, "gait")
     _run(collect, sc, reg, root / "collect", {"gait": root / "gait"}, "collect")
     _run(train, sc, reg, root / "train", {"collect": root / "collect"}, "train")
-    inputs = {"gait": root / "gait", "collect": root / "collect", "train": root / "train"}
+    _run(odometry, sc, reg, root / "odometry", {"collect": root / "collect"}, "odometry")
+    inputs = {"gait": root / "gait", "train": root / "train", "odometry": root / "odometry"}
     (root / "cache").mkdir()
     metrics = _run(adapt, sc, reg, root / "cache" / "adapt-x", inputs, "adapt")
     return root / "cache" / "adapt-x", metrics
@@ -307,8 +321,15 @@ def adapt_run(tmp_path_factory, request):
 
 def test_adapt_stage_artifacts(adapt_run):
     out, metrics = adapt_run
-    for f in ("adapt.json", "adapt.md", "discrepancy.png", "odometry.npz", "calibration.json", "episodes.npz", "adapted_model/model.pt"):
+    for f in ("adapt.json", "adapt.md", "discrepancy.png", "calibration.json", "episodes.npz", "adapted_model/model.pt"):
         assert (out / f).is_file(), f
+    odo_dir = out.parent.parent / "odometry"  # the odometry stage's folder: the model and its test figures
+    assert (odo_dir / "odometry.npz").is_file() and not (out / "odometry.npz").exists()
+    from egoframe.stage_artifacts import load_odometry
+
+    test = json.loads((odo_dir / "odometry.json").read_text())["test"]
+    assert load_odometry(odo_dir).info["test"] == test
+    assert metrics["adaptation.odometry_r2_intact.dy"] == test["r2.dy"]  # adapt reads the stage's model
     data = json.loads((out / "adapt.json").read_text())
     need = ["adaptation.score.intact", "adaptation.score.damaged", "adaptation.score.adapted", "adaptation.score.intact_std",
             "adaptation.score.damaged_std", "adaptation.score.adapted_std", "adaptation.recovered_fraction",
@@ -350,7 +371,8 @@ def test_adapt_regait_reoptimises_the_gait_on_the_damaged_robot(adapt_run):
     gait = load_gait(out / "adapted_gait.json", reg, _scenario(reg, {"gain": 0.3}).gait)
     assert np.allclose(gait.params, json.loads((out / "adapted_gait.json").read_text())["params"])
     assert m["adaptation.regait.fitness"] == "odometry" and m["adaptation.regait.generations"] == 2
-    assert m["adaptation.regait.evaluations"] == 1 + 2 * 2  # the start point, then population − 1 per generation
+    # the start point, then population − 1 per generation (the population: stages.gait.population, 3)
+    assert m["adaptation.regait.evaluations"] == 1 + 2 * 2
     # elitist: the optimised (self-sensed) fitness never drops; the truth is recorded beside it
     assert m["adaptation.regait.odometry_after"] >= m["adaptation.regait.odometry_before"]
     for k in ("privileged_before", "privileged_after", "forward_mm_per_step_after", "fitness_rank_correlation"):
@@ -361,7 +383,7 @@ def test_adapt_regait_reoptimises_the_gait_on_the_damaged_robot(adapt_run):
 
 
 def test_objective_of_motions_matches_the_gait_objective():
-    from egoframe.stages.regait import objective_of_motions
+    from egoframe.stages.adapt.regait import objective_of_motions
 
     # two steps forward 1 cm, a quarter turn left, then 1 cm "forward" = 1 cm to the start frame's left
     m = np.zeros((3, 6))
@@ -378,3 +400,26 @@ def test_objective_of_motions_matches_the_gait_objective():
     assert objective_of_motions(m, g) == pytest.approx(50 * 2 * (1.5 - np.hypot(-0.01, 1.5 - 0.01)))
     with pytest.raises(TypeError, match="not its name"):
         objective_of_motions(m, "forward")
+
+
+# ------------------------------------------------------------------ the settings
+def test_old_flat_adapt_keys_name_where_they_moved():
+    from egoframe.scenario import apply_overrides, build_scenario
+
+    reg = _registry()
+    base = {"name": "x", "simulator": {"plugin": "linear"}, "textures": [{"plugin": "fake_noise"}], "gait": {"plugin": "cpg"}, "planner": {"plugin": "mpc"},
+            "tasks": [{"plugin": "forward"}], "models": {"m": {"plugin": "action_only"}}}
+    old = {"cusum_drift": "detect.cusum_drift", "detect_window": "detect.window", "finetune": "fine_tune.mode",
+           "adapt_episodes": "fine_tune.episodes", "regait_population": "regait.population"}
+    data = apply_overrides(base, [f"stages.adapt.{k}=3" for k in old] + ["stages.control.objective=step"], {})
+    with pytest.raises(ConfigError) as info:
+        build_scenario(data, registry=reg)
+    text = str(info.value)
+    for k, new in old.items():
+        assert f"stages.adapt.{k}: unknown key '{k}': moved to stages.adapt.{new}" in text, text
+    assert "stages.control.objective: unknown key 'objective': renamed to stages.control.score_on" in text
+    # the new keys load; re-gait's population is the gait stage's unless given
+    sc = build_scenario(apply_overrides(base, ["stages.adapt.detect.window=8", "stages.adapt.fine_tune.mode=head",
+                                               "stages.control.score_on=step"], {}), registry=reg)
+    assert sc.stages.adapt.detect.window == 8 and sc.stages.adapt.fine_tune.mode == "head" and sc.stages.control.score_on == "step"
+    assert sc.stages.adapt.regait.population is None

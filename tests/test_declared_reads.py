@@ -8,10 +8,11 @@ import sys
 import attrs
 import pytest
 
-from egoframe.pipeline import STAGES, Pipeline
+from egoframe.pipeline import Pipeline
 from egoframe.pipeline_context import ScenarioView, StageContext, UndeclaredReadError, read_tree
 from egoframe.scenario import build_scenario
 from egoframe.stages import collect, gait
+from egoframe.stages.plugin import STAGES
 from tests import fake_components
 from tests import pipeline_fake_stages as fake
 from tests import stage_helpers as h

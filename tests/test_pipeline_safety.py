@@ -21,7 +21,7 @@ import egoframe
 from egoframe import artifacts
 from egoframe.config import field
 from egoframe.errors import ArtifactError, ConfigError, EgoframeError
-from egoframe.pipeline import STAGES, Pipeline, check_run_id
+from egoframe.pipeline import Pipeline, check_run_id
 from egoframe.scenario import apply_overrides, build_scenario
 from tests import fake_components
 
@@ -356,18 +356,18 @@ def test_a_scenario_without_input_files_keeps_its_keys(tmp_path, fake_stages, mo
     import egoframe.pipeline as pl
 
     pipe = _pipe(tmp_path)
-    keys = {s.name: pipe.stage_key(s) for s in STAGES}
+    keys = {s.name: pipe.stage_key(s) for s in pipe.stages}
     monkeypatch.setattr(pl, "_file_fields", lambda node, where, out: None)  # the key as it was before
-    assert keys == {s.name: pipe.stage_key(s) for s in STAGES}
+    assert keys == {s.name: pipe.stage_key(s) for s in pipe.stages}
 
 
 def test_editing_a_urdf_changes_the_key_of_every_stage_that_reads_the_simulator(tmp_path, fake_stages):
     urdf = tmp_path / "robot.urdf"
     urdf.write_text("<robot name='a'/>")
     data = dict(fake_components.SCENARIO, simulator={"plugin": "urdfsim", "urdf": str(urdf)})
-    keys1 = {s.name: _pipe(tmp_path, data=data).stage_key(s) for s in STAGES if s.name in ("gait", "collect", "train")}
+    keys1 = {n: (p := _pipe(tmp_path, data=data)).stage_key(p.stage(n)) for n in ("gait", "collect", "train")}
     urdf.write_text("<robot name='b'/>")
-    keys2 = {s.name: _pipe(tmp_path, data=data).stage_key(s) for s in STAGES if s.name in ("gait", "collect", "train")}
+    keys2 = {n: (p := _pipe(tmp_path, data=data)).stage_key(p.stage(n)) for n in ("gait", "collect", "train")}
     assert keys1["gait"] != keys2["gait"] and keys1["collect"] != keys2["collect"]
     assert keys1["train"] == keys2["train"]  # train reads no simulator (its inputs' keys are not set here)
 

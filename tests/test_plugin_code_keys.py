@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from egoframe import code_identity
-from egoframe.pipeline import STAGES, Pipeline
+from egoframe.pipeline import Pipeline
 from egoframe.scenario import build_scenario
 from tests import fake_components
 from tests import pipeline_fake_stages as fake
@@ -189,7 +189,7 @@ def test_which_stages_carry_which_components(tmp_path, fake_stages):
 
     scn = build_scenario(dict(fake_components.SCENARIO), registry=fake_components.registry())
     pipe = Pipeline(scn, runs_root=tmp_path, run_id="x", registry=fake_components.registry())
-    kinds = {s.name: sorted({k for k, _ in components_read(s, pipe.resolved)}) for s in STAGES}
+    kinds = {s.name: sorted({k for k, _ in components_read(s, pipe.resolved)}) for s in pipe.stages}
     assert kinds["gait"] == ["gait", "randomizer", "simulator", "task"]  # a gait per task, on its reward
     assert kinds["train"] == ["randomizer", "self_model"]
     assert kinds["evaluate"] == ["self_model"]

@@ -116,21 +116,18 @@ BODIES = {"gait": _gait, "collect": _collect, "train": _train, "evaluate": _eval
 def runs(tmp_path_factory):
     """A runs root with three runs of the smoke scenario (2 replicates): ``done`` (complete),
     ``capped`` (a training on a wall-clock cap: budget-limited) and ``cut`` (interrupted in control)."""
-    import attrs
-
     import egoframe.pipeline as pipeline_mod
     from egoframe.pipeline import Pipeline
     from egoframe.scenario import load_scenario
+    from tests.conftest import swap_stage_functions
 
     root = tmp_path_factory.mktemp("runs")
     with pytest.MonkeyPatch.context() as mp:
-        stages = tuple(s if s.name == "report" else attrs.evolve(s, module=f"tests._report_fake_{s.name}") for s in pipeline_mod.STAGES)
-        for s in stages:
-            if s.name in BODIES:
-                mod = types.ModuleType(f"tests._report_fake_{s.name}")
-                mod.run = BODIES[s.name]
-                mp.setitem(sys.modules, mod.__name__, mod)
-        mp.setattr(pipeline_mod, "STAGES", stages)
+        for name, body in BODIES.items():
+            mod = types.ModuleType(f"tests._report_fake_{name}")
+            mod.run = body
+            mp.setitem(sys.modules, mod.__name__, mod)
+        mp.setattr(pipeline_mod, "stage_table", swap_stage_functions(pipeline_mod.stage_table, {n: f"tests._report_fake_{n}:run" for n in BODIES}))
         Pipeline(load_scenario(SMOKE), runs_root=root, run_id="done").run()
         Pipeline(load_scenario(SMOKE, ["models.cnn.max_seconds=100"]), runs_root=root, run_id="capped").run()
         INTERRUPT["control"] = True

@@ -219,7 +219,7 @@ def test_relative_cache_dir_is_fine(tmp_path):
 @pytest.mark.parametrize(("snippet", "key"), [
     ("stages:\n  gait: {fall_penalty: .inf}", "stages.gait.fall_penalty"),
     ("stages:\n  gait: {initial: [0.1, .nan]}", "stages.gait.initial.1"),
-    ("stages:\n  adapt: {cusum_drift: .Inf}", "stages.adapt.cusum_drift"),
+    ("stages:\n  adapt: {detect: {cusum_drift: .Inf}}", "stages.adapt.detect.cusum_drift"),
     ("planner: {plugin: mpc, temperature: .inf}", "planner.temperature"),
     ("tasks:\n  - {plugin: forward, progress_weight: .NaN}", "tasks.0.progress_weight"),
     ("simulator: {plugin: dart, kv: -.inf}", "simulator.kv"),
@@ -242,6 +242,13 @@ def _config_classes() -> list[type]:
     reg = Registry.from_entry_points(autoload=False)
     classes = {c.config_class() for c in reg.components()} - {None}
     classes |= {getattr(stage_configs, n) for n in dir(stage_configs) if n.endswith("StageConfig")}
+    nested = list(classes)
+    while nested:  # the sections of a config (stages.adapt.detect, …): config classes too
+        cls = nested.pop()
+        for f in attrs.fields(attrs.resolve_types(cls)):
+            if isinstance(f.type, type) and attrs.has(f.type) and f.type not in classes:
+                classes.add(f.type)
+                nested.append(f.type)
     return sorted(classes, key=lambda c: c.__qualname__)
 
 
@@ -265,7 +272,7 @@ def test_every_count_has_an_upper_bound():
     ("stages.collect.max_steps=1000001", "<= 100000"),
     ("stages.gait.population=100000", "<= 10000"),
     ("stages.gait.generations=1.0e+9", "<= 10000"),
-    ("stages.adapt.finetune_epochs=1.0e+12", "<= 10000"),
+    ("stages.adapt.fine_tune.epochs=1.0e+12", "<= 10000"),
     ("executor.workers=100000", "<= 256"),
 ])
 def test_huge_counts_are_refused(override, bound):

@@ -52,7 +52,7 @@ def check_residual(make, base, ds, split):
         m.set_base(base)
         return m
 
-    check_self_model(factory, lambda: ds)
+    assert "set_base" in check_self_model(factory, lambda: ds)["abilities"]  # base frozen, carried by the checkpoint
     m = make(1)
     m.set_base(base)
     rep = m.fit(ds, split.train, split.val, seed=1)
@@ -76,11 +76,22 @@ def validation_loss(model, ds, rows):
 
 
 def test_action_only_contract(ds):
-    check_self_model(lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20)), lambda: ds)
+    out = check_self_model(lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20)), lambda: ds)
+    assert out["abilities"] == ("fine_tune", "span")  # the kit fine-tuned it and checked its span
 
 
 def test_imu_ekf_contract(ds):
     check_self_model(lambda: ImuEkfModel(ImuEkfConfig(max_seconds=None, max_epochs=20)), lambda: ds)
+
+
+def test_friction_oracle_contract(tmp_path):
+    """The offline-only friction oracle passes the kit on data over materials: its offline
+    checks, fine-tuning, and observe() refusing a live episode."""
+    from egoframe_baselines.model import FrictionOracleModel
+
+    ground = make_synthetic_dataset(tmp_path / "ground", episodes=12, steps=16, size=16, ground=True)
+    out = check_self_model(lambda: FrictionOracleModel(ActionOnlyConfig(max_epochs=20)), lambda: ground)
+    assert out["abilities"] == ("fine_tune", "span", "offline_only")
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +103,32 @@ def action_base(ds, split):
 
 
 def test_cnn_standalone_contract(ds):
-    check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **STANDALONE)), lambda: ds)
+    out = check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **STANDALONE)), lambda: ds)
+    assert out["abilities"] == ("fine_tune", "span", "training_augmentation")
 
 
 def test_cnn_contract_pooled_input(ds):
     # 32² frames pooled to 16² in numpy before the encoder (the path of 128² data → 64² preset)
     check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **{**STANDALONE, "input_size": 16})), lambda: ds)
+
+
+def test_cnn_contract_with_frame_memory(ds):
+    """Memory frames (the newest frame 2 and 5 steps back) are the same offline and online: the
+    kit's online-equals-offline checks pass."""
+    out = check_self_model(lambda: CnnModel(CnnConfig(max_epochs=3, lr=3e-3, memory=(2, 5), **STANDALONE)), lambda: ds)
+    assert "memory" in out["abilities"]  # and check_memory ran: the memory frames matter, no older ones
+
+
+def test_memory_frames_are_the_past_newest_frames(ds):
+    m = CnnModel(CnnConfig(memory=(1, 3), **STANDALONE))
+    rows = np.arange(len(ds))
+    mem = m._memory_frames(ds, rows)
+    obs = np.asarray(ds.row_obs)
+    step = np.asarray(ds.step)
+    for r in (0, 1, 4, 10):
+        for j, k in enumerate((1, 3)):
+            want = obs[r] - min(k, step[r])  # step s's context is the s-th observation after the reset
+            assert np.array_equal(mem[r, j], ds.frames[want, -1]), (r, k)
 
 
 def test_cnn_default_is_residual_on_action_only_and_never_worse(ds, split, action_base, tmp_path):

@@ -74,16 +74,16 @@ class _Forward:
         return motion[:, 1]
 
 
-def test_score_function_objective_picks_the_prediction():
+def test_score_on_picks_the_prediction():
     seqs = np.array([[[0.5] + [0.0] * 11], [[-0.5] + [0.0] * 11]])
-    step = make_score_fn(_SpanModel(), _Forward(), TaskState(), objective="step")(seqs)
-    span = make_score_fn(_SpanModel(), _Forward(), TaskState(), objective="span")(seqs)
+    step = make_score_fn(_SpanModel(), _Forward(), TaskState(), score_on="step")(seqs)
+    span = make_score_fn(_SpanModel(), _Forward(), TaskState(), score_on="span")(seqs)
     np.testing.assert_allclose(step, [0.5, -0.5])
     np.testing.assert_allclose(span, [-0.5, 0.5])
-    with pytest.raises(ValueError, match="objective"):
-        make_score_fn(_SpanModel(), _Forward(), TaskState(), objective="far")
-    with pytest.raises(ValueError, match="objective"):
-        MPCController(_SpanModel(), None, _Forward(), objective="far")
+    with pytest.raises(ValueError, match="score_on"):
+        make_score_fn(_SpanModel(), _Forward(), TaskState(), score_on="far")
+    with pytest.raises(ValueError, match="score_on"):
+        MPCController(_SpanModel(), None, _Forward(), score_on="far")
 
 
 def test_visual_models_learn_the_span_half_too(tmp_path):

@@ -7,6 +7,8 @@ import abc
 import attrs
 import numpy as np
 
+from ..planar import advance
+
 
 @attrs.frozen
 class TaskState:
@@ -30,14 +32,7 @@ class TaskState:
 
     def advance(self, motion: np.ndarray) -> TaskState:
         """Integrate one step's (predicted) motion (dx, dy, …, dyaw)."""
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        dx, dy = float(motion[0]), float(motion[1])
-        # heading frame: x right, y forward; yaw positive turns left (counter-clockwise)
-        return TaskState(
-            x=self.x + c * dx - s * dy,
-            y=self.y + s * dx + c * dy,
-            yaw=self.yaw + float(motion[5]),
-        )
+        return TaskState(*advance(self.x, self.y, self.yaw, float(motion[0]), float(motion[1]), float(motion[5])))
 
 
 class Task(abc.ABC):

@@ -13,6 +13,9 @@ Torch modules (imported only by model plugins, when a model is built):
 
 * :mod:`.checkpoint` — safe checkpoint save/load (``torch.load(weights_only=True)``);
 * :mod:`.nets` — the action branch, the head and the composed self-model network;
-* :mod:`.torch_model` — :class:`~.torch_model.TorchSelfModel`, the shared fit/predict/online/
-  save/load implementation with the training loop.
+* :mod:`.trainer` — the one training loop (:class:`~.trainer.Trainer`, :class:`~.trainer.Recipe`),
+  run by both fitting and fine-tuning;
+* :mod:`.torch_model` — :class:`~.torch_model.TorchSelfModel`, the shared fit/fine-tune/predict/
+  online/save/load implementation (its batch source, loss and validation for the trainer);
+* :mod:`.fine_tune` — the older function entry point of fine-tuning (calls the model's method).
 """

@@ -32,7 +32,7 @@ class TrainFields:
     span: int = field(
         3,
         "also learn the motion over this many control steps starting with the candidate action (1: the next step "
-        "only, the reference's model); MPC scores candidates on it (stages.control.objective), see egoframe/learn/span.py",
+        "only, the reference's model); MPC scores candidates on it (stages.control.score_on), see egoframe/learn/span.py",
         ge=1,
         le=100,
     )

@@ -31,6 +31,13 @@ r_zv 0.15 m/s), which reproduced its R² within 0.005 in the earlier IMU-quality
 The online path (:class:`OnlineImuFeatures`) uses filterpy's ``ExtendedKalmanFilter`` step
 by step; datasets use :func:`dataset_obs_features`, the same filter vectorised over episodes
 (the same equations, Joseph-form update and Jacobians; they agree to ~1e-9).
+
+**Not the odometry's IMU features** (:func:`egoframe.odometry.imu_features`: the gyro *integrated*
+per quarter step, accelerometer means, stds; no filter). These are the inputs of the self-models
+(``imu_ekf``, ``cnn_imu``, the ridge baselines), which predict a candidate action's motion from the
+context observation, so they carry the filter's attitude and velocity through the episode; the
+odometry estimates the motion of the step the samples came from, stateless, and its saved models
+are fitted on its own layout. Both sets exist on purpose; neither is computed from the other.
 """
 
 from __future__ import annotations

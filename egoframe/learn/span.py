@@ -1,30 +1,24 @@
 """Span targets: the motion over ``k`` control steps that starts with a row's action.
 
 With a servo slower than the control period, part of what an action does shows in the steps
-after it (benchmarks/oracle_mpc.py: a planner scoring candidates on the *true* next-step motion
+after it (experiments/oracle_mpc.py: a planner scoring candidates on the *true* next-step motion
 falls in every episode; scored on three steps it beats the gait). A self-model with
 ``span = k > 1`` therefore also learns, per row, the motion of steps t … t+k−1 — the row's
 action followed by whatever the data did next (the gait plus sampling noise).
 
-The span motion composes the rows' step motions in the plane — (dx, dy) rotated by the heading
-accumulated so far, dz, droll, dpitch and dyaw summed — so it is a pure function of the step
-labels: the same code serves true labels and odometry-estimated ones (adaptation).
+The span motion composes the rows' step motions in the plane (:func:`egoframe.planar.compose`:
+(dx, dy) rotated by the heading accumulated so far, dz, droll, dpitch and dyaw summed) so it is a
+pure function of the step labels: the same code serves true labels and odometry-estimated ones
+(adaptation).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..planar import compose as compose_planar  # (..., k, 6) step motions → (..., 6), in the first step's frame
 
-def compose_planar(motions: np.ndarray) -> np.ndarray:
-    """(..., k, 6) step motions → (..., 6) motion over the k steps, in the first step's frame."""
-    m = np.asarray(motions, np.float64)
-    yaw_before = np.cumsum(m[..., 5], axis=-1) - m[..., 5]
-    c, s = np.cos(yaw_before), np.sin(yaw_before)
-    out = m.sum(axis=-2)
-    out[..., 0] = np.sum(c * m[..., 0] - s * m[..., 1], axis=-1)
-    out[..., 1] = np.sum(s * m[..., 0] + c * m[..., 1], axis=-1)
-    return out
+__all__ = ["compose_planar", "span_targets"]
 
 
 def span_targets(dataset, rows: np.ndarray, span: int) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,14 @@ A subclass chooses its inputs with class attributes and hooks:
 * ``uses_joints`` — the context observation's joint encoder readings and their change since
   the previous observation (zeros at a reset), normalised and clipped the same way, join the
   branch too (the proprioceptive baseline);
+* ``uses_ground`` — PRIVILEGED: the friction under each foot at the context observation
+  (``foot_friction`` of a dataset collected on a ground of materials), normalised the same way:
+  the friction oracle, an upper bound of what knowing the ground is worth. Offline only — a
+  controller never sees it, so such a model refuses :meth:`observe`;
+* ``memory`` (config, visual models) — past steps ``k`` whose newest frame joins the context
+  frames (offline the observation ``k`` before the context one, clamped to the episode's first;
+  online a buffer of the episode's newest frames: the same frames either way), for models that
+  must know what the feet stand on now from what the camera saw earlier;
 * ``frames`` (config) — the visual controls: ``real`` frames, frames ``shuffled`` across
   episodes (offline only: a control for prediction accuracy) or ``blank`` (all-zero) frames,
   in training, validation and prediction alike;
@@ -16,7 +24,9 @@ A subclass chooses its inputs with class attributes and hooks:
   self-model (:meth:`set_base`) predicts first, its normalised prediction is fed to the
   branch and the network adds a zero-initialised correction.
 
-Training protocol (identical for every model; :class:`~egoframe.learn.config.TrainFields`):
+Training protocol (identical for every model; :class:`~egoframe.learn.config.TrainFields`;
+run by the one trainer, :mod:`egoframe.learn.trainer`, which :meth:`TorchSelfModel.fine_tune`
+uses too):
 MSE on per-channel normalised targets (train-split mean/std) plus, for visual models, an
 auxiliary MSE on the previous step's motion masked by ``prev_valid``; Adam(W), batch 128,
 cosine or constant learning rate over the budget (epochs and/or wall-clock); validation at
@@ -35,8 +45,6 @@ selection) is the sum of both losses. :meth:`predict` returns the next-step half
 
 from __future__ import annotations
 
-import concurrent.futures
-import copy
 import math
 import tempfile
 import time
@@ -48,17 +56,18 @@ import attrs
 import numpy as np
 import torch
 
-from ..errors import ArtifactError
+from ..errors import ArtifactError, ConfigError
 from ..interfaces.randomizer import apply_frame_at
 from ..interfaces.selfmodel import FitReport, SelfModel
 from ..records import Observation
-from .batches import FrameReader, epoch_batches, evenly_spaced
+from .batches import FrameReader, evenly_spaced
 from .checkpoint import load_checkpoint, save_checkpoint
 from .curves import write_curve
 from .imu_features import N_FEATURES, EkfParams, OnlineImuFeatures, dataset_obs_features
 from .nets import SelfModelNet
 from .normalization import Normalizer
 from .span import span_targets
+from .trainer import Recipe, Trainer, TrainingJob
 
 PREDICT_CHUNK = 512
 
@@ -106,6 +115,7 @@ class TorchSelfModel(SelfModel):
     uses_frames: ClassVar[bool] = False
     uses_imu: ClassVar[bool] = False
     uses_joints: ClassVar[bool] = False
+    uses_ground: ClassVar[bool] = False
     residual: ClassVar[bool] = False
     config_cls: ClassVar[type] = type(None)
 
@@ -117,6 +127,7 @@ class TorchSelfModel(SelfModel):
         self.s_norm: Normalizer | None = None
         self.frame_shape: tuple[int, ...] | None = None
         self.n_joints = 12
+        self.n_feet = 0  # feet whose ground a uses_ground model reads (set by fit)
         self.base: SelfModel | None = None
         self.augmentation: list[Any] = []
         self.device = pick_device(getattr(config, "device", "auto"))
@@ -153,18 +164,62 @@ class TorchSelfModel(SelfModel):
             )
         return EkfParams(c.ekf_q_att, c.ekf_q_v, c.ekf_r_acc, c.ekf_r_zv, c.ekf_block, float(control_dt))
 
-    # ---------------------------------------------------- wiring (stages)
+    # ------------------------------------------- optional abilities (SelfModel)
+    def supports(self, ability: str) -> bool:
+        """:meth:`SelfModel.supports`: every torch model can ``fine_tune``; ``set_base`` only a
+        :attr:`residual` one; ``training_augmentation`` only a visual one whose config does not
+        say ``augment: false``; ``span``, ``memory`` and ``offline_only`` from the config and
+        the inputs."""
+        if ability == "set_base":
+            return bool(self.residual)
+        if ability == "training_augmentation":
+            return bool(self.uses_frames) and bool(getattr(self.config, "augment", True))
+        return super().supports(ability)
+
+    @property
+    def offline_only(self) -> bool:
+        """The friction oracle (``uses_ground``) and the shuffled-frames control cannot run in a
+        live episode (:meth:`observe` refuses)."""
+        return bool(self.uses_ground) or self.frames_mode == "shuffled"
+
     def set_base(self, base: SelfModel) -> None:
-        """Give a residual model its trained, frozen base model."""
+        """Give a residual model its trained, frozen base model (the ``set_base`` ability)."""
+        if not self.residual:
+            raise ConfigError(f"{self.name or type(self).__name__} is not a residual model; it takes no base model")
         self.base = base
 
     def set_training_augmentation(self, randomizers: list[Any]) -> None:
         """Frame randomizers applied per frame to training batches (never at prediction);
-        ignored when the config says ``augment: false`` (the augmentation ablation)."""
+        ignored when the config says ``augment: false`` (the augmentation ablation) and by a
+        model that reads no frames (neither has the ``training_augmentation`` ability)."""
         if not getattr(self.config, "augment", True):
             self.augmentation = []
             return
         self.augmentation = [r for r in randomizers if getattr(r, "moment", "frame") == "frame"]
+
+    @property
+    def memory(self) -> tuple[int, ...]:
+        """The config's ``memory`` (past steps whose newest frame joins the context; empty: none)."""
+        return tuple(int(k) for k in getattr(self.config, "memory", ()) or ())
+
+    def _memory_frames(self, dataset, rows: np.ndarray) -> np.ndarray:
+        """(n, M, H, W): for each row, the newest frame of the observation ``k`` steps before its
+        context observation, for every ``k`` in ``memory`` (the episode's first observation when
+        the episode is shorter)."""
+        obs = np.asarray(dataset.row_obs[np.asarray(rows, np.int64)], np.int64)
+        key = str(Path(dataset.path).resolve())
+        if getattr(self, "_first_obs", (None,))[0] != key:
+            ep = np.asarray(dataset.obs_episode)
+            starts = np.r_[0, np.flatnonzero(np.diff(ep) != 0) + 1]
+            first = np.repeat(starts, np.diff(np.r_[starts, len(ep)]))
+            self._first_obs = (key, first)
+        first = self._first_obs[1][obs]
+        idx = np.maximum(obs[:, None] - np.asarray(self.memory, np.int64)[None, :], first[:, None])
+        flat = idx.ravel()
+        order = np.argsort(flat, kind="stable")
+        out = np.empty((len(flat), *dataset.frames.shape[2:]), np.uint8)
+        out[order] = dataset.frames[flat[order], -1]
+        return out.reshape(len(obs), len(self.memory), *dataset.frames.shape[2:])
 
     @property
     def frames_mode(self) -> str:
@@ -172,7 +227,8 @@ class TorchSelfModel(SelfModel):
 
     @property
     def vec_dim(self) -> int:
-        return (N_FEATURES if self.uses_imu else 0) + (2 * self.n_joints if self.uses_joints else 0)
+        return (N_FEATURES if self.uses_imu else 0) + (2 * self.n_joints if self.uses_joints else 0) + \
+            (self.n_feet if self.uses_ground else 0)
 
     # ------------------------------------------------------- net building
     def _build_net(self) -> SelfModelNet:
@@ -194,10 +250,10 @@ class TorchSelfModel(SelfModel):
         """The base model's normalised prediction fed to a residual (its span half too)."""
         parts = [self.y_norm.apply(step)]
         if self.span > 1:
-            if getattr(self.base, "span", 1) != self.span:
+            if self.base.span != self.span:
                 raise ValueError(
                     f"{type(self).__name__}: span {self.span} needs a base model with the same span, "
-                    f"its base {getattr(self.base, 'name', '?')} has span {getattr(self.base, 'span', 1)}"
+                    f"its base {self.base.name or '?'} has span {self.base.span}"
                 )
             parts.append(self.s_norm.apply(span()))
         return np.concatenate(parts, axis=-1).astype(np.float32)
@@ -215,12 +271,15 @@ class TorchSelfModel(SelfModel):
         if reader is None or reader[0] != key:
             self._reader = (key, FrameReader(dataset), None)
         if self.frames_mode == "blank":
-            return np.zeros((len(rows), *self.frame_shape), np.uint8)
+            return np.zeros((len(rows), self.frame_shape[0] + len(self.memory), *self.frame_shape[1:]), np.uint8)
         if self.frames_mode == "shuffled":
             if self._reader[2] is None:
                 self._reader = (key, self._reader[1], shuffled_partners(dataset))
-            return self._reader[1](self._reader[2][np.asarray(rows, np.int64)])
-        return self._reader[1](rows)
+            rows = self._reader[2][np.asarray(rows, np.int64)]
+        frames = self._reader[1](rows)
+        if self.memory:
+            frames = np.concatenate([frames, self._memory_frames(dataset, rows)], axis=1)
+        return frames
 
     def _obs_features(self, dataset) -> np.ndarray:
         """Per-observation sensor features (IMU, then joints) before normalisation."""
@@ -231,6 +290,13 @@ class TorchSelfModel(SelfModel):
                 parts.append(dataset_obs_features(dataset, self.ekf_params(self._control_dt(dataset))))
             if self.uses_joints:
                 parts.append(joint_features(np.asarray(dataset.joints), np.asarray(dataset.obs_episode)))
+            if self.uses_ground:
+                mu = np.asarray(dataset.foot_friction, np.float64)  # ArtifactError on data without materials
+                if mu.shape[1] != self.n_feet:
+                    raise ArtifactError(f"{self.name or type(self).__name__}: the data records {mu.shape[1]} feet, the model "
+                                        f"was trained on {self.n_feet}")
+                known = np.isfinite(mu)
+                parts.append(np.where(known, mu, np.nanmean(mu) if known.any() else 0.0))  # unknown ground: the mean
             self._feat_cache = {key: np.concatenate(parts, axis=1).astype(np.float32)}
         return self._feat_cache[key]
 
@@ -272,7 +338,92 @@ class TorchSelfModel(SelfModel):
         return frames
 
     # ---------------------------------------------------------------- fit
+    def _fit_normalizers(self, dataset, train_rows: np.ndarray) -> None:
+        """The train split's normalisation of the targets (next step, span) and sensor features."""
+        c = self.config
+        self.y_norm = Normalizer.fit(np.asarray(dataset.motion[train_rows], np.float64))
+        if self.span > 1:
+            tr_s, tr_s_m = span_targets(dataset, train_rows, self.span)
+            if not tr_s_m.any():
+                raise ValueError(f"span {self.span}: no training row has {self.span} consecutive steps in its episode")
+            self.s_norm = Normalizer.fit(tr_s[tr_s_m].astype(np.float64))
+        else:
+            self.s_norm = None
+        if self.vec_dim:
+            self.v_norm = Normalizer.fit(self._obs_features(dataset)[np.asarray(dataset.row_obs[train_rows])], clip=c.clip_sigma)
+
+    def _training_data(self, dataset, train_rows: np.ndarray, val_rows: np.ndarray) -> dict[str, Any]:
+        """Inputs and normalised targets of the training and validation rows (the model's
+        normalisation as it stands): what :meth:`_training_job` trains on."""
+        d: dict[str, Any] = {"rows": train_rows, "val_rows": val_rows}
+        d["tr"] = self._row_inputs(dataset, train_rows)
+        d["va"] = self._row_inputs(dataset, val_rows)
+        d["y"] = self.y_norm.apply(dataset.motion[train_rows])
+        va_y = self.y_norm.apply(dataset.motion[val_rows])
+        if self.span > 1:
+            tr_s, tr_s_m = span_targets(dataset, train_rows, self.span)
+            va_s, va_s_m = span_targets(dataset, val_rows, self.span)
+            d["s"], d["s_m"] = self.s_norm.apply(tr_s), tr_s_m.astype(np.float32)
+            d["va_targets"] = (va_y, self.s_norm.apply(va_s), va_s_m.astype(np.float32))
+        else:
+            d["s"] = d["s_m"] = None
+            d["va_targets"] = (va_y, None, None)
+        d["aux"] = self.y_norm.apply(dataset.prev_motion[train_rows])
+        d["aux_m"] = np.asarray(dataset.prev_valid[train_rows], np.float32)
+        return d
+
+    def _training_job(self, dataset, data: dict[str, Any], *, parameters: list, augment: bool, aux_loss: bool, seed: int,
+                      train_mode: Callable[[], None] | None = None) -> TrainingJob:
+        """The model's side of a :class:`~egoframe.learn.trainer.TrainingJob`: the batch source
+        (frames read, augmented when ``augment`` and the model has training augmentation, then
+        prepared — in the trainer's loader thread), the loss (normalised next-step MSE, plus
+        ``span_weight`` × the span MSE, plus — when ``aux_loss`` and the net has an auxiliary
+        head — ``aux_weight`` × the previous-motion MSE masked by ``prev_valid``) and the
+        validation loss (:meth:`_val_loss`)."""
+        c = self.config
+        tr, tr_y, tr_s, tr_s_m = data["tr"], data["y"], data["s"], data["s_m"]
+        tr_aux, tr_aux_m = data["aux"], data["aux_m"]
+        val_rows, va, va_targets = data["val_rows"], data["va"], data["va_targets"]
+        # augmentation draws run in the loader thread, batch order in the trainer's: own generators
+        aug_rng = np.random.default_rng(np.random.SeedSequence([int(seed) % (2**32), 0x415547]))
+
+        def frames_of(rows):
+            frames = self._read_frames(dataset, rows)
+            if augment:
+                frames = self._augment(frames, aug_rng)
+            return self._prepare_frames(frames)
+
+        def loss(rows_b, pos, frames):
+            out, emb = self._forward(
+                frames, None if tr["vec"] is None else tr["vec"][pos], tr["act"][pos], None if tr["extra"] is None else tr["extra"][pos]
+            )
+            step_loss = torch.mean((out[:, :6] - self._t(tr_y[pos])) ** 2)
+            total_loss = step_loss
+            if tr_s is not None:
+                total_loss = total_loss + c.span_weight * self._span_loss(out, tr_s[pos], tr_s_m[pos])
+            aux = self.net.aux(emb, self._t(tr["act"][pos, : self.n_joints])) if (self.uses_frames and aux_loss) else None
+            if aux is not None:
+                m = self._t(tr_aux_m[pos])
+                aux_l = (((aux - self._t(tr_aux[pos])) ** 2).mean(dim=1) * m).sum() / m.sum().clamp(min=1.0)
+                total_loss = total_loss + c.aux_weight * aux_l
+            return step_loss, total_loss
+
+        return TrainingJob(
+            module=self.net,
+            parameters=parameters,
+            rows=data["rows"],
+            loss=loss,
+            validate=lambda: self._val_loss(dataset, val_rows, va, va_targets),
+            prepare=frames_of if self.uses_frames else None,
+            train_mode=train_mode,
+            name=type(self).__name__,
+        )
+
     def fit(self, dataset, train_rows, val_rows, *, seed: int, progress: Callable | None = None, log_dir: Path | None = None) -> FitReport:
+        """Train a fresh network (the training protocol of the module docstring) with
+        :class:`~egoframe.learn.trainer.Trainer` under :meth:`Recipe.for_fit
+        <egoframe.learn.trainer.Recipe.for_fit>`, with the training augmentation and the
+        auxiliary loss."""
         c = self.config
         train_rows = np.sort(np.asarray(train_rows, np.int64))
         val_rows = np.sort(np.asarray(val_rows, np.int64))
@@ -285,149 +436,98 @@ class TorchSelfModel(SelfModel):
         self._online_dt = self._control_dt(dataset)
         self._online_imu = None
         self.frame_shape = tuple(int(s) for s in dataset.frames.shape[1:])
-        motion = np.asarray(dataset.motion[train_rows], np.float64)
-        self.y_norm = Normalizer.fit(motion)
-        if self.span > 1:
-            tr_s, tr_s_m = span_targets(dataset, train_rows, self.span)
-            va_s, va_s_m = span_targets(dataset, val_rows, self.span)
-            if not tr_s_m.any():
-                raise ValueError(f"span {self.span}: no training row has {self.span} consecutive steps in its episode")
-            self.s_norm = Normalizer.fit(tr_s[tr_s_m].astype(np.float64))
-            tr_s, va_s = self.s_norm.apply(tr_s), self.s_norm.apply(va_s)
-            tr_s_m, va_s_m = tr_s_m.astype(np.float32), va_s_m.astype(np.float32)
-        else:
-            self.s_norm = None
-            tr_s = tr_s_m = va_s = va_s_m = None
-        if self.vec_dim:
-            self.v_norm = Normalizer.fit(self._obs_features(dataset)[np.asarray(dataset.row_obs[train_rows])], clip=c.clip_sigma)
-        tr = self._row_inputs(dataset, train_rows)
-        va = self._row_inputs(dataset, val_rows)
-        tr_y = self.y_norm.apply(dataset.motion[train_rows])
-        va_y = self.y_norm.apply(dataset.motion[val_rows])
-        tr_aux = self.y_norm.apply(dataset.prev_motion[train_rows])
-        tr_aux_m = np.asarray(dataset.prev_valid[train_rows], np.float32)
+        if self.uses_ground:
+            self.n_feet = int(dataset.foot_friction.shape[1])
+        self._fit_normalizers(dataset, train_rows)
+        data = self._training_data(dataset, train_rows, val_rows)
 
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(seed) % (2**63))
-            self.net = self._build_net()
-            n_params = sum(p.numel() for p in self.net.parameters())
-            opt = torch.optim.AdamW(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
-            rng = np.random.default_rng(np.random.SeedSequence([int(seed) % (2**32), 0x464954]))
-            # augmentation draws run in the prefetch thread, batch order in this one: own generators
-            aug_rng = np.random.default_rng(np.random.SeedSequence([int(seed) % (2**32), 0x415547]))
-            n = len(train_rows)
-            total = max(1, int(math.ceil(c.max_epochs * n)))
-            eval_every = c.eval_every_samples or min(n, 20000)
-            t0 = time.perf_counter()
-            train_time = 0.0
-            seen = 0
-            curve: list[tuple[float, float, float, float]] = []
-            va_targets = (va_y, va_s, va_s_m)
-            best = self._val_loss(dataset, val_rows, va, va_targets)
-            best_state = copy.deepcopy(self.net.state_dict())
-            curve.append((0.0, 0.0, float("nan"), best))
-            bad = 0
-            stopped = "epochs"
-            run_loss, run_n = 0.0, 0
-            next_eval = eval_every
-            pool = concurrent.futures.ThreadPoolExecutor(1) if self.uses_frames else None
+        def make_job() -> TrainingJob:
+            self.net = self._build_net()  # inside the trainer's seeded RNG: the initial weights follow the seed
+            return self._training_job(dataset, data, parameters=list(self.net.parameters()), augment=True, aux_loss=True, seed=seed)
 
-            def frames_of(rows):
-                return self._prepare_frames(self._augment(self._read_frames(dataset, rows), aug_rng)) if self.uses_frames else None
-
-            def batches():
-                while True:
-                    for b in epoch_batches(train_rows, c.batch_size, c.chunk_rows, rng):
-                        yield b
-
-            gen = batches()
-            b = next(gen)
-            fut = pool.submit(frames_of, b) if pool else None
-            done = False
-            while not done:
-                frames = fut.result() if pool else None
-                rows_b = b
-                b = next(gen)
-                if pool:
-                    fut = pool.submit(frames_of, b)
-                pos = np.searchsorted(train_rows, rows_b)
-                ts = time.perf_counter()
-                frac = seen / total
-                if c.max_seconds:
-                    frac = max(frac, (ts - t0) / c.max_seconds)
-                lr = c.lr * (0.5 * (1 + math.cos(math.pi * min(frac, 1.0))) if c.lr_schedule == "cosine" else 1.0)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                self.net.train()
-                out, emb = self._forward(
-                    frames, None if tr["vec"] is None else tr["vec"][pos], tr["act"][pos], None if tr["extra"] is None else tr["extra"][pos]
-                )
-                loss = torch.mean((out[:, :6] - self._t(tr_y[pos])) ** 2)
-                total_loss = loss
-                if tr_s is not None:
-                    total_loss = total_loss + c.span_weight * self._span_loss(out, tr_s[pos], tr_s_m[pos])
-                aux = self.net.aux(emb, self._t(tr["act"][pos, : self.n_joints])) if self.uses_frames else None
-                if aux is not None:
-                    m = self._t(tr_aux_m[pos])
-                    aux_l = (((aux - self._t(tr_aux[pos])) ** 2).mean(dim=1) * m).sum() / m.sum().clamp(min=1.0)
-                    total_loss = total_loss + c.aux_weight * aux_l
-                opt.zero_grad(set_to_none=True)
-                total_loss.backward()
-                opt.step()
-                train_time += time.perf_counter() - ts
-                seen += len(rows_b)
-                run_loss += float(loss.detach()) * len(rows_b)
-                if not math.isfinite(float(total_loss.detach())):
-                    raise ValueError(f"{type(self).__name__}: non-finite training loss at epoch {seen / max(n, 1):.2f} ({seen} samples seen); check the dataset's labels and the learning rate")
-                run_n += len(rows_b)
-                out_of_time = c.max_seconds is not None and time.perf_counter() - t0 >= c.max_seconds
-                if seen >= next_eval or seen >= total or out_of_time:
-                    next_eval += eval_every
-                    v = self._val_loss(dataset, val_rows, va, va_targets)
-                    el = time.perf_counter() - t0
-                    curve.append((float(seen), el, run_loss / max(run_n, 1), v))
-                    run_loss, run_n = 0.0, 0
-                    if v < best:
-                        best, bad = v, 0
-                        best_state = copy.deepcopy(self.net.state_dict())
-                    else:
-                        bad += 1
-                    if progress is not None:
-                        progress({"samples": float(seen), "seconds": el, "train_loss": curve[-1][2], "val_loss": v, "best_val_loss": best, "fraction": min(1.0, max(seen / total, el / c.max_seconds if c.max_seconds else 0))})
-                    if bad >= c.patience:
-                        stopped, done = "early_stopping", True
-                if seen >= total:
-                    done = True
-                elif out_of_time:
-                    stopped, done = "wall_clock", True
-            if pool:
-                fut.result()
-                pool.shutdown()
-            self.net.load_state_dict(best_state)
-            self.net.eval()
+        t0 = time.perf_counter()
+        result = Trainer(Recipe.for_fit(c, len(train_rows))).run(make_job, seed=seed, progress=progress)
         elapsed = time.perf_counter() - t0
+        n_params = sum(p.numel() for p in self.net.parameters())
         self.start_episode()
+        curve = list(result.curve)
         report = FitReport(
-            best_val_loss=float(best),
-            epochs=seen / n,
-            samples_seen=int(seen),
+            best_val_loss=float(result.best_val_loss),
+            epochs=result.epochs,
+            samples_seen=int(result.samples_seen),
             train_seconds=elapsed,
-            samples_per_s=seen / max(train_time, 1e-9),
+            samples_per_s=result.samples_seen / max(result.train_seconds, 1e-9),
             curve=tuple(curve),
-            info={"device": str(self.device), "parameters": int(n_params), "train_rows": int(n), "val_rows": int(len(val_rows)), "stopped_by": stopped, "lr": c.lr},
+            info={"device": str(self.device), "parameters": int(n_params), "train_rows": int(len(train_rows)), "val_rows": int(len(val_rows)),
+                  "stopped_by": result.stopped_by, "lr": c.lr},
         )
         if log_dir is not None:
             write_curve(Path(log_dir), curve, title=f"{self.name or type(self).__name__}")
         return report
 
-    def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float | None = None, max_epochs: float = 30.0, seed: int = 0, lr: float | None = None) -> dict[str, Any]:
-        """Continue training from the current weights on new rows; keeps the best validation
-        checkpoint. ``mode``: "full" or "head" (the visual encoder frozen). See
-        :func:`egoframe.learn.fine_tune.fine_tune`."""
-        from .fine_tune import fine_tune
+    def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float | None = None, max_epochs: float = 30.0,
+                  seed: int = 0, lr: float | None = None) -> dict[str, Any]:
+        """Continue training the fitted network from its current weights on ``train_rows``
+        (the :meth:`SelfModel.fine_tune <egoframe.interfaces.SelfModel.fine_tune>` ability):
+        the same :class:`~egoframe.learn.trainer.Trainer`, batch source and loss as :meth:`fit`,
+        under :meth:`Recipe.for_fine_tune <egoframe.learn.trainer.Recipe.for_fine_tune>` (Adam,
+        constant ``lr`` — default the config's —, ``max_epochs`` rounded up to whole epochs,
+        ``max_seconds`` cap, validation after every epoch on ``val_rows`` — all of them; the
+        training rows when empty —, the best checkpoint kept, so it is never worse than the
+        model before on those rows), without training augmentation or the auxiliary loss. The
+        model's normalisation is kept; span targets are composed from the new rows' own labels.
 
+        ``mode``: ``"full"`` (every parameter) or ``"head"`` (the visual encoder frozen and kept in
+        eval mode; a model without an encoder trains its head only). Returns a JSON-able summary:
+        ``method``, ``trainable_parameters``, ``lr``, ``epochs``, ``samples_seen``,
+        ``stopped_by``, ``val_loss_before``, ``val_loss_best``, ``curve`` ((samples, seconds,
+        val_loss) per validation)."""
         self._check_ready()
-        return fine_tune(self, dataset, train_rows, val_rows, mode=mode, seconds=max_seconds, epochs=max_epochs, seed=seed, lr=lr)
+        if mode not in ("full", "head"):
+            raise ValueError(f"{self.name or type(self).__name__}: fine-tuning mode must be 'full' or 'head', got {mode!r}")
+        net = self.net
+        train_rows = np.sort(np.asarray(train_rows, np.int64))
+        val_rows = np.sort(np.asarray(val_rows, np.int64))
+        if len(val_rows) == 0:
+            val_rows = train_rows
+        has_enc = net.encoder is not None
+        if mode == "head":
+            trainable = [(n, p) for n, p in net.named_parameters() if not n.startswith("encoder.") and (has_enc or n.startswith("head."))]
+        else:
+            trainable = list(net.named_parameters())
+        names = {n for n, _ in trainable}
+        params = [p for _, p in trainable]
+        recipe = Recipe.for_fine_tune(self.config, epochs=max_epochs, max_seconds=max_seconds, lr=lr)
+
+        def train_mode() -> None:
+            net.train()
+            if has_enc and mode == "head":
+                net.encoder.eval()
+
+        data = self._training_data(dataset, train_rows, val_rows)
+        for n, p in net.named_parameters():
+            p.requires_grad_(n in names)
+        try:
+            result = Trainer(recipe).run(
+                lambda: self._training_job(dataset, data, parameters=params, augment=False, aux_loss=False, seed=seed, train_mode=train_mode),
+                seed=seed,
+            )
+        finally:
+            for p in net.parameters():
+                p.requires_grad_(True)
+            net.eval()
+            self.start_episode()
+        return {
+            "method": f"torch ({mode})",
+            "trainable_parameters": int(sum(p.numel() for p in params)),
+            "lr": recipe.lr,
+            "epochs": int(math.ceil(result.epochs)),
+            "samples_seen": int(result.samples_seen),
+            "stopped_by": result.stopped_by,
+            "val_loss_before": float(result.initial_val_loss),
+            "val_loss_best": float(result.best_val_loss),
+            "curve": [(int(row[0]), row[1], row[3]) for row in result.curve],
+        }
 
     def _span_loss(self, out: torch.Tensor, target: np.ndarray, mask: np.ndarray) -> torch.Tensor:
         """Masked MSE of the span half of ``out`` (mean over the rows with a full span)."""
@@ -492,6 +592,9 @@ class TorchSelfModel(SelfModel):
         self._emb = None
         self._observed = False
         self._prev_joints: np.ndarray | None = None
+        self._past: list[np.ndarray] = []  # the episode's newest frames (memory), the first of them
+        self._first_frame: np.ndarray | None = None
+        self._seen = 0
         if self.uses_imu and getattr(self, "_online_dt", None) is not None:  # (not yet fitted: observe() says so)
             if self._online_imu is None:
                 self._online_imu = OnlineImuFeatures(self.ekf_params(self._online_dt))
@@ -500,12 +603,27 @@ class TorchSelfModel(SelfModel):
             self.base.start_episode()
 
     def observe(self, obs: Observation, action: np.ndarray) -> None:
+        if self.uses_ground:
+            raise RuntimeError(
+                f"{self.name or type(self).__name__}: a friction oracle reads the privileged ground under the feet; it is an "
+                "offline bound on prediction accuracy and cannot observe a live episode (leave it out of stages.control.controllers)"
+            )
         if self.frames_mode == "shuffled":
             raise RuntimeError(
                 f"{self.name or type(self).__name__}: a model trained on shuffled frames is an offline control for prediction "
                 "accuracy; it cannot observe a live episode (leave it out of stages.control.controllers)"
             )
         self._frames = np.asarray(obs.frames, np.uint8)
+        if self.memory:
+            # the same frames as offline: the newest frame k observations back, the episode's first
+            # (the reset's) when fewer have been seen
+            if self._first_frame is None:
+                self._first_frame = self._frames[-1]
+            self._past.append(self._frames[-1])
+            del self._past[: max(0, len(self._past) - max(self.memory) - 1)]
+            self._seen += 1
+            mem = [self._past[-1 - k] if self._seen > k else self._first_frame for k in self.memory]
+            self._frames = np.concatenate([self._frames, np.stack(mem)], axis=0)
         if self.frames_mode == "blank":
             self._frames = np.zeros_like(self._frames)
         self._prev_action = np.asarray(action, np.float32).reshape(-1)
@@ -567,6 +685,7 @@ class TorchSelfModel(SelfModel):
             "frame_shape": list(self.frame_shape),
             "n_joints": self.n_joints,
             "control_dt": self._online_dt,
+            **({"n_feet": self.n_feet} if self.uses_ground else {}),
         }
         tensors = dict(self.net.state_dict())
         if self.residual:
@@ -606,6 +725,7 @@ class TorchSelfModel(SelfModel):
                 raise KeyError("s_norm (the span normalisation)")
             model.frame_shape = tuple(meta["frame_shape"])
             model.n_joints = int(meta["n_joints"])
+            model.n_feet = int(meta["n_feet"]) if model.uses_ground else 0
             model._online_dt = meta.get("control_dt")
             model._online_imu = None
         except (KeyError, TypeError, ValueError) as exc:

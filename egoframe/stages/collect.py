@@ -30,7 +30,6 @@ row indices) and ``summary.json``.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import shutil
@@ -43,23 +42,21 @@ import attrs
 import numpy as np
 
 from .. import __version__
-from ..dataset import Dataset, DatasetWriter, merge, split_by_episode
+from ..collection import (  # noqa: F401 - EpisodePlan, collect_shard, sensor_provenance, merged_sensor: re-exported
+    EpisodePlan,
+    collect_shard,
+    collect_shards,
+    default_shards,
+    merge_shards,
+    merged_sensor,
+    sensor_provenance,
+)
+from ..dataset import split_by_episode
 from ..errors import ConfigError
-from ..interfaces import GaitGenerator, Job
-from ..rollout import run_episode
+from ..interfaces import Job
 from ..seeding import derive_seed, rng_for
 from ..world import WorldSpec, texture_labels
-from .gait import gait_files, gait_index, load_gaits
-
-
-@attrs.frozen
-class EpisodePlan:
-    index: int
-    texture: str
-    texture_seed: int
-    seed: int
-    heldout: bool = False
-    gait: str = ""  # the name of the gait the episode walks ('' : the one gait)
+from ..stage_artifacts import gait_files, gait_index, load_gaits
 
 
 def texture_seed_values(root: int, texture: str, k: int) -> int:
@@ -141,86 +138,6 @@ def heldout_seeds(root: int, textures: list[str], cfg) -> list[int]:
     ]
 
 
-def collect_shard(
-    world_spec: WorldSpec,
-    gait: GaitGenerator | dict[str, GaitGenerator],
-    plans: list[EpisodePlan],
-    sigma: float,
-    max_steps: int,
-    out_dir: str,
-    textures: list[str],
-    provenance: dict[str, Any],
-) -> dict[str, Any]:
-    """Job: run ``plans`` and write them as one dataset folder ``out_dir`` (atomically). ``gait``: the
-    one gait of every episode, or ``{name: gait}`` (each plan walks ``gaits[plan.gait]``)."""
-    gaits = gait if isinstance(gait, dict) else None
-    t0 = time.perf_counter()
-    world = world_spec.world(randomize=True)
-    timing = sensor_provenance(world.sim)
-    writer = DatasetWriter(Path(out_dir), textures=textures, provenance={**provenance, **timing})
-    falls = 0
-    forward = 0.0
-    per_texture: Counter = Counter()
-    per_gait: Counter = Counter()
-    try:
-        for p in plans:
-            world.use_texture(p.texture or None, p.texture_seed)
-            rng = rng_for(p.seed, "actions")
-            g = gaits[p.gait] if gaits is not None else gait
-            obs, acts, rec = run_episode(
-                world.sim,
-                world.schedule,
-                lambda t, _o, rng=rng, g=g: g.sample(t, rng, sigma),
-                seed=p.seed,
-                max_steps=max_steps,
-                texture_name=p.texture,
-                texture_seed=p.texture_seed,
-                episode_index=p.index,
-            )
-            # the stored action is exactly the executed one (run_episode clips; sample is clipped)
-            writer.add_episode(obs, acts, rec, gait=p.gait or None)
-            falls += int(rec.fell or rec.unstable)
-            forward += float(sum(o.motion[1] for o in obs[1:]))
-            per_texture[p.texture] += 1
-            per_gait[p.gait] += 1
-        writer.close()
-    except BaseException:
-        writer.abort()
-        raise
-    return {
-        "path": out_dir,
-        "episodes": len(plans),
-        "rows": writer.n_rows,
-        "falls": falls,
-        "forward_m": forward,
-        "per_texture": dict(per_texture),
-        "per_gait": dict(per_gait),
-        "seconds": time.perf_counter() - t0,
-        "pid": os.getpid(),
-        "sensor": timing,
-    }
-
-
-def sensor_provenance(sim) -> dict[str, Any]:
-    """The dataset provenance entries of a simulator's sensor timing: ``control_dt`` and
-    ``sensor_timing`` (:meth:`~egoframe.interfaces.Simulator.sensor_timing`, checked)."""
-    timing = json.loads(json.dumps(sim.sensor_timing()))
-    dt = timing.get("control_dt")
-    if isinstance(dt, bool) or not isinstance(dt, int | float) or not dt > 0 or dt == float("inf"):
-        raise ValueError(f"simulator {getattr(sim, 'name', '') or type(sim).__name__}: sensor_timing() gives control_dt {dt!r}, "
-                         "not a positive number of seconds")
-    return {"control_dt": float(dt), "sensor_timing": timing}
-
-
-def merged_sensor(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """The one sensor timing of every shard (they ran the same simulator configuration)."""
-    timings = [r["sensor"] for r in results]
-    for t in timings[1:]:
-        if t != timings[0]:  # pragma: no cover - defensive: one spec for every shard
-            raise RuntimeError(f"collect shards report different sensor timings: {timings[0]} vs {t}")
-    return timings[0] if timings else {}
-
-
 def generate_texture(world_spec: WorldSpec, name: str, seed: int) -> None:
     """Job: generate one texture tile in this worker (kept in its world's cache and written
     to the spec's on-disk tile cache, where the other workers find it)."""
@@ -267,10 +184,6 @@ def gait_aliases(folder) -> dict[str, str]:
     return {task: names[file] for task, file in gait_index(folder).items() if file in names}
 
 
-def default_shards(cfg, executor) -> int:
-    return int(cfg.shards) if cfg.shards is not None else max(1, 2 * int(getattr(executor, "workers", 1) or 1))
-
-
 def run(ctx) -> dict[str, Any]:
     sc = ctx.scenario
     cfg = sc.stages.collect
@@ -281,8 +194,6 @@ def run(ctx) -> dict[str, Any]:
     textures = texture_labels(sc.textures)
     plans = plan_episodes(ctx.seed, textures, cfg, weights)
     ex = ctx.executor()
-    n_shards = min(default_shards(cfg, ex), len(plans))
-    bounds = np.linspace(0, len(plans), n_shards + 1).round().astype(int)
     # the scenario's name is not recorded: scenarios that agree on what collect reads share
     # this artifact (the stage key, which covers exactly that, identifies it)
     provenance = {
@@ -303,16 +214,8 @@ def run(ctx) -> dict[str, Any]:
     shard_root.mkdir()
     t0 = time.perf_counter()
     world_spec = pregenerate_textures(ex, world_spec, plans, shard_root / "_textures")
-    jobs = [
-        Job(
-            collect_shard,
-            (world_spec, gaits, plans[lo:hi], float(cfg.sigma), int(cfg.max_steps), str(shard_root / f"shard-{k:04d}"), textures, provenance),
-            key=f"collect-shard-{k}",
-        )
-        for k, (lo, hi) in enumerate(itertools.pairwise(bounds))
-        if hi > lo
-    ]
-    bar = ctx.progress(len(jobs), "collect: shards", unit="shard")
+    n_shards = min(default_shards(cfg, ex), len(plans))
+    bar = ctx.progress(n_shards, "collect: shards", unit="shard")
     last = [0]
 
     def progress(done, total):
@@ -320,17 +223,14 @@ def run(ctx) -> dict[str, Any]:
         last[0] = done
 
     try:
-        results = ex.map(jobs, progress=progress)
+        results = collect_shards(ex, world_spec, gaits, plans, n_shards, shard_root, sigma=cfg.sigma, max_steps=cfg.max_steps,
+                                 textures=textures, provenance=provenance, key="collect-shard", progress=progress)
     finally:
         bar.close()
     seconds = time.perf_counter() - t0
-    # only shards whose job returned count; each must be a complete dataset folder
-    shard_paths = [Path(r["path"]) for r in results]
-    for r, p in zip(results, shard_paths, strict=True):
-        if int(Dataset(p).meta["n_rows"]) != r["rows"]:  # pragma: no cover - defensive
-            raise RuntimeError(f"shard {p} has {Dataset(p).meta['n_rows']} rows, its job reported {r['rows']}")
-    provenance.update(merged_sensor(results))  # recorded by the simulator that collected the data
-    ds = merge(shard_paths, ctx.out / "dataset", provenance=provenance)
+    # only shards whose job returned count; each must be a complete dataset folder, with the
+    # sensor timing recorded by the simulator that collected the data
+    ds = merge_shards(results, ctx.out / "dataset", provenance)
     shutil.rmtree(shard_root, ignore_errors=True)
 
     split = split_by_episode(
@@ -358,7 +258,7 @@ def run(ctx) -> dict[str, Any]:
         "mean_forward_mm_per_step": float(1000 * sum(r["forward_m"] for r in results) / max(rows, 1)),
         "per_texture_episodes": dict(per_tex),
         "per_gait_episodes": {k: int(per_gait.get(k, 0)) for k in gaits},
-        "shards": len(jobs),
+        "shards": n_shards,
         "workers": int(getattr(ex, "workers", 1)),
         "executor": getattr(ex, "name", "") or type(ex).__name__,
         "seconds": seconds,

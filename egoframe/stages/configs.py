@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import attrs
 
@@ -128,56 +129,115 @@ class ControlStageConfig:
         None, "controllers to compare: 'open_loop' and 'mpc+<model>'; None: open_loop and MPC with every model"
     )
     video: bool = field(True, "write an egocentric video of one episode")
-    objective: str = field(
+    score_on: str = field(
         "span",
         "what MPC scores a candidate on: 'span' — the model's predicted motion over its span of steps starting with "
-        "the candidate (`models.<key>.span`; the next step when that is 1), 'step' — the next step only (the reference)",
+        "the candidate (`models.<key>.span`; the next step when that is 1), 'step' — the next step only (the reference). "
+        "(Formerly `objective`: that word now means only the gait stage's walking direction, stages.gait.objective.)",
         choices=("span", "step"),
     )
 
+    #: keys of older scenarios → where they live now (egoframe.config: an old key is refused with that hint)
+    MOVED_KEYS: ClassVar[dict[str, str]] = {"objective": "score_on"}
+
 
 @attrs.frozen
-class AdaptStageConfig:
-    enabled: bool = field(False, "run damage detection and adaptation")
-    damage: dict = field(factory=dict, help="simulator configuration keys that describe the damage (merged into `simulator:`)")
-    model: str = field("cnn", "the self-model that is monitored and fine-tuned (a key of `models:`)")
+class AdaptDetectConfig:
+    """``stages.adapt.detect``: the damage detector — who drives the monitored episodes, the running
+    discrepancy statistic and its calibrated threshold (docs/adaptation.md, Method 2)."""
+
     monitor: str = field(
         "open_loop",
         "controller of the monitoring episodes (calibration, false alarms, detection): the open-loop gait, whose "
         "every action the model predicts, or the MPC itself; task scores always come from MPC episodes",
         choices=("open_loop", "mpc"),
     )
-    episodes: int = field(5, "control episodes per condition (intact, damaged, adapted)", ge=1, le=MAX_EPISODES)
-    steps: int = field(56, "steps per control episode", ge=1, le=MAX_STEPS)
-    detect_window: int = field(5, "steps of the windowed discrepancy statistics (energy, mean; unused by cusum)", ge=1, le=MAX_STEPS)
     statistic: str = field(
         "cusum",
         "running discrepancy statistic: 'cusum' — Page's CUSUM of the per-step squared standardised error, "
-        "'energy' — its mean over the last `detect_window` steps, 'mean' — the squared windowed mean of the standardised "
+        "'energy' — its mean over the last `window` steps, 'mean' — the squared windowed mean of the standardised "
         "errors (a persistent bias only); docs/adaptation.md",
         choices=("cusum", "energy", "mean"),  # egoframe.odometry.STATISTICS (not imported: keeps numpy out of start-up)
     )
+    window: int = field(5, "steps of the windowed discrepancy statistics (energy, mean; unused by cusum)", ge=1, le=MAX_STEPS)
     cusum_drift: float = field(2.0, "CUSUM reference: a step adds to the sum what its squared standardised error exceeds "
                                "this many times the intact mean", gt=0)
     calibration_quantile: float = field(0.999, "quantile of the intact statistic used as the threshold", gt=0, le=1)
-    adapt_episodes: int = field(20, "episodes of new data collected on the damaged robot", ge=1, le=MAX_EPISODES)
-    labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
-    finetune: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
-    finetune_seconds: float | None = field(None, "wall-clock cap on fine-tuning (null: none; a run that hits it is budget-limited, not reproducible)", gt=0)
-    finetune_epochs: float = field(30.0, "epoch budget of fine-tuning", gt=0, le=MAX_EPOCHS)
-    finetune_lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
     threshold_margin: float = field(1.5, "safety factor on the calibrated threshold (threshold = quantile × margin)", ge=1)
+
+
+@attrs.frozen
+class AdaptFineTuneConfig:
+    """``stages.adapt.fine_tune``: the damaged robot's new data (its labels, the held-out episodes that
+    measure the prediction error) and the fine-tuning of the monitored model on it."""
+
+    episodes: int = field(20, "episodes of new data collected on the damaged robot (80 % train, 20 % validate)", ge=1, le=MAX_EPISODES)
     heldout_episodes: int = field(4, "extra damaged episodes (true labels) measuring the prediction error before/after", ge=0, le=MAX_EPISODES)
-    regait_generations: int = field(
+    labels: str = field("odometry", "labels of the new data: the robot's own odometry, or privileged truth", choices=("odometry", "privileged"))
+    mode: str = field("full", "fine-tune every weight or only the head", choices=("full", "head"))
+    seconds: float | None = field(None, "wall-clock cap on fine-tuning (null: none; a run that hits it is budget-limited, not reproducible)", gt=0)
+    epochs: float = field(30.0, "epoch budget of fine-tuning", gt=0, le=MAX_EPOCHS)
+    lr: float | None = field(None, "fine-tuning learning rate (None: the model's own lr)", gt=0)
+
+
+@attrs.frozen
+class AdaptRegaitConfig:
+    """``stages.adapt.regait``: re-optimising the gait on the damaged robot before its new data is
+    collected (egoframe/stages/adapt/regait.py). Its settings are its own, except ``population``,
+    which is the gait stage's unless given here."""
+
+    generations: int = field(
         0, "hill-climbing generations re-optimising the gait on the damaged robot before its new data is collected (0: keep "
-        "the intact gait; egoframe/stages/regait.py)", ge=0, le=MAX_GENERATIONS)
-    regait_population: int = field(20, "candidates per generation of the gait re-optimisation", ge=2, le=MAX_POPULATION)
-    regait_steps: int = field(200, "steps per rollout of the gait re-optimisation", ge=1, le=MAX_STEPS)
-    regait_episodes: int = field(1, "rollouts per candidate (seeds shared by every candidate)", ge=1, le=MAX_ROLLOUTS)
-    regait_sigma: float = field(0.1, "action noise of the re-optimisation rollouts (robustness to the MPC's perturbations)", ge=0)
-    regait_fitness: str = field(
+        "the intact gait)", ge=0, le=MAX_GENERATIONS)
+    population: int | None = field(
+        None, "candidates per generation; null (the default): the gait stage's stages.gait.population (one owner: set it "
+        "there; a number here re-optimises with a population of its own)", ge=2, le=MAX_POPULATION)
+    steps: int = field(200, "steps per rollout (re-gait's own setting; the intact gait's is stages.gait.rollout_steps)", ge=1, le=MAX_STEPS)
+    episodes: int = field(1, "rollouts per candidate, seeds shared by every candidate (re-gait's own setting; the intact "
+                          "gait's is stages.gait.rollout_episodes)", ge=1, le=MAX_ROLLOUTS)
+    sigma: float = field(0.1, "action noise of the rollouts (robustness to the MPC's perturbations)", ge=0)
+    fitness: str = field(
         "odometry", "what the re-optimisation maximises: the gait objective on the robot's own odometry, or on the "
         "simulator's truth (an upper bound)", choices=("odometry", "privileged"))
+
+
+@attrs.frozen
+class AdaptStageConfig:
+    """``stages.adapt`` (egoframe/stages/adapt/, docs/adaptation.md): the damage, the monitored model and the
+    control episodes per condition, then one section per step — ``detect``, ``fine_tune``, ``regait``. Each
+    setting has one owner: re-gait's population is the gait stage's unless ``regait.population`` gives one."""
+
+    enabled: bool = field(False, "run damage detection and adaptation (and the odometry stage it reads)")
+    damage: dict = field(factory=dict, help="simulator configuration keys that describe the damage (merged into `simulator:`)")
+    model: str = field("cnn", "the self-model that is monitored and fine-tuned (a key of `models:`)")
+    episodes: int = field(5, "control episodes per condition (calibration, intact, damaged, adapted)", ge=1, le=MAX_EPISODES)
+    steps: int = field(56, "steps per control episode", ge=1, le=MAX_STEPS)
+    detect: AdaptDetectConfig = field(factory=AdaptDetectConfig, help="the damage detector: monitor, statistic and threshold")
+    fine_tune: AdaptFineTuneConfig = field(factory=AdaptFineTuneConfig, help="the damaged robot's new data and the fine-tuning on it")
+    regait: AdaptRegaitConfig = field(factory=AdaptRegaitConfig, help="re-optimising the gait on the damaged robot")
+
+    #: the flat keys of older scenarios → where they live now (egoframe.config: an old key is refused with that hint)
+    MOVED_KEYS: ClassVar[dict[str, str]] = {
+        "monitor": "detect.monitor",
+        "statistic": "detect.statistic",
+        "detect_window": "detect.window",
+        "cusum_drift": "detect.cusum_drift",
+        "calibration_quantile": "detect.calibration_quantile",
+        "threshold_margin": "detect.threshold_margin",
+        "adapt_episodes": "fine_tune.episodes",
+        "heldout_episodes": "fine_tune.heldout_episodes",
+        "labels": "fine_tune.labels",
+        "finetune": "fine_tune.mode",
+        "finetune_seconds": "fine_tune.seconds",
+        "finetune_epochs": "fine_tune.epochs",
+        "finetune_lr": "fine_tune.lr",
+        "regait_generations": "regait.generations",
+        "regait_population": "regait.population",
+        "regait_steps": "regait.steps",
+        "regait_episodes": "regait.episodes",
+        "regait_sigma": "regait.sigma",
+        "regait_fitness": "regait.fitness",
+    }
 
 
 @attrs.frozen

@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 
 from ..control import Controller, EpisodeResult, MPCController, OpenLoopController, parse_controller, run_control_episode
+from ..control_setup import task_names, terrain_label
+from ..control_tables import goal_table
 from ..errors import ArtifactError, ConfigError
 from ..pipeline_context import StageContext
 from ..seeding import derive_seed
@@ -47,7 +49,7 @@ from ..seeding import derive_seed
 def load_gait_from(ctx: StageContext, task: str | None = None):
     """The scenario's gait generator with the parameters the gait stage made for ``task`` (its own
     nominal gait; None: the first task's, ``gait.json``)."""
-    from .gait import load_gait
+    from ..stage_artifacts import load_gait
 
     return load_gait(ctx, task=task)
 
@@ -56,7 +58,7 @@ def load_model_from(ctx: StageContext, key: str):
     folder = ctx.inputs.get("train")
     if folder is None:
         raise ArtifactError(f"control: controller 'mpc+{key}' needs the train stage's models, but there is no train input")
-    from .train import load_model  # written by the train stage
+    from ..stage_artifacts import load_model  # written by the train stage
 
     return load_model(ctx.registry, ctx.scenario, Path(folder), key)
 
@@ -80,44 +82,20 @@ def controller_names(ctx: StageContext) -> tuple[str, ...]:
 
 
 def offline_only(spec) -> bool:
-    """A model that cannot run in a live episode (the shuffled-frames control)."""
-    return getattr(spec.config, "frames", "real") == "shuffled"
-
-
-def task_names(ctx: StageContext) -> list[tuple[str, Any]]:
-    """(name, spec) of every task: :func:`~egoframe.scenario_schema.task_labels` (the plugin, or the
-    config's ``label``; repeats get ``_2``, …)."""
-    from ..scenario_schema import task_labels
-
-    specs = list(ctx.scenario.tasks)
-    return list(zip(task_labels(specs), specs, strict=True))
-
-
-def terrain_spec(ctx: StageContext):
-    scn = ctx.scenario
-    want = getattr(scn.stages.control, "terrain", None)
-    if not scn.textures:
-        return None
-    if want is None:
-        return scn.textures[0]
-    for spec in scn.textures:
-        if spec.plugin == want:
-            return spec
-    raise ConfigError(
-        f"stages.control.terrain: {want!r} is not one of the scenario's textures ({', '.join(t.plugin for t in scn.textures)})"
-    )
+    """A model that cannot run in a live episode: the shuffled-frames control, or one whose config
+    says ``offline_only`` (a model reading privileged data, e.g. the friction oracle)."""
+    return getattr(spec.config, "frames", "real") == "shuffled" or bool(getattr(spec.config, "offline_only", False))
 
 
 def build_world(ctx: StageContext):
     """(simulator, randomization schedule, texture image, terrain name) for the control episodes."""
-    from ..world import WorldSpec, texture_labels
+    from ..world import WorldSpec
 
     scn = ctx.scenario
     world = WorldSpec.from_scenario(scn, ctx.registry).build()
-    spec = terrain_spec(ctx)
+    label = terrain_label(scn)
     texture, terrain = None, "plain"
-    if spec is not None:
-        label = texture_labels(scn.textures)[list(scn.textures).index(spec)]
+    if label is not None:
         terrain = label
         texture = world.texture_image(label, derive_seed(ctx.seed, "control", "texture", label) % (2**31))
     return world.sim, world.schedule, texture, terrain
@@ -128,7 +106,7 @@ def run(ctx: StageContext) -> None:
     scn = ctx.scenario
     cfg = scn.stages.control
     names = controller_names(ctx)
-    tasks = task_names(ctx)
+    tasks = task_names(scn)
     if not tasks:
         raise ConfigError("tasks: the control stage needs at least one task")
     gaits = {name: load_gait_from(ctx, name) for name, _ in tasks}  # every task walks around its own gait
@@ -155,7 +133,7 @@ def run(ctx: StageContext) -> None:
                 if key is None:
                     controller: Controller = OpenLoopController()
                 else:
-                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname, objective=cfg.objective)
+                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname, score_on=cfg.score_on)
                 eps = []
                 for k, seed in enumerate(seeds):
                     record = (not video_done) and key is not None and k == 0
@@ -248,42 +226,11 @@ def scores_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ..
     return "\n".join(lines + goal_rows) + "\n"
 
 
-def _cell(v: float | None, pct: bool = False) -> str:
-    return "—" if v is None else (f"{100 * v:.0f} %" if pct else f"{v:.3f}")
-
-
-def goal_table(summary: dict[str, Any], tasks: list[str], names: tuple[str, ...]) -> list[str]:
-    """Markdown rows of the goal-reaching measures (tasks with ``final_distance``: goto): success rate,
-    the final distance's distribution, the closest approach and the odometry drift, per controller."""
-    rows = []
-    for t in tasks:
-        for n in names:
-            p = f"control.{t}.{n}"
-            if f"{p}.final_distance_mean" not in summary:
-                continue
-            def val(key: str, pct: bool = False, p: str = p) -> str:
-                return _cell(summary.get(f"{p}.{key}"), pct)
-            rows.append(
-                f"| {t} | {n} | {val('success_mean', True)} | {val('final_distance_median')} "
-                f"[{val('final_distance_min')}, {val('final_distance_max')}] | {val('final_distance_mean')} | "
-                f"{val('reached_mean', True)} | {val('closest_distance_median')} | {val('drift_m_mean')} |"
-            )
-    if not rows:
-        return []
-    return ["", "Goal reaching (true final position; success: within the task's radius at the end; reached: within it at "
-            "some step):", "",
-            "| task | controller | success | final distance m, median [min, max] | mean | reached | closest m (median) | drift (m) |",
-            "|---|---|---|---|---|---|---|---|", *rows]
-
-
 def start_frame_path(poses: np.ndarray) -> np.ndarray:
-    """Torso (x lateral, y forward) path in the start heading frame, (T, 2)."""
-    from ..records import heading_of, quat_to_matrix
+    """Torso (x lateral, y forward) path in the start heading frame, (T, 2) (:func:`egoframe.planar.start_frame_path`)."""
+    from ..planar import start_frame_path as path
 
-    psi = heading_of(quat_to_matrix(poses[0, 3:7]))
-    c, s = np.cos(psi), np.sin(psi)
-    d = poses[:, :2] - poses[0, :2]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    return path(poses)[:, :2]
 
 
 def write_outputs(out: Path, results, tasks: list[str], names: tuple[str, ...], *, terrain: str, seeds: list[int],
@@ -366,18 +313,10 @@ def write_video(out: Path, stem: str, frames: np.ndarray | None, sim: Any = None
                       estimates=est, fps=fps, body_size=body_size_of(sim), colour=controller_colour(episode.controller), dt=dt,
                       legend=f"{episode.controller} on {episode.task}, episode {episode.episode}")
         return True
-    seq = np.asarray(frames, dtype=np.uint8).reshape((-1,) + frames.shape[-2:])
-    import imageio.v2 as imageio
+    from ..render import write_video as write
 
-    try:
-        with imageio.get_writer(out / f"{stem}.mp4", fps=fps, codec="libx264", macro_block_size=16, quality=7) as w:
-            for f in seq:
-                w.append_data(np.stack([f] * 3, axis=-1))
-        return True
-    except Exception:  # noqa: BLE001 - no ffmpeg: fall back to GIF
-        (out / f"{stem}.mp4").unlink(missing_ok=True)
-        imageio.mimsave(out / f"{stem}.gif", list(seq), duration=1.0 / fps)
-        return True
+    write(np.asarray(frames, dtype=np.uint8).reshape((-1,) + frames.shape[-2:]), Path(out) / stem, fps)
+    return True
 
 
 def _replay_links(sim: Any, schedule: Any, texture: Any, episode: EpisodeResult) -> list | None:

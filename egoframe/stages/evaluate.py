@@ -8,7 +8,9 @@ output. Writes into ``ctx.out``:
 * ``prediction.json`` — flat keys ``prediction.<terrain>.<model>.rmse.<output>`` and
   ``prediction.<terrain>.<model>.r2.<output>``, ``<terrain>`` being a texture name,
   ``heldout_texture`` or ``all`` and, when the data mixes several gaits, ``gait_<name>`` (the test
-  episodes of that gait, every terrain); outputs ``dx dy dz droll dpitch dyaw``;
+  episodes of that gait, every terrain), and on a ground of materials ``ground_<material>`` (rows
+  whose context has most feet on that material) and ``ground_crossing`` (rows right after a foot
+  crossed onto another patch); outputs ``dx dy dz droll dpitch dyaw``;
 * ``predictions.npz`` — ``rows`` (test and held-out-texture rows, sorted), ``motion`` (their
   targets), ``texture_id``, ``heldout`` (bool: held-out texture row), with several gaits ``gait``
   (each row's gait name) and ``gaits``, and ``pred/<model>`` (each
@@ -28,20 +30,23 @@ import numpy as np
 
 from ..dataset import control_dt_of
 from ..records import MOTION_NAMES
-from .train import CHECKPOINT, load_model, load_split
+from ..stage_artifacts import CHECKPOINT, load_model, load_split
 
 #: prefix of the per-gait subsets (``prediction.gait_<task>.<model>…``; only with more than one gait)
 GAIT_PREFIX = "gait_"
+#: on a ground of materials: the test rows whose context has most feet on one material
+#: (``prediction.ground_<material>.…``), and the rows right after a foot crossed onto another patch
+GROUND_PREFIX = "ground_"
+CROSSING = "ground_crossing"
 
 _UNIT = {"dx": (1000, "mm"), "dy": (1000, "mm"), "dz": (1000, "mm"), "droll": (180 / np.pi, "deg"), "dpitch": (180 / np.pi, "deg"), "dyaw": (180 / np.pi, "deg")}
 
 
 def metrics(pred: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
-    pred, y = np.asarray(pred, np.float64), np.asarray(y, np.float64)
-    err = pred - y
-    rmse = np.sqrt(np.mean(err**2, axis=0))
-    sst = np.sum((y - y.mean(axis=0)) ** 2, axis=0)
-    r2 = 1 - np.sum(err**2, axis=0) / np.where(sst > 0, sst, np.nan)
+    """RMSE and R² per output (:mod:`egoframe.accuracy`; R² NaN for an output whose targets do not vary)."""
+    from ..accuracy import r2_per_output, rmse_per_output
+
+    rmse, r2 = rmse_per_output(y, pred), r2_per_output(y, pred, min_sst=None)
     return {"rmse": dict(zip(MOTION_NAMES, map(float, rmse))), "r2": dict(zip(MOTION_NAMES, map(float, r2)))}
 
 
@@ -61,6 +66,13 @@ def _subsets(ds, split) -> dict[str, np.ndarray]:
             rows = test[of_row[test] == g]
             if len(rows):
                 out[f"{GAIT_PREFIX}{g}"] = rows
+    if getattr(ds, "has_ground", False):  # a ground of materials: per material, and just after a foot crossed a boundary
+        material, crossed = ds.ground_of_rows()
+        for name in sorted({m for m in material[test] if m}):
+            rows = test[material[test] == name]
+            out[f"{GROUND_PREFIX}{name}"] = rows
+        if crossed[test].any():
+            out[CROSSING] = test[crossed[test]]
     if len(split.heldout_texture):
         out["heldout_texture"] = np.asarray(split.heldout_texture, np.int64)
     out["all"] = test
@@ -109,7 +121,7 @@ def run(ctx) -> None:
     (out / "prediction.json").write_text(json.dumps(flat, indent=1, sort_keys=True))
     (out / "table.md").write_text(_table(flat, subsets, keys, y_all, all_rows))
     dt = control_dt_of(ds)  # recorded at collection (an ArtifactError for a dataset without it)
-    terrains = [t for t in subsets if t not in ("all", "heldout_texture") and not t.startswith(GAIT_PREFIX)] or ["all"]
+    terrains = [t for t in subsets if t not in ("all", "heldout_texture") and not t.startswith((GAIT_PREFIX, GROUND_PREFIX))] or ["all"]
     _fig2(out / "fig2.png", ds, subsets, terrains, keys, preds, all_rows, ctx.scenario.stages.evaluate.trajectory_steps, dt)
 
 

@@ -38,35 +38,26 @@ from __future__ import annotations
 
 import inspect
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ArtifactError, ConfigError
-from ..interfaces import GaitGenerator, Job, Task, TaskState
-from ..records import heading_of, quat_to_matrix
+from ..errors import ConfigError
+from ..gait_objective import task_step_reward
+from ..interfaces import GaitGenerator, Job, Task
 from ..rollout import run_episode
 from ..scenario_schema import ComponentSpec, task_labels
 from ..seeding import derive_seed, rng_for
+from ..stage_artifacts import GAIT_FILE, gait_files, gait_index, gait_name_of, load_gait, load_gaits  # noqa: F401 - re-exported
 from ..world import WorldSpec
 
-GAIT_FILE = "gait.json"
 #: the task plugin whose reward climbs the gait of a scenario without tasks
 DEFAULT_OBJECTIVE = "forward"
 
 
 # ---------------------------------------------------------------- per-episode measures
-def task_step_reward(task: Task, motion: np.ndarray, x: float, y: float, scale: float = 1.0) -> float:
-    """One step's gait objective through the task: ``scale ×`` the task's reward of the step motion
-    ``(dx, dy, dz, droll, dpitch, dyaw)`` — (dx, dy) in the start heading frame — taken from the
-    true position (x, y) (module docstring)."""
-    row = np.asarray(motion, np.float64).reshape(1, 6)
-    return scale * float(np.asarray(task.reward(row, TaskState(float(x), float(y), 0.0)), np.float64)[0])
-
-
 def step_reward(objective: str, dx: float, dy: float, dyaw: float) -> float:
     """Removed: the gait objective is a task's reward now (:func:`task_step_reward`)."""
     raise ConfigError(
@@ -79,10 +70,10 @@ class _Tracker:
     """Accumulates the objective and displacement in the start heading frame."""
 
     def __init__(self, pose0: np.ndarray, task: Task | None, scale: float = 1.0):
+        from ..planar import frame_matrix, heading
+
         self.task, self.scale = task, float(scale)
-        psi = heading_of(quat_to_matrix(pose0[3:7]))
-        c, s = math.cos(psi), math.sin(psi)
-        self.H = np.array([[c, s], [-s, c]])  # world xy -> start heading frame (x right, y fwd)
+        self.H = frame_matrix(heading(pose0))  # world xy -> start heading frame (x right, y fwd), applied with @
         self.p0 = np.asarray(pose0[:2], np.float64)
         self.last = self.p0.copy()
         self.reward = 0.0
@@ -386,87 +377,3 @@ def optimise_one(ctx, i: int, name: str, task_spec: ComponentSpec, world_spec, e
         verify["with_noise"]["forward_mm_per_s"], 100 * verify["with_noise"]["fall_rate"],
     )
     return doc
-
-
-# ---------------------------------------------------------------- reading the artifact
-def gait_index(folder: Path) -> dict[str, str]:
-    """``{task name: gait file}`` of a gait stage folder (empty for an artifact made before gaits per task)."""
-    try:
-        doc = json.loads((Path(folder) / GAIT_FILE).read_text())
-    except (OSError, ValueError) as exc:
-        raise ArtifactError(f"{Path(folder) / GAIT_FILE}: not a readable gait artifact ({exc})") from exc
-    index = doc.get("gaits") or {}
-    return {str(k): str(v) for k, v in index.items()} if isinstance(index, dict) else {}
-
-
-def gait_name_of(file: Path) -> str:
-    """The name recorded in a gait file (its task; '' for an old artifact)."""
-    try:
-        return str(json.loads(Path(file).read_text()).get("name") or "")
-    except (OSError, ValueError):
-        return ""
-
-
-def gait_files(folder: Path) -> dict[str, str]:
-    """``{gait name: file}`` of the distinct gaits of a gait stage folder, in the stage's order (one
-    entry for a single gait; an old artifact's one gait is named after its objective, or 'gait')."""
-    folder = Path(folder)
-    out: dict[str, str] = {}
-    for file in dict.fromkeys(gait_index(folder).values() or [GAIT_FILE]):
-        name = gait_name_of(folder / file)
-        if not name:
-            try:
-                name = str(json.loads((folder / file).read_text()).get("objective") or "gait")
-            except (OSError, ValueError):
-                name = "gait"
-        out[name] = file
-    return out
-
-
-def load_gait(ctx_or_path, registry=None, spec=None, *, task: str | None = None) -> GaitGenerator:
-    """The gait generator of a ``gait`` artifact with its optimised parameters set.
-
-    ``load_gait(ctx)`` reads ``ctx.inputs["gait"]`` and builds ``ctx.scenario.gait``;
-    ``load_gait(path, registry, spec)`` reads a folder or a ``gait.json`` file. ``task`` picks the
-    gait of that task (a folder's ``gaits`` index); without it, the first task's (``gait.json``).
-    """
-    if hasattr(ctx_or_path, "inputs"):
-        ctx = ctx_or_path
-        if "gait" not in ctx.inputs:
-            raise ArtifactError("this stage needs the 'gait' stage's artifact (ctx.inputs['gait'] is missing)")
-        path = Path(ctx.inputs["gait"])
-        registry = registry or ctx.registry
-        spec = spec or ctx.scenario.gait
-    else:
-        path = Path(ctx_or_path)
-    if registry is None or spec is None:
-        raise TypeError("load_gait(path, registry, spec) needs a registry and the gait's ComponentSpec")
-    file = path / GAIT_FILE if path.is_dir() else path
-    if task is not None and path.is_dir():
-        index = gait_index(path)
-        if index and task not in index:
-            raise ArtifactError(f"{path}: the gait stage made no gait for task {task!r} (gaits for: {', '.join(index)}); "
-                                "rerun with --force gait")
-        file = path / index.get(task, GAIT_FILE)
-    try:
-        doc = json.loads(file.read_text())
-        params = np.asarray(doc["params"], np.float64)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ArtifactError(f"{file}: not a readable gait artifact ({exc})") from exc
-    if params.ndim != 1 or not np.all(np.isfinite(params)):
-        raise ArtifactError(f"{file}: gait parameters are not finite numbers ({params.tolist()}); rerun with --force gait")
-    if doc.get("plugin") != spec.plugin:
-        raise ArtifactError(f"{file}: gait was optimised with plugin '{doc.get('plugin')}', the scenario uses '{spec.plugin}'")
-    gait = spec.build(registry)
-    try:
-        return gait.with_params(params)
-    except ValueError as exc:
-        raise ArtifactError(f"{file}: {exc} (was the gait layout changed? re-run the gait stage)") from exc
-
-
-def load_gaits(ctx) -> dict[str, GaitGenerator]:
-    """``{gait name: generator}`` of every distinct gait of the ``gait`` input, in the stage's order."""
-    folder = Path(ctx.inputs["gait"]) if "gait" in ctx.inputs else None
-    if folder is None:
-        raise ArtifactError("this stage needs the 'gait' stage's artifact (ctx.inputs['gait'] is missing)")
-    return {name: load_gait(folder / file, ctx.registry, ctx.scenario.gait) for name, file in gait_files(folder).items()}

@@ -324,7 +324,7 @@ def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
                   "are means over the episodes of replicate 0.", "",
                   "| task | controller | score | falls / episodes | x (m) | y (m) | yaw (rad) |", "|---|---|---|---|---|---|---|"]
         lines += rows + [""]
-        from .control import goal_table
+        from ..control_tables import goal_table
 
         goals = goal_table(metrics, tasks, tuple(dict.fromkeys(c for t in tasks for c in controllers_of(metrics, t))))
         if goals:

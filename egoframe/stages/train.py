@@ -22,38 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import attrs
-import numpy as np
 
-from ..artifacts import check_finite
-from ..dataset import Dataset, Split
-from ..errors import ArtifactError, ConfigError
+from ..errors import ConfigError
 from ..seeding import derive_seed
-
-CHECKPOINT = "model.pt"
-
-#: dataset arrays that must hold finite values when a stage reads them (labels and numeric inputs)
-FINITE_ARRAYS = ("motion", "prev_motion", "action", "prev_action", "joints", "imu")
-
-
-def load_split(collect_dir: Path) -> tuple[Dataset, Split]:
-    collect_dir = Path(collect_dir)
-    ds = Dataset(collect_dir / "dataset")
-    p = collect_dir / "split.npz"
-    try:
-        with np.load(p) as z:
-            parts = {k: np.asarray(z[k], np.int64) for k in ("train", "val", "test")}
-            parts["heldout_texture"] = np.asarray(z["heldout_texture"], np.int64) if "heldout_texture" in z.files else np.zeros(0, np.int64)
-    except (OSError, KeyError, ValueError) as exc:
-        raise ArtifactError(f"{p}: missing or corrupt split ({exc})") from exc
-    # a stage boundary: labels and numeric inputs must be finite (frames are uint8)
-    for name in FINITE_ARRAYS:
-        check_finite(getattr(ds, name), f"{ds.path}: array '{name}'", fix="rerun with --force collect")
-    n = len(ds)
-    for k, rows in parts.items():
-        if len(rows) and (rows.min() < 0 or rows.max() >= n):
-            raise ArtifactError(f"{p}: split '{k}' names rows outside the dataset's {n} rows; rerun with --force collect")
-    return ds, Split(**parts)
-
+from ..stage_artifacts import CHECKPOINT, FINITE_ARRAYS, load_model, load_split  # noqa: F401 - re-exported
 
 def base_of(spec) -> str | None:
     return getattr(spec.config, "base", None) if spec.config is not None else None
@@ -82,17 +54,6 @@ def training_order(models: dict[str, Any], only: tuple[str, ...] | None = None) 
     for k in wanted:
         visit(k, ())
     return order
-
-
-def load_model(registry, scenario, train_dir: Path, name: str):
-    """Load the trained model ``name`` (a key of ``scenario.models``) from a train-stage folder."""
-    if name not in scenario.models:
-        raise ConfigError(f"unknown model '{name}'; models: {', '.join(scenario.models)}")
-    spec = scenario.models[name]
-    cls = registry.get("self_model", spec.plugin).factory_callable()
-    model = cls.load(Path(train_dir) / "models" / name / CHECKPOINT)
-    model.name = spec.plugin
-    return model
 
 
 def _augmenters(ctx) -> list[Any]:

@@ -8,12 +8,31 @@ Use from pytest::
         ds = make_synthetic_dataset(tmp_path / "data")
         check_self_model(lambda: MyModel(MyConfig(...)), lambda: ds)
 
-``check_self_model`` asserts that fitting on tiny data lowers the validation loss; that
-predictions have shape (N, 6), are finite and in physical units; that save → load gives
-identical predictions; that a batch of N candidates equals N single calls (1e-5); that
-offline ``predict_rows`` agrees with the online ``observe``/``predict`` path along an episode;
-that a corrupt checkpoint raises :class:`~egoframe.errors.ArtifactError`; and that loading a
-checkpoint never unpickles arbitrary code.
+``check_self_model`` runs, in order (each ``check_*`` function documents its check):
+
+* :func:`check_declarations` — the optional abilities (:data:`egoframe.interfaces.selfmodel.ABILITIES`)
+  are declared consistently: ``supports()`` answers every name, a declared method ability is
+  implemented, ``span`` >= 1, a ``uses_ground`` model is ``offline_only``;
+* :func:`check_fit` — fitting on tiny data lowers the validation loss;
+* :func:`check_predictions` — predictions have shape (N, 6), are finite and in physical units;
+* :func:`check_span` — ``predict_span_rows`` has the right shape and is finite; it equals
+  ``predict_rows`` for a span-1 model and is not just the next-step prediction for a model
+  declaring ``span``;
+* :func:`check_online` (not for an ``offline_only`` model) — the privileged fields online (below);
+  offline ``predict_rows`` agrees with the online ``observe``/``predict`` path along an
+  episode; a batch of N candidates equals N single calls (1e-5); the same for the span;
+* :func:`check_memory` (a model declaring ``memory``) — the memory frames change the
+  predictions they should, and no others;
+* :func:`check_offline_only` (a model declaring ``offline_only``) — ``observe`` refuses with a
+  message saying the model is offline-only;
+* :func:`check_privileged_arrays` — offline, the privileged arrays do not matter (below);
+* :func:`check_checkpoints` — save → load gives identical predictions; a corrupt checkpoint
+  raises :class:`~egoframe.errors.ArtifactError`; loading a checkpoint never unpickles code;
+* :func:`check_set_base` (``set_base``) — the base stays frozen and travels in the checkpoint;
+* :func:`check_fine_tune` (``fine_tune``) — fine-tuning on a few rows changes the predictions,
+  keeps them finite and not much worse, and the result survives save → load;
+* :func:`check_training_augmentation` (``training_augmentation``) — a frame randomizer given to
+  the model is applied to training frames only and changes the fitted model.
 
 **Privileged data** (a model reads only what the robot senses — frames, IMU, joint positions —
 and the actions; never the true pose or motion): the online path is run three times along
@@ -22,8 +41,9 @@ the same episode — (1) with observations whose ``base_pose`` and ``motion`` *r
 those fields set to NaN, (3) with the true values (the "normal path"). A model that reads them
 fails (1) with a message naming the field, or gives different (or NaN) predictions in (2) than
 in (3); (3) must also agree with ``predict_rows``. Offline, ``predict_rows`` on a copy of the
-dataset whose privileged arrays (``pose``, ``motion``, ``prev_motion``) are NaN must give the
-same finite predictions as on the dataset itself.
+dataset whose privileged arrays (``pose``, ``motion``, ``prev_motion``, and the ground under
+the feet unless the model declares ``uses_ground``) are NaN must give the same finite
+predictions as on the dataset itself.
 """
 
 from __future__ import annotations
@@ -63,6 +83,7 @@ def make_synthetic_dataset(
     imu_samples: int = 12,
     textures: tuple[str, ...] = ("synth_a", "synth_b"),
     seed: int = 0,
+    ground: bool = False,
 ) -> Dataset:
     """A small dataset of fake observations whose frames shift with the body's motion.
 
@@ -70,6 +91,11 @@ def make_synthetic_dataset(
     so the context step's motion — visible as the shift between its frames and in its IMU
     samples — helps predict the next. Frames are crops of a smooth random texture moving
     with the accumulated displacement; the IMU reads rates and velocities plus gravity.
+
+    ``ground=True``: the robot walks over materials — the friction under its four feet
+    switches between 0.1 and 0.9 every few steps (recorded as ``foot_friction`` /
+    ``foot_material``, :data:`egoframe.dataset.GROUND_ARRAYS`) and scales the action's effect,
+    ``A·a_t·(0.4 + μ_t)``, so knowing the ground helps predict the motion.
     """
     rng = np.random.default_rng(seed)
     tex_imgs = {}
@@ -89,7 +115,7 @@ def make_synthetic_dataset(
         pos = rng.uniform(0, 160, 2)
         prev_m = np.zeros(6)
 
-        def obs_for(m_step, pos_start):
+        def obs_for(m_step, pos_start, mu=None):
             frames = []
             for k in range(n_frames):
                 p = pos_start + (k + 1) / n_frames * m_step[:2] * px_per_m
@@ -102,20 +128,26 @@ def make_synthetic_dataset(
             imu[:, 0:3] = np.array([m_step[4], m_step[3], m_step[5]]) / dt
             imu[:, 3:6] = np.array([m_step[0] / dt, m_step[1] / dt, 9.81])
             imu += rng.normal(0, 0.05, imu.shape).astype(np.float32)
+            info = {} if mu is None else {"foot_material": [int(mu > 0.5)] * 4, "foot_friction": [float(mu)] * 4}
+            if mu is not None and not m_step.any():  # the reset observation names the materials
+                info["materials"] = ["slippery", "grippy"]
             return Observation(
                 frames=np.stack(frames),
                 imu=imu,
                 joint_positions=np.zeros(12, np.float32),
                 base_pose=np.array([0, 0, 0.1, 1, 0, 0, 0.0]),
                 motion=m_step,
+                info=info,
             )
 
-        observations = [obs_for(np.zeros(6), pos)]
+        mus = np.repeat(rng.choice([0.1, 0.9], size=steps // 4 + 2), 4)[: steps + 1] if ground else [None] * (steps + 1)
+        observations = [obs_for(np.zeros(6), pos, mus[0])]
         actions = []
         for _t in range(steps):
             a = np.clip(rng.normal(0, 0.5, 12), -1, 1).astype(np.float32)
-            m = scale * (A @ a) + 0.6 * prev_m + rng.normal(0, 0.1, 6) * scale
-            observations.append(obs_for(m, pos))
+            gain = 1.0 if not ground else 0.4 + float(mus[_t])  # the ground under the feet as the step starts
+            m = scale * (A @ a) * gain + 0.6 * prev_m + rng.normal(0, 0.1, 6) * scale
+            observations.append(obs_for(m, pos, mus[_t + 1]))
             pos = pos + m[:2] * px_per_m
             actions.append(a)
             prev_m = m
@@ -148,21 +180,26 @@ def episode_observations(ds: Dataset, episode: int, privileged: str = "zeros") -
     return observations, produced_by, rows
 
 
-def privileged_nan_copy(ds: Dataset, path: Path) -> Dataset:
+def privileged_nan_copy(ds: Dataset, path: Path, *, ground: bool = True) -> Dataset:
     """A copy of ``ds`` at ``path`` whose privileged arrays (``pose``, ``motion``,
-    ``prev_motion``) are NaN; every other file is a symbolic link to the original."""
+    ``prev_motion``) are NaN — and, with ``ground`` on data that records the ground under the
+    feet, ``foot_friction`` NaN and ``foot_material`` −1 ("unknown"); every other file is a
+    symbolic link to the original."""
     import os
 
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    nan_arrays = ("pose", "motion", "prev_motion")
+    nan_arrays = ["pose", "motion", "prev_motion"]
+    if ground and ds.has_ground:
+        nan_arrays += ["foot_friction", "foot_material"]
     for f in Path(ds.path).iterdir():
         if f.suffix == ".npy" and f.stem in nan_arrays:
             continue
         os.symlink(f.resolve(), path / f.name)
     for name in nan_arrays:
         arr = np.asarray(getattr(ds, name))
-        np.save(path / f"{name}.npy", np.full(arr.shape, np.nan, arr.dtype))
+        fill = -1 if np.issubdtype(arr.dtype, np.integer) else np.nan
+        np.save(path / f"{name}.npy", np.full(arr.shape, fill, arr.dtype))
     return Dataset(path)
 
 
@@ -188,17 +225,100 @@ def _online(model, observations, produced_by, actions, what: str) -> tuple[np.nd
 
 # ----------------------------------------------------------------------- contract
 def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[], Dataset], *, seed: int = 0) -> dict:
-    """Run the SelfModel contract; returns a few measured figures for information."""
+    """Run the SelfModel contract (the module docstring lists the checks; each ``check_*``
+    function below documents its own). ``factory()`` makes a fresh, unfitted model — a
+    residual model with its base already given (``set_base``) — and is called again by the
+    checks that need a second model (training augmentation). Returns a few measured figures."""
     ds = dataset_factory()
     split = split_by_episode(ds, val_fraction=0.2, test_fraction=0.2, seed=seed)
     model = factory()
+    check_declarations(model)
+    base_before = _base_predictions(model, ds, split.test)
+    report = check_fit(model, ds, split, seed=seed)
+    pred = check_predictions(model, ds, split.test)
+    ep = int(np.asarray(ds.episode)[split.test[0]])
+    check_span(model, ds, ds.rows_of_episodes([ep]))
+    if model.supports("offline_only"):
+        check_offline_only(model, ds, ep)
+    else:
+        check_online(model, ds, ep, seed=seed)
+        if model.supports("memory"):
+            check_memory(model, ds, ep)
+    check_privileged_arrays(model, ds, split.test, pred)
+    check_checkpoints(model, ds, split.test, ds.rows_of_episodes([ep]))
+    if model.supports("set_base"):
+        check_set_base(model, ds, split.test, base_before)
+    if model.supports("fine_tune"):
+        check_fine_tune(model, ds, split.test, seed=seed)
+    if model.supports("training_augmentation"):
+        check_training_augmentation(factory, model, ds, split, ep, seed=seed)
+    start_loss = report.curve[0][3] if report.curve else float("inf")
+    return {"best_val_loss": report.best_val_loss, "start_val_loss": start_loss, "samples_per_s": report.samples_per_s,
+            "abilities": model.abilities()}
+
+
+def _name(model) -> str:
+    return f"{type(model).__name__}" + (f" ('{model.name}')" if getattr(model, "name", "") else "")
+
+
+def _base_predictions(model, ds: Dataset, rows: np.ndarray) -> np.ndarray | None:
+    if not model.supports("set_base"):
+        return None
+    base = model.base
+    assert base is not None, (
+        f"{_name(model)} declares set_base (a residual model) but has no base: the factory given to check_self_model must "
+        "call set_base(trained base model)"
+    )
+    return np.asarray(base.predict_rows(ds, rows))
+
+
+def check_declarations(model) -> None:
+    """The optional abilities are declared consistently (before fitting):
+    :meth:`~egoframe.interfaces.SelfModel.supports` answers True or False for every name of
+    :data:`~egoframe.interfaces.selfmodel.ABILITIES` and refuses an unknown name (ValueError); a
+    declared method ability (``set_base``, ``fine_tune``, ``training_augmentation``) is
+    implemented by the model's class, not left to the interface's placeholder; ``span`` is an
+    integer >= 1; a declared ``memory`` lists positive steps; a model that reads the privileged
+    ground (``uses_ground``) declares ``offline_only``."""
+    from ..interfaces.selfmodel import ABILITIES, ABILITY_METHODS, implements
+
+    for ability in ABILITIES:
+        answer = model.supports(ability)
+        assert isinstance(answer, (bool, np.bool_)), f"{_name(model)}.supports({ability!r}) returned {answer!r}, not True or False"
+    try:
+        model.supports("no_such_ability")
+    except ValueError:
+        pass
+    else:
+        raise AssertionError(f"{_name(model)}.supports() accepted an unknown ability name (it must raise ValueError)")
+    for ability, method in ABILITY_METHODS.items():
+        if model.supports(ability) and not implements(model, method):
+            raise AssertionError(f"{_name(model)} declares the ability {ability!r} but does not implement {method}()")
+    span = model.span
+    assert isinstance(span, (int, np.integer)) and span >= 1, f"span must be an integer >= 1, got {span!r}"
+    if model.supports("memory"):
+        memory = tuple(model.memory)
+        assert all(isinstance(k, (int, np.integer)) and k >= 1 for k in memory), f"memory must list steps >= 1, got {memory!r}"
+    if model.uses_ground:
+        assert model.supports("offline_only"), (
+            f"{_name(model)} reads the privileged ground under the feet (uses_ground) but does not declare offline_only: a live "
+            "robot cannot sense it"
+        )
+
+
+def check_fit(model, ds: Dataset, split, *, seed: int):
+    """Fitting on tiny data gives a finite best validation loss lower than the candidate-0
+    (start) loss of the learning curve."""
     report = model.fit(ds, split.train, split.val, seed=seed)
     start_loss = report.curve[0][3] if report.curve else float("inf")
     assert np.isfinite(report.best_val_loss), "best validation loss is not finite"
     assert report.best_val_loss < start_loss, f"fitting did not lower the validation loss ({start_loss} → {report.best_val_loss})"
+    return report
 
-    # shapes and units
-    rows = split.test
+
+def check_predictions(model, ds: Dataset, rows: np.ndarray) -> np.ndarray:
+    """``predict_rows`` gives (n, 6) finite predictions in physical units: their spread is not
+    far larger than the targets' and their means are not far from the targets'."""
     pred = np.asarray(model.predict_rows(ds, rows))
     assert pred.shape == (len(rows), 6), f"predict_rows shape {pred.shape}"
     assert np.all(np.isfinite(pred)), "predict_rows gave non-finite values"
@@ -206,21 +326,46 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
     ystd = y.std(axis=0) + 1e-9
     assert np.all(pred.std(axis=0) < 5 * ystd), "predictions are not in physical units (spread far larger than the targets')"
     assert np.all(np.abs(pred.mean(axis=0) - y.mean(axis=0)) < 3 * ystd), "prediction means are far from the targets' (units?)"
+    return pred
 
-    # online path == offline along an episode; batch == singles
-    ep = int(np.asarray(ds.episode)[rows[0]])
-    observations, produced_by, ep_rows = episode_observations(ds, ep)
-    offline = np.asarray(model.predict_rows(ds, ep_rows))
-    span = int(getattr(model, "span", 1))
-    assert span >= 1, f"span must be >= 1, got {span}"
-    offline_span = np.asarray(model.predict_span_rows(ds, ep_rows))
-    assert offline_span.shape == (len(ep_rows), 6), f"predict_span_rows shape {offline_span.shape}"
-    assert np.all(np.isfinite(offline_span)), "predict_span_rows gave non-finite values"
-    if span == 1:
-        np.testing.assert_allclose(offline_span, offline, atol=1e-6, err_msg="a span-1 model's span prediction differs from its next-step prediction")
-    # privileged fields online: raise on access, then NaN, then the true values (module docstring)
+
+def check_span(model, ds: Dataset, rows: np.ndarray) -> None:
+    """The ``span`` ability, offline. Every model: ``predict_span_rows`` gives (n, 6) finite
+    values. Not declared (``span == 1``): they equal ``predict_rows``. Declared (``span > 1``):
+    they are not simply the next-step predictions (the motion over ``span`` steps is not the
+    motion of one). The online ``predict_span`` (shape, batch == singles, online == offline)
+    is checked by :func:`check_online`."""
+    step = np.asarray(model.predict_rows(ds, rows))
+    span_pred = np.asarray(model.predict_span_rows(ds, rows))
+    assert span_pred.shape == (len(rows), 6), (
+        f"predict_span_rows shape {span_pred.shape}, expected ({len(rows)}, 6): the motion over the span, one row per row"
+        + (f" (the model declares span {model.span})" if model.supports("span") else "")
+    )
+    assert np.all(np.isfinite(span_pred)), "predict_span_rows gave non-finite values"
+    if not model.supports("span"):
+        np.testing.assert_allclose(span_pred, step, atol=1e-6, err_msg="a span-1 model's span prediction differs from its next-step prediction")
+    else:
+        assert not np.allclose(span_pred, step, atol=1e-9, rtol=1e-6), (
+            f"{_name(model)} declares span {model.span} but its span predictions equal its next-step predictions: predict_span "
+            f"must give the motion over the next {model.span} steps"
+        )
+
+
+def check_online(model, ds: Dataset, ep: int, *, seed: int) -> None:
+    """The online path along episode ``ep`` (a model that is not ``offline_only``).
+
+    Privileged fields: the episode is run three times — (1) with observations whose
+    ``base_pose`` and ``motion`` raise when read (:class:`~egoframe.control.SensedObservation`,
+    what the control loop hands a model), (2) with those fields NaN, (3) with the true values;
+    a model that reads them fails (1) with a message naming the field, or gives non-finite or
+    different predictions in (2) than in (3). Then: online ``predict`` / ``predict_span`` equal
+    ``predict_rows`` / ``predict_span_rows`` along the episode (1e-5); a batch of N candidates
+    equals N single calls (1e-5) and has shape (N, 6), for both."""
     from ..control import SensedObservation
 
+    observations, produced_by, ep_rows = episode_observations(ds, ep)
+    offline = np.asarray(model.predict_rows(ds, ep_rows))
+    offline_span = np.asarray(model.predict_span_rows(ds, ep_rows))
     ep_actions = [np.asarray(ds.action[r]) for r in ep_rows]
     true_obs, _, _ = episode_observations(ds, ep, privileged="true")
     nan_obs, _, _ = episode_observations(ds, ep, privileged="nan")
@@ -254,30 +399,106 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
             singles = np.vstack([np.asarray(model.predict(c[None])) for c in cands])
             np.testing.assert_allclose(batch, singles, atol=1e-5, rtol=1e-5, err_msg="a batch of N candidates differs from N single calls")
             batch_span = np.asarray(model.predict_span(cands))
-            assert batch_span.shape == (7, 6), f"predict_span shape {batch_span.shape}"
+            assert batch_span.shape == (7, 6), f"predict_span shape {batch_span.shape}, expected (7, 6) for 7 candidates"
+            assert np.all(np.isfinite(batch_span)), "predict_span gave non-finite values"
             singles_span = np.vstack([np.asarray(model.predict_span(c[None])) for c in cands])
             np.testing.assert_allclose(batch_span, singles_span, atol=1e-5, rtol=1e-5, err_msg="predict_span: a batch differs from single calls")
     np.testing.assert_allclose(np.array(online), offline, atol=1e-5, rtol=1e-4, err_msg="online predictions differ from predict_rows")
     np.testing.assert_allclose(np.array(online_span), offline_span, atol=1e-5, rtol=1e-4, err_msg="online span predictions differ from predict_span_rows")
 
+
+def _online_with_first_frames(model, ds: Dataset, ep: int, invert_first: bool) -> np.ndarray:
+    observations, produced_by, ep_rows = episode_observations(ds, ep)
+    if invert_first:
+        o = observations[0]
+        observations[0] = Observation(frames=255 - np.asarray(o.frames), imu=o.imu, joint_positions=o.joint_positions,
+                                      base_pose=o.base_pose, motion=o.motion)
+    model.start_episode()
+    out = []
+    for k, r in enumerate(ep_rows):
+        model.observe(observations[k], produced_by[k])
+        out.append(np.asarray(model.predict(np.asarray(ds.action[r])[None]))[0])
+    return np.array(out)
+
+
+def check_memory(model, ds: Dataset, ep: int) -> None:
+    """The ``memory`` ability (declared: ``memory`` lists past steps ``k``). Online along
+    episode ``ep``, the frames of the first (reset) observation are inverted: the prediction
+    of step 1 — whose context frames are unchanged but whose memory reaches back to that
+    observation — must change (the memory frames are used), and the prediction of step
+    ``max(memory) + 1`` — where no declared memory step reaches it — must not (the model
+    remembers what it declares, no more). Online == offline with memory is checked by
+    :func:`check_online`."""
+    memory = tuple(int(k) for k in model.memory)
+    plain = _online_with_first_frames(model, ds, ep, False)
+    changed = _online_with_first_frames(model, ds, ep, True)
+    assert len(plain) > 1, "check_memory needs an episode of at least 2 steps"
+    assert not np.array_equal(plain[1], changed[1]), (
+        f"{_name(model)} declares memory {memory} but its prediction at step 1 does not change when the frames of the "
+        "observation 1 step back (the reset's) change: the memory frames are ignored"
+    )
+    beyond = max(memory) + 1
+    if beyond < len(plain):
+        np.testing.assert_array_equal(
+            plain[beyond], changed[beyond],
+            err_msg=f"{_name(model)} declares memory {memory}, yet its prediction at step {beyond} changes with the frames of the "
+                    f"observation {beyond} steps back: it remembers more than it declares",
+        )
+
+
+def check_offline_only(model, ds: Dataset, ep: int) -> None:
+    """The ``offline_only`` ability (declared): the model cannot run in a live episode, so
+    ``observe`` must refuse the episode's first observation with an exception whose message
+    says so (contains "offline"); its offline predictions are checked as any model's."""
+    observations, produced_by, _ = episode_observations(ds, ep)
+    model.start_episode()
+    try:
+        model.observe(observations[0], produced_by[0])
+    except Exception as exc:  # noqa: BLE001 - any refusal, as long as it says why
+        assert "offline" in str(exc).lower(), (
+            f"{_name(model)} declares offline_only and observe() raised, but with a message that does not say the model is "
+            f"offline-only: {type(exc).__name__}: {exc}"
+        )
+    else:
+        raise AssertionError(f"{_name(model)} declares offline_only but observe() accepted an observation of a live episode; "
+                             "it must refuse with a message saying it is offline-only")
+    finally:
+        model.start_episode()
+
+
+def check_privileged_arrays(model, ds: Dataset, rows: np.ndarray, pred: np.ndarray) -> None:
+    """Offline, ``predict_rows`` on a copy of the dataset whose privileged arrays (``pose``,
+    ``motion``, ``prev_motion``; and the ground under the feet — ``foot_friction``,
+    ``foot_material`` — unless the model declares ``uses_ground``) are NaN gives the same
+    finite predictions as on the dataset itself."""
+    ground = not model.uses_ground
+    names = "pose, motion, prev_motion" + (", foot_friction, foot_material" if ground and ds.has_ground else "")
     with tempfile.TemporaryDirectory() as d:
-        d = Path(d)
-        # offline: the privileged arrays must not matter to predict_rows
-        blind = privileged_nan_copy(ds, d / "privileged_nan")
+        blind = privileged_nan_copy(ds, Path(d) / "privileged_nan", ground=ground)
         blind_pred = np.asarray(model.predict_rows(blind, rows))
         assert np.all(np.isfinite(blind_pred)), (
-            "predict_rows gives non-finite values on a dataset whose privileged arrays (pose, motion, prev_motion) are NaN: "
-            "the model reads them at prediction time"
+            f"predict_rows gives non-finite values on a dataset whose privileged arrays ({names}) are NaN: "
+            "the model reads them at prediction time" + (" (a model that reads the ground must declare uses_ground)" if "foot" in names else "")
         )
         assert np.array_equal(blind_pred, pred), (
-            "predict_rows changes when the dataset's privileged arrays (pose, motion, prev_motion) are NaN "
+            f"predict_rows changes when the dataset's privileged arrays ({names}) are NaN "
             f"(largest difference {float(np.max(np.abs(blind_pred - pred))):.3g}): the model reads labels at prediction time"
         )
+
+
+def check_checkpoints(model, ds: Dataset, rows: np.ndarray, span_rows: np.ndarray) -> None:
+    """``save`` → ``load`` gives the same predictions (next step and span, 1e-6); a corrupt or
+    truncated checkpoint raises :class:`~egoframe.errors.ArtifactError`; a checkpoint carrying
+    pickled code raises ArtifactError without running it."""
+    pred = np.asarray(model.predict_rows(ds, rows))
+    span_pred = np.asarray(model.predict_span_rows(ds, span_rows))
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
         ck = d / "model.pt"
         model.save(ck)
         loaded = type(model).load(ck)
         np.testing.assert_allclose(np.asarray(loaded.predict_rows(ds, rows)), pred, atol=1e-6, rtol=1e-6, err_msg="save → load changed predictions")
-        np.testing.assert_allclose(np.asarray(loaded.predict_span_rows(ds, ep_rows)), offline_span, atol=1e-6, rtol=1e-6,
+        np.testing.assert_allclose(np.asarray(loaded.predict_span_rows(ds, span_rows)), span_pred, atol=1e-6, rtol=1e-6,
                                    err_msg="save → load changed span predictions")
         # corrupt files
         for name, data in (("garbage.pt", b"not a checkpoint at all" * 10), ("truncated.pt", ck.read_bytes()[: max(1, ck.stat().st_size // 3)])):
@@ -304,4 +525,107 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
         else:
             raise AssertionError("a checkpoint carrying pickled code loaded without ArtifactError")
         assert not _CANARY["called"], "loading a checkpoint executed pickled code"
-    return {"best_val_loss": report.best_val_loss, "start_val_loss": start_loss, "samples_per_s": report.samples_per_s}
+
+
+def check_set_base(model, ds: Dataset, rows: np.ndarray, base_before: np.ndarray) -> None:
+    """The ``set_base`` ability (declared: a residual model, given its base by the factory).
+    The base stays frozen: fitting the residual leaves the base's predictions unchanged. The
+    checkpoint carries the base: a model loaded from it, with no base given, has a base that
+    predicts as the original one and still declares ``set_base``."""
+    after = np.asarray(model.base.predict_rows(ds, rows))
+    assert np.array_equal(after, base_before), (
+        f"fitting {_name(model)} changed its base model's predictions (largest difference "
+        f"{float(np.max(np.abs(after - base_before))):.3g}): a residual's base must stay frozen"
+    )
+    with tempfile.TemporaryDirectory() as d:
+        ck = Path(d) / "residual.pt"
+        model.save(ck)
+        try:
+            loaded = type(model).load(ck)
+        except Exception as exc:  # noqa: BLE001
+            raise AssertionError(f"a residual model's checkpoint does not load on its own ({type(exc).__name__}: {exc}): it must carry its base") from exc
+        assert loaded.supports("set_base"), "a residual model loaded from its checkpoint no longer declares set_base"
+        assert loaded.base is not None, "a residual model loaded from its checkpoint has no base: the checkpoint must carry it"
+        np.testing.assert_allclose(np.asarray(loaded.base.predict_rows(ds, rows)), base_before, atol=1e-6, rtol=1e-6,
+                                   err_msg="the base inside a residual model's checkpoint predicts differently from the base it was given")
+
+
+def check_fine_tune(model, ds: Dataset, rows: np.ndarray, *, seed: int) -> dict:
+    """The ``fine_tune`` ability (declared). A copy of the fitted model (through its
+    checkpoint) is fine-tuned on a few rows it was not fitted on (``mode="full"``, 5 epochs,
+    validating on the same rows): it returns a dict with a ``method``; its predictions on those
+    rows are finite, have changed, and are not much worse on them (mean squared error, in units
+    of the targets' variance, at most 1.5× the error before); ``save`` → ``load`` keeps the
+    fine-tuned predictions."""
+    with tempfile.TemporaryDirectory() as d:
+        ck = Path(d) / "before.pt"
+        model.save(ck)
+        tuned = type(model).load(ck)
+        before = np.asarray(tuned.predict_rows(ds, rows))
+        info = tuned.fine_tune(ds, rows, rows, mode="full", max_epochs=5, seed=seed)
+        assert isinstance(info, dict) and "method" in info, f"fine_tune must return a dict with at least 'method', got {info!r}"
+        after = np.asarray(tuned.predict_rows(ds, rows))
+        assert after.shape == (len(rows), 6), f"predict_rows shape {after.shape} after fine-tuning"
+        assert np.all(np.isfinite(after)), "predictions after fine-tuning are not finite"
+        assert not np.array_equal(after, before), (
+            f"{_name(model)} declares fine_tune but fine-tuning on {len(rows)} rows for 5 epochs left every prediction unchanged"
+        )
+        y = np.asarray(ds.motion[rows], np.float64)
+        var = y.var(axis=0) + 1e-12
+        err_before = float(np.mean((before - y) ** 2 / var))
+        err_after = float(np.mean((after - y) ** 2 / var))
+        assert err_after <= 1.5 * err_before + 1e-9, (
+            f"fine-tuning made the predictions on its own training rows much worse (normalised MSE {err_before:.3g} → {err_after:.3g})"
+        )
+        tuned.save(Path(d) / "after.pt")
+        again = type(model).load(Path(d) / "after.pt")
+        np.testing.assert_allclose(np.asarray(again.predict_rows(ds, rows)), after, atol=1e-6, rtol=1e-6,
+                                   err_msg="save → load after fine-tuning lost the fine-tuned state")
+    return info
+
+
+class _InvertFrames:
+    """A training-time frame randomizer that inverts every frame and counts its calls."""
+
+    name, moment, probability, training_augmentation = "kit_invert", "frame", 1.0, True
+
+    def __init__(self):
+        self.calls = 0
+        self.bad: list[str] = []
+
+    def sample(self, rng):
+        return {"u": float(rng.random())}
+
+    def apply_frame(self, frame, values, index=None):
+        self.calls += 1
+        if np.ndim(frame) != 2 or np.asarray(frame).dtype != np.uint8:
+            self.bad.append(f"shape {np.shape(frame)}, dtype {np.asarray(frame).dtype}")
+        return 255 - np.asarray(frame)
+
+
+def check_training_augmentation(factory, fitted, ds: Dataset, split, ep: int, *, seed: int) -> None:
+    """The ``training_augmentation`` ability (declared). A second model from the factory,
+    given a frame randomizer that inverts every frame, is fitted with the same seed: the
+    randomizer is applied to training frames (single 2-D uint8 frames), the fitted model
+    differs from the one fitted without it, and the randomizer is never applied at
+    prediction (``predict_rows``, and online unless the model is offline-only)."""
+    aug = _InvertFrames()
+    m = factory()
+    m.set_training_augmentation([aug])
+    m.fit(ds, split.train, split.val, seed=seed)
+    assert aug.calls > 0, f"{_name(m)} declares training_augmentation but never applied the randomizer to a training frame"
+    assert not aug.bad, f"the training augmentation was given something other than one 2-D uint8 frame: {aug.bad[0]}"
+    aug.calls = 0
+    rows = split.test
+    pred = np.asarray(m.predict_rows(ds, rows))
+    if not m.supports("offline_only"):
+        observations, produced_by, ep_rows = episode_observations(ds, ep)
+        m.start_episode()
+        for k in range(min(3, len(ep_rows))):
+            m.observe(observations[k], produced_by[k])
+            m.predict(np.asarray(ds.action[ep_rows[k]])[None])
+    assert aug.calls == 0, f"{_name(m)} applied its training augmentation at prediction time ({aug.calls} frames)"
+    assert not np.array_equal(pred, np.asarray(fitted.predict_rows(ds, rows))), (
+        f"{_name(m)} declares training_augmentation, but training with every frame inverted gave the same model as without: "
+        "the augmented frames are not what it trains on"
+    )

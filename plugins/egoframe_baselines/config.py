@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import attrs
 
 from egoframe.config import field
@@ -27,3 +29,19 @@ class ImuEkfConfig(ActionOnlyConfig):
 @attrs.frozen
 class ProprioConfig(ActionOnlyConfig):
     """The proprioceptive baseline: joint encoder readings (and their change) + actions."""
+
+
+@attrs.frozen
+class FrictionOracleConfig(ActionOnlyConfig):
+    """``friction_oracle``: action_only's settings; the model reads the PRIVILEGED ground."""
+
+    #: an offline bound for prediction accuracy: never a controller (egoframe validate refuses
+    #: ``mpc+<it>``, and the default controllers leave it out)
+    offline_only: ClassVar[bool] = True
+
+
+@attrs.frozen
+class FrictionOracleImuConfig(ImuEkfConfig):
+    """``friction_oracle_imu``: imu_ekf's settings; the model reads the PRIVILEGED ground."""
+
+    offline_only: ClassVar[bool] = True

@@ -15,6 +15,11 @@ noise ``ekf_q_att``/``ekf_q_v`` per propagation at 24 Hz. Full equations:
 ``proprio`` — the same network with the context observation's joint encoder readings and
 their change since the previous observation (2 × 12 values) appended to the branch input: a
 floor for what the robot's own joints tell without a camera or an IMU.
+
+``friction_oracle`` / ``friction_oracle_imu`` — ``action_only`` / ``imu_ekf`` with the
+PRIVILEGED friction under each foot at the context observation appended (data collected on a
+ground of materials, e.g. the ``patches`` texture): the upper bound of what knowing the ground
+is worth to a model. Offline only — prediction accuracy, never a controller.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import ClassVar
 
 from egoframe.learn.torch_model import TorchSelfModel
 
-from .config import ActionOnlyConfig, ImuEkfConfig, ProprioConfig
+from .config import ActionOnlyConfig, FrictionOracleConfig, FrictionOracleImuConfig, ImuEkfConfig, ProprioConfig
 
 
 class ActionOnlyModel(TorchSelfModel):
@@ -41,3 +46,16 @@ class ProprioModel(TorchSelfModel):
     name = "proprio"
     uses_joints: ClassVar[bool] = True
     config_cls: ClassVar[type] = ProprioConfig
+
+
+class FrictionOracleModel(TorchSelfModel):
+    name = "friction_oracle"
+    uses_ground: ClassVar[bool] = True
+    config_cls: ClassVar[type] = FrictionOracleConfig
+
+
+class FrictionOracleImuModel(TorchSelfModel):
+    name = "friction_oracle_imu"
+    uses_imu: ClassVar[bool] = True
+    uses_ground: ClassVar[bool] = True
+    config_cls: ClassVar[type] = FrictionOracleImuConfig

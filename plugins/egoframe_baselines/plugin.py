@@ -33,3 +33,17 @@ def egoframe_register(registrar):
         config="egoframe_baselines.ridge:RidgeConfig",
         description="closed-form ridge regression on actions, IMU features and joint readings (a linear floor)",
     )
+    registrar.add(
+        "self_model",
+        "friction_oracle",
+        "egoframe_baselines.model:FrictionOracleModel",
+        config="egoframe_baselines.config:FrictionOracleConfig",
+        description="PRIVILEGED, offline only: action_only plus the friction under each foot (data on a ground of materials)",
+    )
+    registrar.add(
+        "self_model",
+        "friction_oracle_imu",
+        "egoframe_baselines.model:FrictionOracleImuModel",
+        config="egoframe_baselines.config:FrictionOracleImuConfig",
+        description="PRIVILEGED, offline only: imu_ekf plus the friction under each foot (data on a ground of materials)",
+    )

@@ -25,6 +25,10 @@ class CnnConfig(TrainFields):
     pair_dim: int | None = field(None, "embedding size of one frame pair (None: the preset's)", ge=1, le=65_536)
     emb_dim: int | None = field(None, "visual embedding size after temporal fusion (None: the preset's)", ge=1, le=65_536)
     dropout: float = field(0.1, "dropout on the visual embedding", ge=0, lt=1)
+    memory: tuple[int, ...] = field(
+        (), "past steps whose newest frame joins the context, e.g. [4, 8, 12, 16]: the camera sees the ground 6-27 steps "
+        "before the front feet reach it at 0.1 m/s (docs/world.md, 'What the camera sees'), so what the feet stand on "
+        "now was seen that many steps ago (the episode's first frame stands in for steps before it)", ge=1, le=256)
     weight_decay: float = field(0.01, "AdamW decoupled weight decay", ge=0)
     max_epochs: float = field(6.0, "epoch budget (about what 360 s bought on the idle 2-core machine, now counted)", gt=0, le=10_000)
     frames: str = field(

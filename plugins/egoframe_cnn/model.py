@@ -35,9 +35,14 @@ from .config import CnnConfig, CnnImuConfig
 
 
 class PairEncoder(nn.Module):
-    def __init__(self, n_frames: int, input_size: int, channels: tuple[int, ...], pair_dim: int, emb_dim: int, dropout: float):
+    """``n_frames`` step frames as adjacent pairs, then ``n_memory`` memory frames (each the newest
+    frame of an earlier step, encoded alone by the same convolutions as a pair (frame, 0))."""
+
+    def __init__(self, n_frames: int, input_size: int, channels: tuple[int, ...], pair_dim: int, emb_dim: int, dropout: float,
+                 n_memory: int = 0):
         super().__init__()
         self.input_size = int(input_size)
+        self.n_memory = int(n_memory)
         self.n_pairs = max(int(n_frames) - 1, 1)
         layers: list[nn.Module] = []
         c_in = 2
@@ -53,9 +58,12 @@ class PairEncoder(nn.Module):
         self.pair_fc = nn.Sequential(nn.Linear(flat, pair_dim), nn.ReLU(inplace=True))
         self.k = min(2, self.n_pairs)
         self.temporal = nn.Sequential(nn.Conv1d(pair_dim, pair_dim, self.k), nn.ReLU(inplace=True))
-        self.out = nn.Sequential(nn.Linear(pair_dim * (self.n_pairs - self.k + 1), emb_dim), nn.ReLU(inplace=True), nn.Dropout(dropout))
+        self.out = nn.Sequential(nn.Linear(pair_dim * (self.n_pairs - self.k + 1 + self.n_memory), emb_dim), nn.ReLU(inplace=True),
+                                 nn.Dropout(dropout))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        if self.n_memory:
+            frames, memory = frames[:, :-self.n_memory], frames[:, -self.n_memory:]
         x = frames.float() * (1.0 / 255.0)
         B, Fn, H, W = x.shape
         if H != self.input_size or W != self.input_size:
@@ -69,16 +77,23 @@ class PairEncoder(nn.Module):
         P = a.shape[1]
         pairs = torch.stack([a, d], dim=2).reshape(B * P, 2, self.input_size, self.input_size)
         e = self.pair_fc(self.convs(pairs).flatten(1)).reshape(B, P, -1)
-        t = self.temporal(e.transpose(1, 2))
-        return self.out(t.flatten(1))
+        t = self.temporal(e.transpose(1, 2)).flatten(1)
+        if self.n_memory:
+            m = memory.float() * (1.0 / 255.0)
+            if m.shape[-1] != self.input_size or m.shape[-2] != self.input_size:
+                m = F.adaptive_avg_pool2d(m, self.input_size)
+            m = (m - m.mean(dim=(2, 3), keepdim=True)) / (m.std(dim=(2, 3), keepdim=True) + 1e-2)
+            singles = torch.stack([m, torch.zeros_like(m)], dim=2).reshape(B * self.n_memory, 2, self.input_size, self.input_size)
+            t = torch.cat([t, self.pair_fc(self.convs(singles).flatten(1)).reshape(B, -1)], dim=1)
+        return self.out(t)
 
 
 def _reads_imu(model) -> bool:
     """Whether a self-model, or any base under it, reads the IMU."""
     while model is not None:
-        if getattr(model, "uses_imu", False):
+        if model.uses_imu:  # declared on the SelfModel interface
             return True
-        model = getattr(model, "base", None)
+        model = model.base
     return False
 
 
@@ -108,7 +123,7 @@ class CnnModel(TorchSelfModel):
             raise ConfigError(f"{self.name or type(self).__name__}: base: null configures the standalone visual model; it takes no base model")
         if not self.imu_base_allowed and _reads_imu(base):
             raise ConfigError(
-                f"{self.name or type(self).__name__}: base model '{getattr(base, 'name', '?')}' reads the IMU; "
+                f"{self.name or type(self).__name__}: base model '{base.name or '?'}' reads the IMU; "
                 "cnn is the pure visual model (use cnn_imu for vision + IMU)"
             )
         super().set_base(base)
@@ -127,7 +142,7 @@ class CnnModel(TorchSelfModel):
 
     def _make_encoder(self, frame_shape):
         size, ch, pd, ed = self.config.resolved()
-        return PairEncoder(frame_shape[0], size, ch, pd, ed, self.config.dropout), ed
+        return PairEncoder(frame_shape[0], size, ch, pd, ed, self.config.dropout, n_memory=len(self.memory)), ed
 
 
 class CnnImuModel(CnnModel):

@@ -138,7 +138,7 @@ LAYOUTS: dict[str, Layout] = {
         # pair_phase within π ± 0.2π: the layout stays a (near-)diagonal trot
         np.array([-0.5, -0.3, -1.0, 0.0, 0.25, -1.0, 0.0, 0.0, 0.8 * _PI, -0.5]),
         np.array([0.5, 0.3, 1.0, 1.0, 0.5, 1.0, 1.0, TWO_PI, 1.2 * _PI, 0.5]),
-        # the noise-aware tuned trot on the dart robot at kv 2.2, T = 4 (benchmarks/tune_gait.py;
+        # the noise-aware tuned trot on the dart robot at kv 2.2, T = 4 (experiments/tune_gait.py;
         # docs/gait_and_data.md "Walking")
         np.array([0.273, 0.062, -0.156, 0.829, 0.289, -0.163, 0.356, 5.421, _PI, 0.0]),
         _expand_trot,

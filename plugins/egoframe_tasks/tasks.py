@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from egoframe import planar
 from egoframe.interfaces import Task, TaskState
 
 from .config import GotoConfig, TaskConfig
@@ -146,9 +147,7 @@ class Goto(Task):
 
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
         m = _motions(motion)
-        c, s = math.cos(state.yaw), math.sin(state.yaw)
-        x1 = state.x + c * m[:, 0] - s * m[:, 1]  # = TaskState.advance, vectorised
-        y1 = state.y + s * m[:, 0] + c * m[:, 1]
+        x1, y1, _ = planar.advance(state.x, state.y, state.yaw, m[:, 0], m[:, 1], m[:, 5])  # = TaskState.advance, vectorised
         before = float(self._distance(state.x, state.y))
         return self.config.progress_weight * (before - self._distance(x1, y1))
 

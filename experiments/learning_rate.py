@@ -1,7 +1,7 @@
 """Learning-rate comparison behind the default (docs/self_models.md): lr 1e-3 cosine vs Table 2's 1e-4.
 
     python benchmarks/bench_models.py --rows 3000 --models action_only   # builds the synthetic data once
-    python benchmarks/bench_lr.py [--data /tmp/egoframe_bench_data/r3000_s128]
+    python experiments/learning_rate.py [--data /tmp/egoframe_bench_data/r3000_s128]
 """
 
 import argparse

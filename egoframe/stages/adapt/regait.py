@@ -1,4 +1,4 @@
-"""Re-optimising the gait on the damaged robot (stage ``adapt``, keys ``stages.adapt.regait_*``).
+"""Re-optimising the gait on the damaged robot (stage ``adapt``, settings ``stages.adapt.regait``).
 
 A shortened shank can break the gait itself: under the intact gait the 50 %-shank robot makes a
 quarter of its intact forward motion per step, and no self-model can plan its way out of a gait
@@ -15,8 +15,9 @@ gait, with the gait stage's objective — the task's own step reward, scaled by
 
 Both are computed for every rollout (the one not optimised is recorded), so the report can say
 how well the self-sensed fitness ranks candidates against the truth. Rollouts run on the
-control terrain with action noise σ (``regait_sigma``) drawn from the rollout's seed — the same
+control terrain with action noise σ (``regait.sigma``) drawn from the rollout's seed — the same
 noise for every candidate — so the winner is robust to the perturbations the MPC applies.
+``regait.population`` is the gait stage's ``stages.gait.population`` unless given.
 """
 
 from __future__ import annotations
@@ -28,12 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from ..control import Controller, run_control_episode
-from ..interfaces import Job
-from ..odometry import Odometry, OnlineOdometry
-from ..records import step_motions
-from ..seeding import derive_seed, rng_for
-from .gait import task_step_reward
+from ...control import Controller, run_control_episode
+from ...gait_objective import task_step_reward
+from ...interfaces import Job
+from ...odometry import Odometry, OnlineOdometry
+from ...records import step_motions
+from ...seeding import derive_seed, rng_for
+
 
 class NoisyGaitController(Controller):
     """Executes the gait with N(0, σ) action noise and keeps the odometry estimate of every step."""
@@ -69,12 +71,12 @@ def objective_of_motions(motions: np.ndarray, task, scale: float = 50.0) -> floa
     ``task`` from the position reached so far (as the gait stage does)."""
     if isinstance(task, str):
         raise TypeError(f"objective_of_motions: pass the task (a Task built from its plugin), not its name {task!r}")
+    from ...planar import integrate, start_frame_steps
+
     m = np.asarray(motions, np.float64).reshape(-1, 6)
-    yaw_before = np.cumsum(m[:, 5]) - m[:, 5]
-    c, s = np.cos(yaw_before), np.sin(yaw_before)
-    dx, dy = c * m[:, 0] - s * m[:, 1], s * m[:, 0] + c * m[:, 1]
-    x, y = np.cumsum(dx) - dx, np.cumsum(dy) - dy
-    return float(sum(task_step_reward(task, [dx[k], dy[k], m[k, 2], m[k, 3], m[k, 4], m[k, 5]], x[k], y[k], scale)
+    dx, dy, _ = start_frame_steps(m)  # each step in the start heading frame
+    path = integrate(m)  # the position before each step
+    return float(sum(task_step_reward(task, [dx[k], dy[k], m[k, 2], m[k, 3], m[k, 4], m[k, 5]], path[k, 0], path[k, 1], scale)
                      for k in range(len(m))))
 
 
@@ -113,31 +115,32 @@ def _spearman(a, b) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture_seed, objective, fall_penalty: float,
+def reoptimize_gait(ctx, cfg, population: int, world_spec, gait, odometry, task, terrain, texture_seed, objective, fall_penalty: float,
                     reward_scale: float = 50.0):
     """Hill-climb ``gait`` on ``world_spec`` (the damaged robot) with the step reward of the task
-    ``objective`` (a Task: the one whose reward climbed the intact gait). Returns (new gait, info)."""
+    ``objective`` (a Task: the one whose reward climbed the intact gait). ``cfg``: ``stages.adapt.regait``;
+    ``population``: its population, resolved (the gait stage's unless it gives one). Returns (new gait, info)."""
     ex = ctx.executor()
-    seeds = [derive_seed(ctx.seed, "adapt", "regait", k) for k in range(cfg.regait_episodes)]
+    seeds = [derive_seed(ctx.seed, "adapt", "regait", k) for k in range(cfg.episodes)]
     g = copy.deepcopy(gait)
     tried: list[dict[str, Any]] = []
     params_tried: list[np.ndarray] = []
 
     def evaluate(batch):
-        jobs = [Job(regait_rollout, (world_spec, g, np.asarray(p, np.float64), seeds, cfg.regait_steps, objective, cfg.regait_sigma,
+        jobs = [Job(regait_rollout, (world_spec, g, np.asarray(p, np.float64), seeds, cfg.steps, objective, cfg.sigma,
                                      fall_penalty, odometry, task, terrain, texture_seed, reward_scale), key=f"regait-{len(tried) + i}")
                 for i, p in enumerate(batch)]
         res = ex.map(jobs)
         tried.extend(res)
         params_tried.extend(np.asarray(p, np.float64) for p in batch)
-        return [r[cfg.regait_fitness] for r in res]
+        return [r[cfg.fitness] for r in res]
 
     def progress(gen, best):
-        ctx.log.info("adapt: gait generation %d on the damaged robot: best %s fitness %.1f", gen, cfg.regait_fitness, best)
+        ctx.log.info("adapt: gait generation %d on the damaged robot: best %s fitness %.1f", gen, cfg.fitness, best)
 
-    kwargs: dict[str, Any] = {"generations": cfg.regait_generations, "progress": progress}
+    kwargs: dict[str, Any] = {"generations": cfg.generations, "progress": progress}
     if "population" in inspect.signature(g.optimize).parameters:
-        kwargs["population"] = cfg.regait_population
+        kwargs["population"] = int(population)
     t0 = time.perf_counter()
     result = g.optimize(evaluate, rng_for(ctx.seed, "adapt", "regait", "optimize"), **kwargs)
     seconds = time.perf_counter() - t0
@@ -145,12 +148,12 @@ def reoptimize_gait(ctx, cfg, world_spec, gait, odometry, task, terrain, texture
     best = next((i for i, p in enumerate(params_tried) if np.array_equal(p, result.params)), 0)
     before, after = tried[0], tried[best]
     info = {
-        "fitness": cfg.regait_fitness,
+        "fitness": cfg.fitness,
         "generations": len(result.history),
         "evaluations": int(result.evaluations),
         "seconds": seconds,
-        "steps": int(cfg.regait_steps),
-        "sigma": float(cfg.regait_sigma),
+        "steps": int(cfg.steps),
+        "sigma": float(cfg.sigma),
         "history": [float(h) for h in result.history],
         "params_before": [float(v) for v in np.asarray(gait.params)],
         "params": [float(v) for v in result.params],

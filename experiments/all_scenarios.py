@@ -1,6 +1,6 @@
 """Run the 16 terrain × task scenarios and tabulate their control scores.
 
-  python benchmarks/all_scenarios.py --out runs --jobs 2
+  python experiments/all_scenarios.py --out runs --jobs 2
 
 They share gait, data and models through the artifact cache (only their control stages
 differ), so after the first scenario each costs one control stage. Writes

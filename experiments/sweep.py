@@ -1,7 +1,7 @@
 """Experiments over pipeline variants: the IMU-quality sweep and the data-scale curve.
 
-  python benchmarks/sweep.py imu   scenarios/forward_grass.yaml --out runs-sweep
-  python benchmarks/sweep.py scale scenarios/forward_grass.yaml --out runs-sweep --episodes 100 200 400
+  python experiments/sweep.py imu   scenarios/forward_grass.yaml --out runs-sweep
+  python experiments/sweep.py scale scenarios/forward_grass.yaml --out runs-sweep --episodes 100 200 400
 
 Each variant is an ordinary pipeline run (cached like any other, up to the evaluate stage)
 of the scenario with some ``--set`` overrides. ``imu`` re-collects the data with each IMU

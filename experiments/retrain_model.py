@@ -1,6 +1,6 @@
 """Train one extra self-model on an existing run's cached data and compare it per terrain.
 
-  python benchmarks/retrain_model.py runs/forward_grass/main --key cnn_res \\
+  python experiments/retrain_model.py runs/forward_grass/main --key cnn_res \\
       --spec '{plugin: cnn_imu, base: action_only}' --seed-key cnn --out runs-retrain/cnn_res
 
 Reads the run folder's ``collect`` (dataset + split) and ``train`` (checkpoints) links and

@@ -13,9 +13,9 @@ fall also costs speed.
 The result (JSON on the last line) is a starting point: put ``params`` into
 ``LAYOUTS["trot"].initial`` (plugins/egoframe_cpg/gait.py), ``period`` into ``CPGConfig``
 and ``kv``/``max_joint_speed`` into ``DartConfig``; then verify with
-benchmarks/verify_gait.py (the real gait stage with the scenario's randomizers).
+experiments/verify_gait.py (the real gait stage with the scenario's randomizers).
 
-    python benchmarks/tune_gait.py --random 160 --rounds 8 --workers 2
+    python experiments/tune_gait.py --random 160 --rounds 8 --workers 2
 """
 
 from __future__ import annotations

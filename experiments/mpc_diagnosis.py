@@ -1,6 +1,6 @@
 """Does a trained self-model capture the one-step effect of an action perturbation?
 
-  python benchmarks/mpc_diagnosis.py runs [scenarios/forward_grass.yaml]
+  python experiments/mpc_diagnosis.py runs [scenarios/forward_grass.yaml]
 
 For held-out rows of the scenario's cached dataset, compares each model's prediction with the
 recorded (noisy) action against its prediction with the gait's nominal action, and regresses
@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from egoframe.pipeline import STAGES, Pipeline
+from egoframe.pipeline import Pipeline
 from egoframe.registry import default_registry
 from egoframe.scenario import load_scenario
-from egoframe.stages.train import load_model, load_split
+from egoframe.stage_artifacts import load_model, load_split
 
 
 class _ActionView:
@@ -35,8 +35,8 @@ def main() -> None:
     reg = default_registry()
     cache = Path(sys.argv[1] if len(sys.argv) > 1 else "runs") / ".cache"
     pipe = Pipeline(scn, runs_root=cache.parent)
-    for stage in STAGES[:3]:
-        pipe.keys[stage.name] = pipe.stage_key(stage)
+    for name in ("gait", "collect", "train"):
+        pipe.keys[name] = pipe.stage_key(pipe.stage(name))
     gait_dir, coll, train = (cache / f"{s}-{pipe.keys[s]}" for s in ("gait", "collect", "train"))
     ds, split = load_split(coll)
     gait = reg.build("gait", scn.gait.plugin, scn.gait.config)

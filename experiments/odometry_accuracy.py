@@ -5,7 +5,7 @@ damaged variant (``stages.adapt.damage``), fits the ridge odometry on the intact
 episodes and prints R² and RMSE per output on held-out intact episodes and on the damaged ones,
 for all features, frame features only and IMU features only.
 
-    python benchmarks/odometry_accuracy.py scenarios/damage_shank50_forward.yaml \
+    python experiments/odometry_accuracy.py scenarios/damage_shank50_forward.yaml \
         --intact 64 --damaged 12 --steps 80 --out /tmp/odo_bench [--gait runs/.cache/gait-*/gait.json]
 
 Without ``--gait`` the gait plugin's built-in parameters are used. Datasets already in
@@ -21,14 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from egoframe.collection import EpisodePlan, collect_shard
 from egoframe.dataset import Dataset, split_by_episode
 from egoframe.odometry import Odometry, dataset_features, n_frame_features, r2_per_output, rmse_per_output
 from egoframe.records import MOTION_NAMES
 from egoframe.registry import default_registry
-from egoframe.scenario import load_scenario
+from egoframe.scenario import damaged_simulator, load_scenario
 from egoframe.seeding import derive_seed
-from egoframe.stages.adapt import damaged_simulator
-from egoframe.stages.collect import EpisodePlan, collect_shard
 from egoframe.world import WorldSpec, texture_labels
 
 

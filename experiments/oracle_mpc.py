@@ -1,6 +1,6 @@
 """What could greedy sampling MPC achieve with a *perfect* self-model?
 
-  python benchmarks/oracle_mpc.py [--runs runs] [--scenario scenarios/forward_grass.yaml]
+  python experiments/oracle_mpc.py [--runs runs] [--scenario scenarios/forward_grass.yaml]
                                   [--episodes 5] [--lookahead 1 2] [--sigma 0.2] [--candidates 50]
 
 A diagnostic, privileged by design: the "oracle" scores each candidate action by simulating it
@@ -25,7 +25,7 @@ import numpy as np
 
 from egoframe.control import net_motion
 from egoframe.interfaces import TaskState
-from egoframe.pipeline import STAGES, Pipeline
+from egoframe.pipeline import Pipeline
 from egoframe.registry import default_registry
 from egoframe.scenario import load_scenario
 from egoframe.seeding import derive_seed, rng_for, tuning_seeds
@@ -119,8 +119,7 @@ def main() -> None:
     scn = load_scenario(args.scenario)
     reg = default_registry()
     pipe = Pipeline(scn, runs_root=Path(args.runs))
-    gait_stage = next(s for s in STAGES if s.name == "gait")
-    gait_dir = Path(args.runs) / ".cache" / f"gait-{pipe.stage_key(gait_stage)}"
+    gait_dir = Path(args.runs) / ".cache" / f"gait-{pipe.stage_key(pipe.stage('gait'))}"
     if not gait_dir.exists():
         sys.exit(f"no cached gait at {gait_dir}: run `egoframe run {args.scenario} --until gait` first")
     gait = reg.build("gait", scn.gait.plugin, scn.gait.config)
