@@ -55,6 +55,7 @@ from gymnasium import spaces
 
 from .interfaces import Randomizer, Simulator, TextureImage
 from .records import Observation
+from .rollout import begin_episode, take_step
 
 RewardFn = Callable[[Observation], float]
 
@@ -133,9 +134,7 @@ class EgoframeEnv(gym.Env):
         episode_seed = int(self.np_random.integers(0, 2**63 - 1))
         if options and "texture" in options:
             self.sim.set_texture(options["texture"])
-        if self._schedule is not None:
-            self._schedule.begin_episode(episode_seed)
-        o = self.sim.reset(episode_seed)
+        o = begin_episode(self.sim, self._schedule, episode_seed)  # the episode start of every egoframe loop
         self._steps = 0
         self._last = o
         return self._obs(o), self._info(o)
@@ -143,8 +142,7 @@ class EgoframeEnv(gym.Env):
     def step(self, action):
         if self._last is None:
             raise RuntimeError("call reset() before step()")
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_space.shape), -1.0, 1.0)
-        o = self.sim.step(a)
+        _a, o = take_step(self.sim, np.asarray(action, dtype=np.float64).reshape(self.action_space.shape))
         self._steps += 1
         self._last = o
         reward = float(self.reward_fn(o))
