@@ -105,13 +105,16 @@ def block(run: Path, cmd: str) -> str:
         lines.append("")
     ctrl = sorted({k.split(".")[2] for k in metrics if k.startswith("control.forward.") and k.endswith(".score_mean")})
     if ctrl:
-        lines += ["**Control** (forward on the patch terrain, score = metres forward in 14 s; mean [95 % interval], falls / episodes):", "",
-                  "| controller | score | falls |", "|---|---|---|"]
+        lines += ["**Control** (forward on the patch terrain, 20 episodes of 14 s; score 10·y − 10·|yaw| (eq. 8), mean [95 % interval]; "
+                  "y the mean metres walked forward; falls / episodes):", "",
+                  "| controller | score | y (m) | falls |", "|---|---|---|---|"]
         for c in ctrl:
             key = f"study.control.forward.{c}.score"
             score = (f"{metrics[key + '.mean']:.3f} [{metrics[key + '.lo']:.3f}, {metrics[key + '.hi']:.3f}]" if f"{key}.mean" in metrics
                      else f"{metrics[f'control.forward.{c}.score_mean']:.3f}")
-            lines.append(f"| {c} | {score} | {metrics.get(f'control.forward.{c}.falls', '—')} / {metrics.get(f'control.forward.{c}.episodes', '—')} |")
+            y = metrics.get(f"control.forward.{c}.y_mean")
+            lines.append(f"| {c} | {score} | {'—' if y is None else f'{y:.3f}'} | {metrics.get(f'control.forward.{c}.falls', '—')} / "
+                         f"{metrics.get(f'control.forward.{c}.episodes', '—')} |")
         lines += ["", "| A − B (paired per episode) | difference [95 % interval] | verdict |", "|---|---|---|"]
         for a, b in (("mpc+cnn_imu", "mpc+imu_ekf"), ("mpc+cnn", "mpc+imu_ekf"), ("mpc+imu_ekf", "open_loop"), ("mpc+cnn_imu", "open_loop")):
             for x, z, sign in ((a, b, 1), (b, a, -1)):

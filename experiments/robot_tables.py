@@ -44,7 +44,25 @@ def _control(m: dict, task: str, controller: str) -> str:
     if f"{p}.score_mean" not in m:
         return "—"
     score = f"{m[key + '.mean']:.2f} [{m[key + '.lo']:.2f}, {m[key + '.hi']:.2f}]" if f"{key}.mean" in m else f"{m[p + '.score_mean']:.2f}"
-    return f"{score}, {m.get(p + '.falls', '—')}/{m.get(p + '.episodes', '—')} falls"
+    y = m.get(p + ".y_mean")
+    walked = f", {y:.2f} m" if y is not None else ""
+    return f"{score}{walked}, {m.get(p + '.falls', '—')}/{m.get(p + '.episodes', '—')} falls"
+
+
+def _run_seconds(run: Path, stages: dict) -> tuple[float, str]:
+    """Stage time from an empty cache: stages.json's, else the stage folders' own records (a run
+    finished stage by stage has no stages.json; a stage without a record is named)."""
+    total = _stage_seconds(stages)
+    if total > 0:
+        return total, ""
+    missing = []
+    for name in ("gait", "collect", "train", "evaluate", "control"):
+        rec = run / name / "_stage.json"
+        if rec.is_file():
+            total += float(json.loads(rec.read_text()).get("seconds", 0.0))
+        else:
+            missing.append(name)
+    return total, (f" (without {', '.join(missing)})" if missing else "")
 
 
 def block(runs: list[Path], cmd: str) -> str:
@@ -74,7 +92,7 @@ def block(runs: list[Path], cmd: str) -> str:
             f"| `{robot}` | {clean:.3f} | {100 * m.get(f'{g}.fall_rate', 0):.0f} % | "
             f"{noisy:.3f} | {100 * m.get(f'{g}.with_noise.fall_rate', 0):.0f} % | "
             f"{rnd:.3f} | {100 * m.get(f'{g}.with_noise_randomized.fall_rate', 0):.0f} % | "
-            f"{_minutes(_stage_seconds(stages))} |")
+            f"{_minutes(_run_seconds(run, stages)[0])}{_run_seconds(run, stages)[1]} |")
         rows_models.append(f"| `{robot}` | " + " | ".join(_pooled_r2(m, x) for x in models) + " |")
         rows_control.append(f"| `{robot}` | " + " | ".join(_control(m, "forward", c) for c in controllers) + " |")
     sigma = "σ 0.2 action noise (the collection's), 20 episodes of 100 steps"
@@ -94,7 +112,8 @@ def block(runs: list[Path], cmd: str) -> str:
         "|---|" + "---|" * len(models),
         *rows_models,
         "",
-        "Forward task on grass, score = metres walked forward in 14 s (mean [95 % interval over episodes], falls / episodes):",
+        "Forward task on grass, 20 episodes of 14 s: score 10·y − 10·|yaw| (eq. 8; mean [95 % interval over episodes]), "
+        "then the mean metres walked forward y, and falls / episodes:",
         "",
         "| robot | " + " | ".join(controllers) + " |",
         "|---|" + "---|" * len(controllers),
