@@ -116,7 +116,8 @@ def block(run: Path, cmd: str) -> str:
             lines.append(f"| {c} | {score} | {'—' if y is None else f'{y:.3f}'} | {metrics.get(f'control.forward.{c}.falls', '—')} / "
                          f"{metrics.get(f'control.forward.{c}.episodes', '—')} |")
         lines += ["", "| A − B (paired per episode) | difference [95 % interval] | verdict |", "|---|---|---|"]
-        for a, b in (("mpc+cnn_imu", "mpc+imu_ekf"), ("mpc+cnn", "mpc+imu_ekf"), ("mpc+imu_ekf", "open_loop"), ("mpc+cnn_imu", "open_loop")):
+        for a, b in (("mpc+cnn_imu", "mpc+imu_ekf"), ("mpc+cnn", "mpc+imu_ekf"), ("mpc+cnn", "mpc+action_only"),
+                     ("mpc+action_only", "mpc+imu_ekf"), ("mpc+cnn", "open_loop"), ("mpc+imu_ekf", "open_loop"), ("mpc+cnn_imu", "open_loop")):
             for x, z, sign in ((a, b, 1), (b, a, -1)):
                 k = f"compare.control.forward.{x}_vs_{z}"
                 if f"{k}.diff" in metrics:
