@@ -51,3 +51,13 @@ def terrain_label(scenario) -> str | None:
 
 
 __all__ = ["task_names", "terrain_label", "terrain_spec"]
+
+
+def offline_only(spec) -> str:
+    """Why a model cannot run in a live episode ('' when it can): the shuffled-frames control, or
+    a config that says ``offline_only`` (a model reading privileged data, e.g. the friction oracle)."""
+    if getattr(spec.config, "frames", "real") == "shuffled":
+        return "sees shuffled frames, an offline control for prediction accuracy"
+    if getattr(spec.config, "offline_only", False):
+        return "reads privileged data (an offline bound for prediction accuracy)"
+    return ""

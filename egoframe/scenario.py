@@ -35,6 +35,7 @@ from typing import Any
 import attrs
 import yaml
 
+from .control_setup import offline_only
 from .config import format_problems, structure, unstructure
 from .errors import ConfigError, PluginError
 from .registry import Registry, default_registry, unknown_message
@@ -594,14 +595,9 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         if not c.startswith("mpc+") or c[4:] not in models:
             valid = ["open_loop", *(f"mpc+{n}" for n in names)]
             problems.add(("stages", "control", "controllers", i), unknown_message("controller", c, valid))
-        elif getattr(models[c[4:]].config, "frames", "real") == "shuffled":
+        elif why := offline_only(models[c[4:]]):
             problems.add(("stages", "control", "controllers", i),
-                         f"'{c}': model '{c[4:]}' sees shuffled frames, an offline control for prediction accuracy that cannot "
-                         "run in a live episode; leave it out of the controllers")
-        elif getattr(models[c[4:]].config, "offline_only", False):
-            problems.add(("stages", "control", "controllers", i),
-                         f"'{c}': model '{c[4:]}' reads privileged data (an offline bound for prediction accuracy) and cannot "
-                         "run in a live episode; leave it out of the controllers")
+                         f"'{c}': model '{c[4:]}' {why} and cannot run in a live episode; leave it out of the controllers")
     terrain = stages.control.terrain
     if terrain is not None and terrain not in [t.plugin for t in textures]:
         problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")

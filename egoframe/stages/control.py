@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from ..control import Controller, EpisodeResult, MPCController, OpenLoopController, parse_controller, run_control_episode
-from ..control_setup import task_names, terrain_label
+from ..control_setup import offline_only, task_names, terrain_label
 from ..control_tables import goal_table
 from ..errors import ArtifactError, ConfigError
 from ..pipeline_context import StageContext
@@ -79,12 +79,6 @@ def controller_names(ctx: StageContext) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ConfigError(f"stages.control.controllers: duplicate controller names in {list(names)}")
     return tuple(names)
-
-
-def offline_only(spec) -> bool:
-    """A model that cannot run in a live episode: the shuffled-frames control, or one whose config
-    says ``offline_only`` (a model reading privileged data, e.g. the friction oracle)."""
-    return getattr(spec.config, "frames", "real") == "shuffled" or bool(getattr(spec.config, "offline_only", False))
 
 
 def build_world(ctx: StageContext):
