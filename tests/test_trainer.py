@@ -390,7 +390,9 @@ def _with_base(model, base):
 
 
 def _report_fields(rep: FitReport) -> tuple:
-    return (rep.best_val_loss, rep.epochs, rep.samples_seen, repr([(r[0], r[2], r[3]) for r in rep.curve]), rep.info)
+    # encoder_dtype: recorded since the encoder's precision became a setting (the old loop predates it)
+    info = {k: v for k, v in rep.info.items() if k != "encoder_dtype"}
+    return (rep.best_val_loss, rep.epochs, rep.samples_seen, repr([(r[0], r[2], r[3]) for r in rep.curve]), info)
 
 
 def _same_weights(a, b) -> bool:
@@ -439,7 +441,7 @@ def fitted(ds, split, action_base, tmp_path_factory):
         "action_only_sw0": ActionOnlyModel(ActionOnlyConfig(max_epochs=2, span_weight=0.0)),
         "cnn": CnnModel(CnnConfig(max_epochs=1, lr=3e-3, **{**TINY, "base": None})),
         "cnn_residual": _with_base(CnnModel(CnnConfig(max_epochs=1, **TINY)), action_base),
-        "cnn_pooled": CnnModel(CnnConfig(max_epochs=1, **{**TINY, "base": None, "input_size": 16})),
+        "cnn_pooled": CnnModel(CnnConfig(max_epochs=1, **{**TINY, "base": None, "input_size": 16, "precision": "fp32"})),
         "cnn_memory": CnnModel(CnnConfig(max_epochs=1, memory=(2,), **{**TINY, "base": None})),
     }
     out = {}
@@ -506,7 +508,7 @@ def test_fine_tuning_now_reads_frames_as_the_model_does(ds, split, fitted):
     head_fine_tune(ref, ds, rows, val_rows, mode="full", seconds=None, epochs=2, seed=1, lr=None)
     new.fine_tune(ds, rows, val_rows, mode="full", max_epochs=2, seed=1)
     diff = np.abs(new.predict_rows(ds, np.arange(len(ds))) - ref.predict_rows(ds, np.arange(len(ds))))
-    assert diff.max() < 1e-6  # measured: 1.5e-9 (numpy vs torch average pooling, float32)
+    assert diff.max() < 1e-6  # measured: 1.5e-9 (numpy vs torch average pooling, float32; bf16 would round the difference up)
 
 
 def test_fit_and_fine_tune_run_the_one_trainer(ds, split, monkeypatch):

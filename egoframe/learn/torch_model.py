@@ -111,6 +111,24 @@ def pick_device(name: str) -> torch.device:
     return torch.device("cpu")
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 natively (a CUDA GPU that supports it, or a CPU with
+    AVX-512 BF16 / AMX as oneDNN reports it): where bf16 autocast is faster, not emulated."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a torch build without oneDNN
+        return False
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype:
+    """The autocast dtype of a frame encoder for a config's ``precision`` (auto, bf16, fp32)."""
+    if precision == "bf16" or (precision == "auto" and native_bf16(device)):
+        return torch.bfloat16
+    return torch.float32
+
+
 class TorchSelfModel(SelfModel):
     uses_frames: ClassVar[bool] = False
     uses_imu: ClassVar[bool] = False
@@ -317,9 +335,24 @@ class TorchSelfModel(SelfModel):
     def _t(self, a: np.ndarray | None) -> torch.Tensor | None:
         return None if a is None else torch.as_tensor(np.require(a, requirements=("C", "W")), device=self.device)
 
+    @property
+    def encoder_dtype(self) -> torch.dtype:
+        """What the frame encoder computes in (its config's ``precision``; float32 without one)."""
+        return autocast_dtype(getattr(self.config, "precision", "fp32"), self.device)
+
+    def _encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """The frame encoder's embedding, float32, the encoder itself under autocast to
+        :attr:`encoder_dtype` (the heads stay float32)."""
+        dtype = self.encoder_dtype
+        if dtype == torch.float32:
+            return self.net.encode(frames)
+        with torch.autocast(self.device.type, dtype=dtype):
+            emb = self.net.encode(frames)
+        return emb.float()
+
     def _forward(self, frames, vec, act, extra) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Batched over rows, one candidate each: returns (main (B, out_dim), emb)."""
-        emb = self.net.encode(self._t(frames)) if self.uses_frames else None
+        emb = self._encode(self._t(frames)) if self.uses_frames else None
         out = self.net.heads(emb, self._t(vec), self._t(act)[:, None, :], None if extra is None else self._t(extra)[:, None, :])[:, 0]
         if self.residual:
             out = out + self._t(extra)
@@ -459,7 +492,8 @@ class TorchSelfModel(SelfModel):
             samples_per_s=result.samples_seen / max(result.train_seconds, 1e-9),
             curve=tuple(curve),
             info={"device": str(self.device), "parameters": int(n_params), "train_rows": int(len(train_rows)), "val_rows": int(len(val_rows)),
-                  "stopped_by": result.stopped_by, "lr": c.lr},
+                  "stopped_by": result.stopped_by, "lr": c.lr,
+                  **({"encoder_dtype": str(self.encoder_dtype).removeprefix("torch.")} if self.uses_frames else {})},
         )
         if log_dir is not None:
             write_curve(Path(log_dir), curve, title=f"{self.name or type(self).__name__}")
@@ -654,7 +688,7 @@ class TorchSelfModel(SelfModel):
         N = len(cands)
         self.net.eval()
         if self.uses_frames and self._emb is None:
-            self._emb = self.net.encode(self._t(self._prepare_frames(self._frames[None])))
+            self._emb = self._encode(self._t(self._prepare_frames(self._frames[None])))
         act = np.concatenate([np.broadcast_to(self._prev_action, (N, self.n_joints)), cands], axis=1)[None]
         extra = None
         if self.residual:

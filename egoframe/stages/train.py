@@ -75,6 +75,9 @@ def set_determinism(threads: int | None) -> int:
     n = int(threads or os.cpu_count() or 1)
     torch.set_num_threads(n)
     torch.use_deterministic_algorithms(True, warn_only=True)
+    # deterministic mode also fills every new tensor with NaN to expose reads of uninitialised
+    # memory: a debugging aid that changes no result and cost ~10 % of a cnn training step
+    torch.utils.deterministic.fill_uninitialized_memory = False
     return n
 
 

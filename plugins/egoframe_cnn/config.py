@@ -10,6 +10,9 @@ from egoframe.learn.config import TrainFields
 #: the visual-input controls of :attr:`CnnConfig.frames`
 FRAME_MODES = ("real", "shuffled", "blank")
 
+#: the choices of :attr:`CnnConfig.precision`
+PRECISIONS = ("auto", "bf16", "fp32")
+
 #: preset → (input_size, channels, pair_dim, emb_dim)
 PRESETS = {
     "small": (64, (8, 16, 32, 64), 128, 256),
@@ -37,6 +40,13 @@ class CnnConfig(TrainFields):
         "another episode ('shuffled': an offline control, not usable online) or all-zero frames ('blank': the paper's "
         "'only action' control); see docs/self_models.md",
         choices=FRAME_MODES,
+    )
+    precision: str = field(
+        "auto",
+        "arithmetic of the frame encoder (convolutions and their layers; heads stay float32), in training and prediction "
+        "alike: bf16 (torch autocast; measured equal accuracy at 1.5-2x the speed, docs/self_models.md), fp32, or auto "
+        "(bf16 where the device computes it natively: a CPU with AVX-512 BF16/AMX or a CUDA GPU; otherwise fp32)",
+        choices=PRECISIONS,
     )
     augment: bool = field(True, "apply the scenario's training-time frame augmentation (randomizers with `at: train`); false: the ablation")
     base: str | None = field(

@@ -34,6 +34,17 @@ from egoframe.learn.torch_model import TorchSelfModel
 from .config import CnnConfig, CnnImuConfig
 
 
+def _standardise(x: torch.Tensor, dims: tuple[int, ...]) -> torch.Tensor:
+    """``(x − mean) / (std + 0.01)`` over ``dims`` (std with Bessel's correction), the two-pass
+    sums written out: torch's ``std`` over several dims is ~7x slower on CPU than these means."""
+    c = x - x.mean(dim=dims, keepdim=True)
+    n = 1
+    for d in dims:
+        n *= x.shape[d]
+    var = (c * c).mean(dim=dims, keepdim=True) * (n / max(n - 1, 1))
+    return c / (var.sqrt() + 1e-2)
+
+
 class PairEncoder(nn.Module):
     """``n_frames`` step frames as adjacent pairs, then ``n_memory`` memory frames (each the newest
     frame of an earlier step, encoded alone by the same convolutions as a pair (frame, 0))."""
@@ -68,9 +79,7 @@ class PairEncoder(nn.Module):
         B, Fn, H, W = x.shape
         if H != self.input_size or W != self.input_size:
             x = F.adaptive_avg_pool2d(x, self.input_size)
-        mean = x.mean(dim=(1, 2, 3), keepdim=True)
-        std = x.std(dim=(1, 2, 3), keepdim=True)
-        x = (x - mean) / (std + 1e-2)
+        x = _standardise(x, (1, 2, 3))
         if Fn < 2:
             x = torch.cat([x, x], dim=1)
         a, d = x[:, :-1], 3.0 * (x[:, 1:] - x[:, :-1])
@@ -82,10 +91,30 @@ class PairEncoder(nn.Module):
             m = memory.float() * (1.0 / 255.0)
             if m.shape[-1] != self.input_size or m.shape[-2] != self.input_size:
                 m = F.adaptive_avg_pool2d(m, self.input_size)
-            m = (m - m.mean(dim=(2, 3), keepdim=True)) / (m.std(dim=(2, 3), keepdim=True) + 1e-2)
+            m = _standardise(m, (2, 3))
             singles = torch.stack([m, torch.zeros_like(m)], dim=2).reshape(B * self.n_memory, 2, self.input_size, self.input_size)
             t = torch.cat([t, self.pair_fc(self.convs(singles).flatten(1)).reshape(B, -1)], dim=1)
         return self.out(t)
+
+
+def pool_frames(frames: np.ndarray, size: int) -> np.ndarray:
+    """Average-pool uint8 frames (n, F, H, W) to ``size``² float32 when H and W are multiples of
+    it; frames of another side come back unchanged (the encoder's adaptive pooling takes them).
+
+    The block sums are exact integers (uint16 up to 257 pixels a block, else int32), divided once:
+    the same float32 values as ``mean(dtype=float32)`` over the blocks, about 4x faster."""
+    frames = np.asarray(frames)
+    n, f, h, w = frames.shape
+    if (h == size and w == size) or h % size or w % size:
+        return frames
+    kh, kw = h // size, w // size
+    if frames.dtype != np.uint8:
+        return frames.reshape(n, f, size, kh, size, kw).mean(axis=(3, 5), dtype=np.float32)
+    acc = np.zeros((n, f, size, size), np.uint16 if kh * kw <= 257 else np.int32)
+    for i in range(kh):
+        for j in range(kw):
+            acc += frames[:, :, i::kh, j::kw]
+    return acc.astype(np.float32) / np.float32(kh * kw)
 
 
 def _reads_imu(model) -> bool:
@@ -116,6 +145,9 @@ class CnnModel(TorchSelfModel):
         # a cnn checkpoint written before the `base` option existed is the standalone model
         if cls.config_cls is CnnConfig and "base" not in config:
             config = {**config, "base": None}
+        # one written before `precision` existed was trained, and is run, in float32
+        if "precision" not in config:
+            config = {**config, "precision": "fp32"}
         return config
 
     def set_base(self, base) -> None:
@@ -132,13 +164,7 @@ class CnnModel(TorchSelfModel):
         """Average-pool to input_size² in numpy when the side is a multiple of it (the loader
         thread does this during training); otherwise the encoder's adaptive pooling does it."""
         size = self.config.resolved()[0]
-        n, f, h, w = frames.shape
-        if h == size and w == size:
-            return frames
-        if h % size or w % size:
-            return frames
-        kh, kw = h // size, w // size
-        return frames.reshape(n, f, size, kh, size, kw).mean(axis=(3, 5), dtype=np.float32)
+        return pool_frames(frames, size)
 
     def _make_encoder(self, frame_shape):
         size, ch, pd, ed = self.config.resolved()

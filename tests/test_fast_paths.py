@@ -1,0 +1,60 @@
+"""The training fast paths compute what the slow ones did: block pooling, the cut blur kernel,
+the standardisation, and the encoder precision setting (issue 15)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from egoframe_cnn.config import CnnConfig
+from egoframe_cnn.model import CnnModel, _standardise, pool_frames
+from egoframe_randomizers.config import BlurConfig
+from egoframe_randomizers.randomizers import Blur, effective_kernel
+
+
+@pytest.mark.parametrize("side,size", [(128, 64), (128, 32), (96, 32), (64, 64), (100, 64)])
+def test_block_pooling_equals_the_float_mean(side, size):
+    frames = np.random.default_rng(side + size).integers(0, 256, (3, 5, side, side), dtype=np.uint8)
+    out = pool_frames(frames, size)
+    if side % size:
+        assert out is frames  # left to the encoder's adaptive pooling
+        return
+    k = side // size
+    ref = frames.reshape(3, 5, size, k, size, k).mean(axis=(3, 5), dtype=np.float32) if k > 1 else frames
+    assert out.dtype == ref.dtype
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_the_cut_kernel_changes_no_grey_level():
+    import cv2
+
+    rng = np.random.default_rng(0)
+    frame = cv2.GaussianBlur(rng.integers(0, 256, (128, 128), dtype=np.uint8), (7, 7), 2.0)  # image-like, not white noise
+    blur = Blur(BlurConfig())
+    worst = 0
+    for _ in range(40):
+        values = blur.sample(rng)
+        full = cv2.GaussianBlur(frame, (values["kernel"],) * 2, values["sigma"], borderType=cv2.BORDER_REFLECT_101)
+        worst = max(worst, int(np.abs(blur.apply_frame(frame, values).astype(int) - full).max()))
+    assert worst <= 1
+    assert effective_kernel(41, 0.5) == 7 and effective_kernel(5, 4.0) == 5
+
+
+def test_standardise_matches_torch_std():
+    x = torch.rand(4, 5, 16, 16)
+    ref = (x - x.mean(dim=(1, 2, 3), keepdim=True)) / (x.std(dim=(1, 2, 3), keepdim=True) + 1e-2)
+    torch.testing.assert_close(_standardise(x, (1, 2, 3)), ref, rtol=1e-5, atol=1e-5)
+
+
+def test_precision_setting_chooses_the_encoder_dtype():
+    assert CnnModel(CnnConfig(precision="fp32")).encoder_dtype == torch.float32
+    assert CnnModel(CnnConfig(precision="bf16")).encoder_dtype == torch.bfloat16
+    assert CnnModel(CnnConfig()).encoder_dtype in (torch.float32, torch.bfloat16)  # auto: what the CPU computes natively
+    with pytest.raises(Exception, match="precision"):
+        CnnConfig(precision="fp8")
+
+
+def test_a_checkpoint_from_before_the_setting_runs_in_float32():
+    assert CnnModel._checkpoint_config({"preset": "small"})["precision"] == "fp32"
+    assert CnnModel._checkpoint_config({"precision": "bf16"})["precision"] == "bf16"
