@@ -1,13 +1,17 @@
 """Planning time per control step of the ``mpc`` planner (greedy, CEM, MPPI).
 
 Two predictors: ``linear`` (a trivial model: the planner's and the score function's own
-overhead) and ``cnn`` (the default visual self-model of the ``cnn`` plugin with untrained
-weights, a 5×128×128 context — timing does not depend on the weights). Prints the machine, its
+overhead) and ``cnn`` (the default visual self-model of the ``cnn`` plugin — a residual on an
+``action_only`` base, both with untrained weights, a 5×128×128 context — timing does not depend
+on the weights). Prints the machine, its
 load and the versions, then one line per (predictor, planner mode): mean and p95 milliseconds
 per step. The timing loop is the harness's (``egoframe.bench.time_mpc``, also behind the
 ``plan`` figure of ``egoframe bench``, which times the default greedy planner with a trained cnn).
 
     python benchmarks/bench_planning.py [--steps 30] [--threads 2] [--warmup 3]
+
+Each line gives the wall and the CPU milliseconds per step; "bf16" plans under
+``stages.control.plan_precision: bf16`` (the self-model ability ``plan_precision``).
 
 The first few dozen cnn plans of a process are several times slower than the later ones (the
 allocator and oneDNN warming up: measured 190 ms → 10–25 ms per greedy step after ~30 plans on
@@ -30,6 +34,8 @@ MODES = {
     "greedy N=50": {},
     "cem H=3 N=50 it=3": {"mode": "cem", "horizon": 3, "iterations": 3},
     "mppi H=3 N=50 it=2": {"mode": "mppi", "horizon": 3, "iterations": 2},
+    "mppi H=3 N=512 it=6": {"mode": "mppi", "horizon": 3, "iterations": 6, "candidates": 512},  # TD-MPC2's sizes
+    "mppi H=3 N=512 it=6 bf16": {"mode": "mppi", "horizon": 3, "iterations": 6, "candidates": 512, "_precision": "bf16"},
 }
 
 
@@ -50,18 +56,25 @@ class Linear:
 
 
 def cnn_model():
+    """The default ``cnn``: a visual residual on an ``action_only`` base (both untrained)."""
     import torch
 
     from egoframe.learn.normalization import Normalizer
+    from egoframe_baselines.config import ActionOnlyConfig
+    from egoframe_baselines.model import ActionOnlyModel
     from egoframe_cnn.config import CnnConfig
     from egoframe_cnn.model import CnnModel
 
-    m = CnnModel(CnnConfig(base=None))  # the standalone visual model (no base to wire up here)
+    norm = Normalizer.fit(np.random.default_rng(0).normal(size=(100, 6)))
+    base = ActionOnlyModel(ActionOnlyConfig())
+    base.net, base.y_norm, base.s_norm = base._build_net(), norm, norm
+    base.start_episode()
+    m = CnnModel(CnnConfig())
+    m.set_base(base)
     m.frame_shape = (5, 128, 128)
-    m.net = m._build_net()
-    m.y_norm = Normalizer.fit(np.random.default_rng(0).normal(size=(100, 6)))
+    m.net, m.y_norm, m.s_norm = m._build_net(), norm, norm
     m.start_episode()
-    n_params = sum(p.numel() for p in m.net.parameters())
+    n_params = sum(p.numel() for p in m.net.parameters()) + sum(p.numel() for p in base.net.parameters())
     return m, n_params, torch.get_num_threads()
 
 
@@ -95,6 +108,12 @@ def main():
         if n_params:
             print(f"cnn: {n_params} parameters, torch threads {threads}")
         for label, cfg in MODES.items():
+            cfg = dict(cfg)
+            precision = cfg.pop("_precision", "fp32")
+            if hasattr(model, "set_plan_precision"):
+                model.set_plan_precision(precision)  # (stages.control.plan_precision)
+            elif precision != "fp32":
+                continue
             planner = reg.build("planner", "mpc", cfg)
             ctrl = MPCController(model, planner, reg.build("task", "forward"))
             rng = np.random.default_rng(0)
@@ -102,9 +121,10 @@ def main():
             observations = [obs(rng) for _ in range(n)]
             actions = [rng.uniform(-1, 1, 12) for _ in range(n)]
             nominals = [np.clip(rng.normal(0, 0.3, (planner.horizon, 12)), -1, 1) for _ in range(n)]
-            times, _cpu, _observe = time_mpc(ctrl, observations, actions, lambda t: nominals[t], args.steps, warmup=args.warmup)
-            ms = np.array(times) * 1e3
-            print(f"{mname:7s} {label:20s} plan+exec-predict {ms.mean():7.2f} ms/step (p95 {np.percentile(ms, 95):7.2f})")
+            times, cpu, _observe = time_mpc(ctrl, observations, actions, lambda t: nominals[t], args.steps, warmup=args.warmup)
+            ms, cpu_ms = np.array(times) * 1e3, np.array(cpu) * 1e3
+            print(f"{mname:7s} {label:20s} plan+exec-predict {ms.mean():7.2f} ms/step (p95 {np.percentile(ms, 95):7.2f}), "
+                  f"CPU {cpu_ms.mean():7.2f} ms/step")
     print(f"load average at the end: {(load_avg() or ['?'])[0]}")
 
 

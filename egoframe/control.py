@@ -103,21 +103,23 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
             if motion.shape != (n, 6):
                 raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
             return np.asarray(task.reward(motion, state), dtype=np.float64)
-        total = np.zeros(n)
+        # every step of every sequence has the same context: one batched prediction of all N·H steps
+        motions = np.asarray(model.predict(seqs.reshape(n * horizon, seqs.shape[2])), dtype=np.float64)
+        if motions.shape != (n * horizon, 6):
+            raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motions.shape}, expected ({n * horizon}, 6)")
+        motions = motions.reshape(n, horizon, 6)
+        total = np.asarray(task.reward(motions[:, 0], state), dtype=np.float64)
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
-        for h in range(horizon):
-            motion = np.asarray(model.predict(seqs[:, h]), dtype=np.float64)
-            if motion.shape != (n, 6):
-                raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motion.shape}, expected ({n}, 6)")
-            if h == 0:
-                r = np.asarray(task.reward(motion, state), dtype=np.float64)
+        for h in range(1, horizon):
+            m = motions[:, h - 1]
+            x, y, yaw = planar.advance(x, y, yaw, m[:, 0], m[:, 1], m[:, 5])
+            if getattr(task, "vectorised_state", False):  # a duck-typed task may lack the attribute
+                r = np.asarray(task.reward(motions[:, h], TaskState(x, y, yaw)), dtype=np.float64)
             else:
                 r = np.concatenate(
-                    [np.asarray(task.reward(motion[i : i + 1], TaskState(x[i], y[i], yaw[i])), dtype=np.float64) for i in range(n)]
+                    [np.asarray(task.reward(motions[i : i + 1, h], TaskState(x[i], y[i], yaw[i])), dtype=np.float64) for i in range(n)]
                 )
             total += (discount**h) * r
-            if h + 1 < horizon:
-                x, y, yaw = planar.advance(x, y, yaw, motion[:, 0], motion[:, 1], motion[:, 5])
         return total
 
     return score

@@ -104,6 +104,13 @@ class ScoreBackwards(Forward):
         return -super().score(x, y, yaw)
 
 
+class FirstPoseForAll(Forward):  # declares vectorised_state but reads one pose for every row
+    def reward(self, motion, state):
+        m = np.asarray(motion, np.float64)
+        yaw = float(np.ravel(state.yaw)[0])
+        return 2.0 * m[:, 1] - np.abs(m[:, 0]) - 0.5 * np.abs(yaw + m[:, 5])
+
+
 class Undeclared(Forward):
     reward_signs = None
     score_signs = None
@@ -127,6 +134,16 @@ def test_the_declared_direction_is_checked_generically():
     with pytest.warns(UserWarning, match="declares no reward_signs"):
         check_task(lambda: Undeclared(TaskConfig()))
     check_task(lambda: Forward(TaskConfig()))  # the built-in declares its direction and passes
+
+
+def test_a_task_that_claims_a_vectorised_state_but_reads_one_pose_is_caught():
+    with pytest.raises(AssertionError, match=r"vectorised_state: the reward of the motion .* must read row i's pose"):
+        check_task(lambda: FirstPoseForAll(TaskConfig()))
+    FirstPoseForAll.vectorised_state = False
+    try:
+        check_task(lambda: FirstPoseForAll(TaskConfig()))  # without the claim, planning calls it row by row: sound
+    finally:
+        del FirstPoseForAll.vectorised_state
 
 
 # ------------------------------------------------------------------ textures
@@ -303,3 +320,34 @@ def test_a_reset_pose_from_before_settling_is_caught():
     check_simulator(lambda: DartSimulator(cfg), steps=2)
     with pytest.raises(AssertionError, match="before settling"):
         check_simulator(lambda: SpawnPose(cfg), steps=2)
+
+
+# ------------------------------------------------------------------ plan precision
+def test_a_plan_precision_that_changes_the_predictions_is_caught(ds):
+    pytest.importorskip("torch")
+    from egoframe_baselines.config import ActionOnlyConfig
+    from egoframe_baselines.model import ActionOnlyModel
+
+    from egoframe.testing.selfmodel import check_plan_precision
+
+    class WrongLowPrecision(ActionOnlyModel):  # its "bf16" path scales the batch: something else entirely
+        def predict(self, candidates):
+            out = super().predict(candidates)
+            return out * 1.5 if len(candidates) > 1 and getattr(self, "_low", False) else out
+
+        def set_plan_precision(self, precision):
+            super().set_plan_precision(precision)
+            self._low = precision == "bf16"
+
+    from egoframe.dataset import split_by_episode
+
+    split = split_by_episode(ds, val_fraction=0.2, test_fraction=0.2, seed=0)
+    ep = int(np.asarray(ds.episode)[split.test[0]])
+    for cls in (WrongLowPrecision, ActionOnlyModel):
+        m = cls(ActionOnlyConfig(max_epochs=2))
+        m.fit(ds, split.train, split.val, seed=0)
+        if cls is WrongLowPrecision:
+            with pytest.raises(AssertionError, match="under plan precision bf16 differs from float32"):
+                check_plan_precision(m, ds, ep, seed=0)
+        else:
+            check_plan_precision(m, ds, ep, seed=0)  # the sound model passes

@@ -172,6 +172,32 @@ def test_score_fn_rolls_the_task_state_forward():
     later = [state for n, state in seen if n == 1]  # steps 1, 2 are scored one candidate at a time
     assert (later[0].x, later[0].y, later[0].yaw) == pytest.approx((st.x, st.y, st.yaw))
 
+    # a task that takes a state of arrays is called once per step, with every candidate's own pose
+    seen.clear()
+    RecordingTask.vectorised_state = True
+    r_vec = make_score_fn(TurnModel(), RecordingTask(), TaskState(yaw=0.1))(seqs)
+    np.testing.assert_allclose(r_vec, r)
+    assert [n for n, _ in seen] == [2, 2, 2]
+    assert np.asarray(seen[1][1].yaw) == pytest.approx([st.yaw, 0.1 - 0.25])
+
+
+def test_multi_step_scores_predict_all_steps_in_one_batch():
+    calls = []
+
+    class CountingModel:
+        def predict(self, candidates):
+            calls.append(len(candidates))
+            m = np.zeros((len(candidates), 6))
+            m[:, 1] = candidates[:, 0]
+            return m
+
+    seqs = np.random.default_rng(0).uniform(-1, 1, (7, 4, 12))
+    from egoframe_tasks.tasks import Forward
+
+    r = make_score_fn(CountingModel(), Forward(), TaskState())(seqs)
+    assert calls == [28]
+    np.testing.assert_allclose(r, 2.0 * seqs[:, :, 0].sum(axis=1))
+
 
 # ----------------------------------------------------------------- scoring
 def test_net_motion_counts_turns_beyond_half_a_circle():

@@ -30,8 +30,8 @@ def ground_ds(tmp_path_factory):
 
 # ------------------------------------------------------------------ declarations
 def test_every_ability_is_documented_and_unknown_names_are_refused():
-    assert set(ABILITIES) == {"set_base", "fine_tune", "span", "training_augmentation", "memory", "offline_only"}
-    for name in ("set_base", "fine_tune", "set_training_augmentation"):
+    assert set(ABILITIES) == {"set_base", "fine_tune", "span", "training_augmentation", "memory", "plan_precision", "offline_only"}
+    for name in ("set_base", "fine_tune", "set_training_augmentation", "set_plan_precision"):
         assert getattr(SelfModel, name).__doc__, name  # the placeholder documents the method
     with pytest.raises(ValueError, match="unknown self-model ability 'fly'"):
         RidgeModel(RidgeConfig()).supports("fly")
@@ -55,16 +55,16 @@ def test_the_built_in_torch_models_declare_what_their_configuration_gives():
     from egoframe_cnn.model import CnnImuModel, CnnModel
 
     cases = {
-        "action_only": (ActionOnlyModel(ActionOnlyConfig()), ("fine_tune", "span")),
-        "action_only span 1": (ActionOnlyModel(ActionOnlyConfig(span=1)), ("fine_tune",)),
+        "action_only": (ActionOnlyModel(ActionOnlyConfig()), ("fine_tune", "span", "plan_precision")),
+        "action_only span 1": (ActionOnlyModel(ActionOnlyConfig(span=1)), ("fine_tune", "plan_precision")),
         "friction_oracle": (FrictionOracleModel(ActionOnlyConfig()), ("fine_tune", "span", "offline_only")),
         "friction_oracle_imu": (FrictionOracleImuModel(ImuEkfConfig()), ("fine_tune", "span", "offline_only")),
-        "cnn (residual on action_only)": (CnnModel(CnnConfig()), ("set_base", "fine_tune", "span", "training_augmentation")),
-        "cnn standalone": (CnnModel(CnnConfig(base=None)), ("fine_tune", "span", "training_augmentation")),
-        "cnn augment: false": (CnnModel(CnnConfig(base=None, augment=False)), ("fine_tune", "span")),
-        "cnn memory": (CnnModel(CnnConfig(base=None, memory=(4, 8))), ("fine_tune", "span", "training_augmentation", "memory")),
+        "cnn (residual on action_only)": (CnnModel(CnnConfig()), ("set_base", "fine_tune", "span", "training_augmentation", "plan_precision")),
+        "cnn standalone": (CnnModel(CnnConfig(base=None)), ("fine_tune", "span", "training_augmentation", "plan_precision")),
+        "cnn augment: false": (CnnModel(CnnConfig(base=None, augment=False)), ("fine_tune", "span", "plan_precision")),
+        "cnn memory": (CnnModel(CnnConfig(base=None, memory=(4, 8))), ("fine_tune", "span", "training_augmentation", "memory", "plan_precision")),
         "cnn shuffled frames": (CnnModel(CnnConfig(base=None, frames="shuffled")), ("fine_tune", "span", "training_augmentation", "offline_only")),
-        "cnn_imu": (CnnImuModel(CnnImuConfig()), ("set_base", "fine_tune", "span", "training_augmentation")),
+        "cnn_imu": (CnnImuModel(CnnImuConfig()), ("set_base", "fine_tune", "span", "training_augmentation", "plan_precision")),
     }
     for label, (model, abilities) in cases.items():
         assert model.abilities() == abilities, label

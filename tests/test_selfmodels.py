@@ -77,7 +77,7 @@ def validation_loss(model, ds, rows):
 
 def test_action_only_contract(ds):
     out = check_self_model(lambda: ActionOnlyModel(ActionOnlyConfig(max_seconds=None, max_epochs=20)), lambda: ds)
-    assert out["abilities"] == ("fine_tune", "span")  # the kit fine-tuned it and checked its span
+    assert out["abilities"] == ("fine_tune", "span", "plan_precision")  # the kit fine-tuned it and checked its span
 
 
 def test_imu_ekf_contract(ds):
@@ -104,7 +104,7 @@ def action_base(ds, split):
 
 def test_cnn_standalone_contract(ds):
     out = check_self_model(lambda: CnnModel(CnnConfig(max_epochs=5, lr=3e-3, **STANDALONE)), lambda: ds)
-    assert out["abilities"] == ("fine_tune", "span", "training_augmentation")
+    assert out["abilities"] == ("fine_tune", "span", "training_augmentation", "plan_precision")
 
 
 def test_cnn_contract_pooled_input(ds):

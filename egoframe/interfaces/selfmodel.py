@@ -15,7 +15,8 @@ privileged ``base_pose`` or ``motion`` of an observation.
 **Optional abilities** (:data:`ABILITIES`): beyond the required methods a model may have
 ``set_base`` (a residual on a frozen base model), ``fine_tune`` (continue training on new
 rows), ``span`` (predict the motion over several steps), ``training_augmentation`` (frame
-randomizers on training batches), ``memory`` (frames of earlier steps) and ``offline_only``
+randomizers on training batches), ``plan_precision`` (plan in bfloat16), ``memory`` (frames of
+earlier steps) and ``offline_only``
 (reads something a live robot cannot sense, e.g. ``uses_ground``). Callers ask
 :meth:`SelfModel.supports` instead of probing with ``hasattr``/``getattr``; the contract kit
 (:func:`egoframe.testing.selfmodel.check_self_model`) checks that a model honours every ability
@@ -67,6 +68,8 @@ ABILITIES: dict[str, str] = {
                              "never at prediction",
     "memory": "memory (non-empty): the newest frames of the observations that many steps back join the context, the "
               "same frames offline and online",
+    "plan_precision": "set_plan_precision('bf16' or 'fp32') sets the arithmetic of predictions of many candidates from one "
+                      "context at once (planning); single-candidate and offline predictions stay float32",
     "offline_only": "the model reads something a live robot cannot sense (uses_ground: the privileged ground under the "
                     "feet; a control such as shuffled frames): offline accuracy only, observe() refuses",
 }
@@ -76,7 +79,11 @@ ABILITY_METHODS: dict[str, str] = {
     "set_base": "set_base",
     "fine_tune": "fine_tune",
     "training_augmentation": "set_training_augmentation",
+    "plan_precision": "set_plan_precision",
 }
+
+#: the arithmetic a model with the ``plan_precision`` ability may be asked to plan in
+PLAN_PRECISIONS = ("fp32", "bf16")
 
 
 class AbilityNotSupported(AttributeError, NotImplementedError):
@@ -258,6 +265,14 @@ class SelfModel(abc.ABC):
     def set_training_augmentation(self, randomizers: list[Any]) -> None:
         """Frame randomizers (``moment == "frame"``) to apply to the frames of training batches,
         per frame, never at prediction (the ``training_augmentation`` ability)."""
+
+    @optional("plan_precision")
+    def set_plan_precision(self, precision: str) -> None:
+        """Compute predictions of many candidates from one context (:meth:`predict` and
+        :meth:`predict_span` with N > 1 rows, what a planner asks) in ``precision``, one of
+        :data:`PLAN_PRECISIONS` (the ``plan_precision`` ability): ``"bf16"`` trades a little
+        precision for speed where the hardware has bfloat16 units; one-row and offline
+        predictions are unaffected. A residual model passes the setting to its base."""
 
     # ------------------------------------------------------------ persistence
     @abc.abstractmethod

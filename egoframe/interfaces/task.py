@@ -57,6 +57,11 @@ class Task(abc.ABC):
     attributes computed from the config. All are checked from the episode's start
     (``TaskState()``, the net displacement 0).
 
+    Optional: ``vectorised_state = True`` declares that :meth:`reward` also takes a state whose
+    ``x``, ``y`` and ``yaw`` are arrays (N,), one pose per motion row, and then gives the same
+    rewards as N one-row calls (the contract suite checks it). Multi-step planning scores every
+    candidate from its own predicted pose: with the flag in one call, without it in N calls.
+
     Optional: :meth:`episode_metrics` — task-specific measures of an episode beyond the score
     (``goto``: the final distance to the goal and success), reported by the control stage per
     controller as ``control.<task>.<controller>.<name>_mean`` (and the per-episode list).
@@ -67,6 +72,7 @@ class Task(abc.ABC):
     score_signs: dict[str, float] | None = None
     reward_directions: list[tuple[dict[str, float], float]] | None = None
     score_directions: list[tuple[dict[str, float], float]] | None = None
+    vectorised_state: bool = False
 
     @abc.abstractmethod
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:

@@ -69,9 +69,16 @@ class SelfModelNet(nn.Module):
         if extra is not None:
             parts.append(extra)
         h = self.branch(torch.cat(parts, dim=-1))
-        if emb is not None:
-            h = torch.cat([h, emb[:, None, :].expand(B, N, emb.shape[-1])], dim=-1)
-        return self.head(h)
+        if emb is None:
+            return self.head(h)
+        if N == 1:  # a batch of contexts, one candidate each (training): the layer as written
+            return self.head(torch.cat([h, emb[:, None, :]], dim=-1))
+        # many candidates per context (planning): the embedding's share of the first head layer is
+        # the same for every candidate, so compute it once per context instead of N times
+        first = self.head[0]
+        nb = h.shape[-1]
+        ctx = emb @ first.weight[:, nb:].T + first.bias  # (B, head)
+        return self.head[1:](h @ first.weight[:, :nb].T + ctx[:, None, :])
 
     def aux(self, emb: torch.Tensor | None, prev_act: torch.Tensor) -> torch.Tensor | None:
         if self.aux_head is None or emb is None:

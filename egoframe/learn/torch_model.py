@@ -58,7 +58,7 @@ import torch
 
 from ..errors import ArtifactError, ConfigError
 from ..interfaces.randomizer import apply_frame_at
-from ..interfaces.selfmodel import FitReport, SelfModel
+from ..interfaces.selfmodel import PLAN_PRECISIONS, FitReport, SelfModel
 from ..records import Observation
 from .batches import FrameReader, evenly_spaced
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -186,12 +186,14 @@ class TorchSelfModel(SelfModel):
     def supports(self, ability: str) -> bool:
         """:meth:`SelfModel.supports`: every torch model can ``fine_tune``; ``set_base`` only a
         :attr:`residual` one; ``training_augmentation`` only a visual one whose config does not
-        say ``augment: false``; ``span``, ``memory`` and ``offline_only`` from the config and
-        the inputs."""
+        say ``augment: false``; ``plan_precision`` every model that can run online; ``span``,
+        ``memory`` and ``offline_only`` from the config and the inputs."""
         if ability == "set_base":
             return bool(self.residual)
         if ability == "training_augmentation":
             return bool(self.uses_frames) and bool(getattr(self.config, "augment", True))
+        if ability == "plan_precision":
+            return not self.offline_only  # a model that cannot run online never plans
         return super().supports(ability)
 
     @property
@@ -205,6 +207,16 @@ class TorchSelfModel(SelfModel):
         if not self.residual:
             raise ConfigError(f"{self.name or type(self).__name__} is not a residual model; it takes no base model")
         self.base = base
+
+    def set_plan_precision(self, precision: str) -> None:
+        """The ``plan_precision`` ability: batched candidate predictions (N > 1) under bf16
+        autocast (the network's matrix products; measured ~3x faster on a CPU with AMX, predictions
+        within ~1 % of the float32 ones, docs/control.md) or float32. Passed on to a torch base."""
+        if precision not in PLAN_PRECISIONS:
+            raise ValueError(f"plan precision must be one of {', '.join(PLAN_PRECISIONS)}, got {precision!r}")
+        self._plan_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        if self.base is not None and self.base.supports("plan_precision"):
+            self.base.set_plan_precision(precision)
 
     def set_training_augmentation(self, randomizers: list[Any]) -> None:
         """Frame randomizers applied per frame to training batches (never at prediction);
@@ -686,17 +698,33 @@ class TorchSelfModel(SelfModel):
             raise RuntimeError("predict() before observe(): call start_episode() and observe(reset_observation, zeros)")
         cands = np.asarray(candidates, np.float32).reshape(-1, self.n_joints)
         N = len(cands)
-        self.net.eval()
+        if self.net.training:  # (train(False) walks every submodule: 0.3 ms a call, several calls a plan)
+            self.net.eval()
         if self.uses_frames and self._emb is None:
             self._emb = self._encode(self._t(self._prepare_frames(self._frames[None])))
         act = np.concatenate([np.broadcast_to(self._prev_action, (N, self.n_joints)), cands], axis=1)[None]
         extra = None
         if self.residual:
-            extra = self._base_extra(self.base.predict(cands), lambda: self.base.predict_span(cands))[None]
-        o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0]
+            step, span = self._base_predictions(cands)
+            extra = self._base_extra(step, span)[None]
+        if N > 1 and getattr(self, "_plan_dtype", torch.float32) != torch.float32:
+            with torch.autocast(self.device.type, dtype=self._plan_dtype):
+                o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0].float()
+        else:
+            o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0]
         if self.residual:
             o = o + self._t(extra[0])
         return o
+
+    def _base_predictions(self, cands: np.ndarray) -> tuple[np.ndarray, Callable[[], np.ndarray]]:
+        """The base model's step prediction of ``cands`` and a function giving its span
+        prediction: a torch base answers both from one pass of its network."""
+        base = self.base
+        if isinstance(base, TorchSelfModel):
+            o = base._outputs(cands).cpu().numpy()
+            step = base.y_norm.invert(o[:, :6])
+            return step, (lambda: base.s_norm.invert(o[:, 6:])) if base.span > 1 else (lambda: step)
+        return base.predict(cands), lambda: base.predict_span(cands)
 
     def predict(self, candidates: np.ndarray) -> np.ndarray:
         return self.y_norm.invert(self._outputs(candidates)[:, :6].cpu().numpy())

@@ -137,6 +137,14 @@ class ControlStageConfig:
         choices=("span", "step"),
     )
 
+    plan_precision: str = field(
+        "fp32",
+        "arithmetic of the MPC models' candidate predictions (the self-model ability `plan_precision`): fp32, or bf16 "
+        "(~3x faster network products on a CPU with AMX or a GPU, predictions within ~1 %; docs/control.md); a model "
+        "without the ability plans in its own arithmetic (logged)",
+        choices=("fp32", "bf16"),  # egoframe.interfaces.selfmodel.PLAN_PRECISIONS
+    )
+
     #: keys of older scenarios → where they live now (egoframe.config: an old key is refused with that hint)
     MOVED_KEYS: ClassVar[dict[str, str]] = {"objective": "score_on"}
 

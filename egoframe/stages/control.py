@@ -109,6 +109,10 @@ def run(ctx: StageContext) -> None:
         _, key = parse_controller(n)
         if key is not None and key not in models:
             models[key] = load_model_from(ctx, key)
+            if models[key].supports("plan_precision"):
+                models[key].set_plan_precision(cfg.plan_precision)
+            elif cfg.plan_precision != "fp32":
+                ctx.log.warning("model %s has no plan_precision ability: it plans in its own arithmetic, not %s", key, cfg.plan_precision)
     sim, schedule, texture, terrain = build_world(ctx)
     seeds = [derive_seed(ctx.seed, "control", "episode", k) for k in range(cfg.episodes)]
     video_done = not cfg.video
@@ -173,6 +177,11 @@ def summarise(results: dict[tuple[str, str], list[EpisodeResult]], terrain: str,
         if plan.size:
             out[f"{p}.plan_ms_mean"] = float(plan.mean() * 1e3)
         out[f"{p}.scores"] = [float(s) for s in scores]
+        # every episode's true motion and fall, paired with `scores` (for intervals on what a task asks for)
+        out[f"{p}.x_episodes"] = [float(e.x) for e in eps]
+        out[f"{p}.y_episodes"] = [float(e.y) for e in eps]
+        out[f"{p}.yaw_episodes"] = [float(e.yaw) for e in eps]
+        out[f"{p}.fell_episodes"] = [bool(e.fell or e.unstable) for e in eps]
         # the controller's own odometry against the truth at the end (controllers that keep an estimate)
         drift = np.array([e.drift for e in eps], dtype=np.float64).reshape(-1, 2)
         if drift.size and np.isfinite(drift).all():

@@ -23,6 +23,9 @@ Use from pytest::
   episode; a batch of N candidates equals N single calls (1e-5); the same for the span;
 * :func:`check_memory` (a model declaring ``memory``) — the memory frames change the
   predictions they should, and no others;
+* :func:`check_plan_precision` (a model declaring ``plan_precision``, online) — batches of
+  candidates under ``bf16`` stay close to the float32 ones (5 % of the candidates' spread in the median),
+  one-row predictions stay float32, and ``fp32`` restores the float32 predictions exactly;
 * :func:`check_offline_only` (a model declaring ``offline_only``) — ``observe`` refuses with a
   message saying the model is offline-only;
 * :func:`check_privileged_arrays` — offline, the privileged arrays do not matter (below);
@@ -244,6 +247,8 @@ def check_self_model(factory: Callable[[], object], dataset_factory: Callable[[]
         check_online(model, ds, ep, seed=seed)
         if model.supports("memory"):
             check_memory(model, ds, ep)
+        if model.supports("plan_precision"):
+            check_plan_precision(model, ds, ep, seed=seed)
     check_privileged_arrays(model, ds, split.test, pred)
     check_checkpoints(model, ds, split.test, ds.rows_of_episodes([ep]))
     if model.supports("set_base"):
@@ -405,6 +410,51 @@ def check_online(model, ds: Dataset, ep: int, *, seed: int) -> None:
             np.testing.assert_allclose(batch_span, singles_span, atol=1e-5, rtol=1e-5, err_msg="predict_span: a batch differs from single calls")
     np.testing.assert_allclose(np.array(online), offline, atol=1e-5, rtol=1e-4, err_msg="online predictions differ from predict_rows")
     np.testing.assert_allclose(np.array(online_span), offline_span, atol=1e-5, rtol=1e-4, err_msg="online span predictions differ from predict_span_rows")
+
+
+def check_plan_precision(model, ds: Dataset, ep: int, *, seed: int) -> None:
+    """The ``plan_precision`` ability (declared). Along episode ``ep``, batches of 64 candidates:
+    under ``"bf16"`` the predictions (step and span) are finite, of shape (64, 6), and differ from
+    the float32 ones by at most 5 % of the candidates' spread in the median and 50 % at worst
+    (bfloat16 keeps 8 bits of mantissa: ~0.4 % of each product, and a context that dominates the
+    activations leaves the candidates' differences a small part of them: measured 1-3 % median,
+    up to 11 % for imu_ekf); back under ``"fp32"`` they equal the float32 ones again; one-row predictions are
+    float32 under either setting; an unknown precision is a ValueError."""
+    observations, produced_by, ep_rows = episode_observations(ds, ep)
+    rng = np.random.default_rng(seed)
+    cands = np.clip(rng.normal(0, 0.5, (64, ds.action.shape[1])), -1, 1).astype(np.float32)
+    try:
+        model.set_plan_precision("fp8")
+    except ValueError:
+        pass
+    else:
+        raise AssertionError("set_plan_precision('fp8') must raise ValueError (the choices are 'fp32', 'bf16')")
+    try:
+        for k in range(min(3, len(ep_rows))):
+            model.set_plan_precision("fp32")
+            model.start_episode()
+            for j in range(k + 1):
+                model.observe(observations[j], produced_by[j])
+            ref, ref_span = np.asarray(model.predict(cands)), np.asarray(model.predict_span(cands))
+            one = np.asarray(model.predict(cands[:1]))
+            model.set_plan_precision("bf16")
+            low, low_span = np.asarray(model.predict(cands)), np.asarray(model.predict_span(cands))
+            assert low.shape == (64, 6) and low_span.shape == (64, 6), f"bf16 predictions have shapes {low.shape}, {low_span.shape}"
+            assert np.all(np.isfinite(low)) and np.all(np.isfinite(low_span)), "bf16 candidate predictions are not finite"
+            for a, b, what in ((low, ref, "predict"), (low_span, ref_span, "predict_span")):
+                scale = np.maximum(b.std(axis=0), 1e-3 * (np.abs(b).mean(axis=0) + 1e-9))
+                err = np.abs(a - b) / scale
+                typical, worst = float(np.median(err)), float(err.max())
+                assert typical <= 0.05 and worst <= 0.5, (
+                    f"{what} of 64 candidates under plan precision bf16 differs from float32 by {typical:.3g} (median) and "
+                    f"{worst:.3g} (largest) of the candidates' spread (at most 0.05 and 0.5): the low-precision path computes "
+                    "something else")
+            np.testing.assert_array_equal(np.asarray(model.predict(cands[:1])), one,
+                                          err_msg="a one-row prediction changed under plan precision bf16 (it must stay float32)")
+            model.set_plan_precision("fp32")
+            np.testing.assert_array_equal(np.asarray(model.predict(cands)), ref, err_msg="back under fp32 the predictions differ")
+    finally:
+        model.set_plan_precision("fp32")
 
 
 def _online_with_first_frames(model, ds: Dataset, ep: int, invert_first: bool) -> np.ndarray:

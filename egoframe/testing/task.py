@@ -29,6 +29,9 @@ What :func:`check_task` tests, and why:
   30° to the left ``({"dx": -0.5, "dy": 0.866}, 1)``) are checked the same way along the
   normalised vector — ``expect=`` takes them as ``"reward_directions"`` / ``"score_directions"``.
   Every check starts from the episode's start (``TaskState()``; the score at zero displacement).
+* **Vectorised state** — a task that declares ``vectorised_state`` must give, for a state whose
+  ``x``, ``y``, ``yaw`` are arrays (one pose per motion row), the rewards of the one-row calls:
+  multi-step planning relies on it to score every candidate from its own predicted pose.
 * **Episode metrics** — :meth:`~egoframe.interfaces.Task.episode_metrics`, when given, returns
   a dict of finite numbers, deterministic, with the same names for every episode.
 """
@@ -137,6 +140,26 @@ def _order(lo: float, mid: float, hi: float, sign: float) -> bool:
 _WORDS = {1: "grow with", -1: "shrink with", 0: "be highest at zero"}
 
 
+def _check_vectorised_state(task: Task, probes: np.ndarray, labels: list[str]) -> None:
+    """A task that declares ``vectorised_state`` gives, for a state of arrays (one pose per
+    motion row), the rewards of the one-row calls from each pose."""
+    if not getattr(task, "vectorised_state", False):
+        return
+    poses = np.array([(s.x, s.y, s.yaw) for s in PROBE_STATES])
+    idx = np.arange(len(probes)) % len(poses)
+    xs, ys, yaws = poses[idx, 0], poses[idx, 1], poses[idx, 2]
+    r = np.asarray(task.reward(probes, TaskState(xs, ys, yaws)), dtype=np.float64)
+    assert r.shape == (len(probes),), (
+        f"vectorised_state: reward returned shape {r.shape} for {len(probes)} motions from a state of {len(probes)} poses")
+    for i in range(len(probes)):
+        one = float(np.asarray(task.reward(probes[i : i + 1], TaskState(*poses[idx[i]])), dtype=np.float64)[0])
+        if not np.isclose(r[i], one, rtol=1e-9, atol=1e-9):
+            raise AssertionError(
+                f"vectorised_state: the reward of the motion {labels[i]} from the pose {tuple(poses[idx[i]])} is {r[i]!r} in a "
+                f"batch with one pose per row but {one!r} on its own: a task that declares vectorised_state must read row i's "
+                "pose for row i (or leave vectorised_state False)")
+
+
 def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0) -> None:
     """Run the Task contract (module docstring) on a task built by ``factory``."""
     task = factory()
@@ -174,6 +197,7 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
         assert isinstance(s, float) and np.isfinite(s), f"score{args} = {s!r} is not a finite float"
         assert s == factory().score(*args), "score is not deterministic"
 
+    _check_vectorised_state(task, probes, labels)
     _check_episode_metrics(task, factory)
     reward_signs, score_signs = declared_signs(task, expect)
     reward_dirs, score_dirs = declared_directions(task, expect)

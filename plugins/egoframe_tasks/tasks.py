@@ -22,6 +22,8 @@ def _motions(motion: np.ndarray) -> np.ndarray:
 
 
 class _BaseTask(Task):
+    vectorised_state = True  # the rewards broadcast a state of arrays (one pose per motion row)
+
     def __init__(self, config: TaskConfig | None = None):
         self.config = config or TaskConfig()
 
@@ -122,6 +124,7 @@ class Goto(Task):
     episode afterwards."""
 
     name = "goto"
+    vectorised_state = True
 
     def __init__(self, config: GotoConfig | None = None):
         self.config = c = config or GotoConfig()
@@ -148,7 +151,7 @@ class Goto(Task):
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
         m = _motions(motion)
         x1, y1, _ = planar.advance(state.x, state.y, state.yaw, m[:, 0], m[:, 1], m[:, 5])  # = TaskState.advance, vectorised
-        before = float(self._distance(state.x, state.y))
+        before = self._distance(np.asarray(state.x, np.float64), np.asarray(state.y, np.float64))  # a scalar, or one per row
         return self.config.progress_weight * (before - self._distance(x1, y1))
 
     def score(self, x: float, y: float, yaw: float) -> float:

@@ -1,0 +1,196 @@
+"""Tables of the terrain × task scenarios and the goto scenarios, from their run outputs.
+
+    python experiments/task_tables.py --runs runs --run-id t18 > tables.md
+
+Reads ``<runs>/<task>_<terrain>/<run-id>/`` for the four tasks (forward, backward, turn_left,
+turn_right) and goto on the four terrains (the scenarios of ``scenarios/``; run each with
+``egoframe run scenarios/<task>_<terrain>.yaml --out <runs> --run-id <run-id>``) and prints:
+
+1. **What each task asks for**, per terrain and controller: the true motion along the task's
+   direction (y metres for forward/backward, yaw radians for the turns; start heading frame, end
+   of the 14 s episode) with its 95 % interval over episodes, and the falls;
+2. **The goal of issue 18** per task and terrain: the best controller (highest mean score),
+   whether it meets the goal (backward ≥ 1.5 m back, turns ≥ 1.8 rad the asked way, each with
+   < 10 % falls; forward: the open-loop gait ≥ 0.14 m/s without noise), and the paired score
+   difference of the best MPC controller against the task's own open-loop gait;
+3. **goto**: per terrain, goal and controller, the success rate (final true distance ≤ the
+   task's radius) with a 95 % interval, the median and range of the final distance, and the
+   mean drift of the controller's own odometry at the end of the episode;
+4. the gaits (no noise, the gait stage's verification episodes).
+
+Intervals: percentile bootstrap over the episodes (2000 resamples, :mod:`egoframe.stats`);
+every controller of a scenario met the same episode seeds, so differences are paired.
+Nothing here is written by hand: rerun the command on new runs to refresh a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from egoframe.planar import start_frame_path
+from egoframe.stats import compare_scores, mean_interval
+
+TERRAINS = ("rug", "grids", "color_dots", "grass")
+TASKS = ("forward", "backward", "turn_left", "turn_right")
+OPEN_LOOP = "open_loop"
+#: task → (the metric it asks for, its sign: the asked direction, its unit, issue 18's threshold or None)
+ASKED = {
+    "forward": ("y", +1, "m", None),
+    "backward": ("y", -1, "m", 1.5),
+    "turn_left": ("yaw", +1, "rad", 1.8),
+    "turn_right": ("yaw", -1, "rad", 1.8),
+}
+MAX_FALLS = 0.10  # "< 10 % falls"
+FORWARD_SPEED = 0.14  # m/s, the open-loop forward gait without noise
+
+
+def _control(run: Path) -> dict:
+    return json.loads((run / "control" / "control.json").read_text())
+
+
+def _controllers(ctrl: dict, task: str) -> list[str]:
+    names = [k[len(f"control.{task}."): -len(".scores")] for k in ctrl if k.startswith(f"control.{task}.") and k.endswith(".scores")]
+    return sorted(names, key=lambda n: (n != OPEN_LOOP, n))
+
+
+def _episodes(run: Path, ctrl: dict, task: str, name: str) -> dict[str, np.ndarray]:
+    """Per-episode x, y, yaw and fell of one controller: from control.json where the run records
+    them, else from the trajectories (a fall ends an episode before the scenario's step count)."""
+    p = f"control.{task}.{name}"
+    if f"{p}.y_episodes" in ctrl:
+        return {k: np.asarray(ctrl[f"{p}.{k}_episodes"], np.float64) for k in ("x", "y", "yaw", "fell")}
+    steps = int(yaml.safe_load((run / "scenario.yaml").read_text())["stages"]["control"]["steps"])  # the resolved scenario
+    out: dict[str, list[float]] = {"x": [], "y": [], "yaw": [], "fell": []}
+    with np.load(run / "control" / "trajectories.npz") as z:
+        i = 0
+        while f"{task}/{name}/{i}/poses" in z.files:
+            poses = z[f"{task}/{name}/{i}/poses"]
+            x, y, yaw = start_frame_path(poses)[-1]
+            out["x"].append(x)
+            out["y"].append(y)
+            out["yaw"].append(yaw)
+            n_steps = len(z[f"{task}/{name}/{i}/actions"])
+            out["fell"].append(float(n_steps < steps))
+            i += 1
+    return {k: np.asarray(v, np.float64) for k, v in out.items()}
+
+
+def _ci(v: np.ndarray, fmt: str = "{:+.2f}") -> str:
+    m, lo, hi = mean_interval(v)
+    return f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def _run(runs: Path, scenario: str, run_id: str) -> Path | None:
+    run = runs / scenario / run_id
+    return run if (run / "control" / "control.json").exists() else None
+
+
+def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
+    motion, goals = [], []
+    goals += ["| task | terrain | best controller | asked motion of the best [95 % CI] | falls | goal met | "
+              "best MPC − open loop, score [95 % CI] |", "|---|---|---|---|---|---|---|"]
+    for task in TASKS:
+        metric, sign, unit, threshold = ASKED[task]
+        rows = []
+        names_seen: list[str] = []
+        for terrain in TERRAINS:
+            run = _run(runs, f"{task}_{terrain}", run_id)
+            if run is None:
+                continue
+            ctrl = _control(run)
+            names = _controllers(ctrl, task)
+            names_seen = names_seen or names
+            cells = []
+            best, best_score = None, -np.inf
+            for n in names:
+                e = _episodes(run, ctrl, task, n)
+                cells.append(f"{_ci(e[metric])} · {int(e['fell'].sum())}/{len(e['fell'])}")
+                sc = float(np.mean(ctrl[f"control.{task}.{n}.scores"]))
+                if sc > best_score:
+                    best, best_score = n, sc
+            rows.append(f"| {terrain} | " + " | ".join(cells) + " |")
+            e = _episodes(run, ctrl, task, best)
+            falls = float(np.mean(e["fell"]))
+            if threshold is not None:
+                met = sign * float(np.mean(e[metric])) >= threshold and falls < MAX_FALLS
+                goal = f"{'yes' if met else 'no'} (≥ {threshold} {unit}, < 10 % falls)"
+            else:
+                v = json.loads((run / "gait" / "gait.json").read_text())["verify"]
+                speed = float(v["forward_speed_mps"])
+                goal = f"{'yes' if speed >= FORWARD_SPEED else 'no'} (open loop {speed:.3f} m/s without noise, ≥ {FORWARD_SPEED})"
+            mpc = [n for n in names if n != OPEN_LOOP]
+            best_mpc = max(mpc, key=lambda n: float(np.mean(ctrl[f"control.{task}.{n}.scores"])))
+            c = compare_scores(best_mpc, OPEN_LOOP, ctrl[f"control.{task}.{best_mpc}.scores"], ctrl[f"control.{task}.{OPEN_LOOP}.scores"])
+            goals.append(f"| {task} | {terrain} | {best} | {_ci(e[metric])} {unit} | {int(e['fell'].sum())}/{len(e['fell'])} | {goal} | "
+                         f"{best_mpc}: {c.diff:+.2f} [{c.lo:+.2f}, {c.hi:+.2f}] {c.verdict} |")
+        if rows:
+            motion += [f"**{task}**: true {metric} ({unit}) at the end of the episode, mean [95 % CI] · falls / episodes", "",
+                       "| terrain | " + " | ".join(names_seen) + " |", "|---|" + "---|" * len(names_seen), *rows, ""]
+    return motion, goals
+
+
+def goto_table(runs: Path, run_id: str) -> list[str]:
+    lines = ["| terrain | goal | controller | success [95 % CI] | final distance median (min–max), m | odometry drift at the end, m |",
+             "|---|---|---|---|---|---|"]
+    for terrain in TERRAINS:
+        run = _run(runs, f"goto_{terrain}", run_id)
+        if run is None:
+            continue
+        ctrl = _control(run)
+        tasks = sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")})
+        for task in tasks:
+            for n in _controllers(ctrl, task):
+                p = f"control.{task}.{n}"
+                succ = np.asarray(ctrl[f"{p}.success_episodes"], np.float64)
+                dist = np.asarray(ctrl[f"{p}.final_distance_episodes"], np.float64)
+                m, lo, hi = mean_interval(succ)
+                drift = ctrl.get(f"{p}.drift_m_mean")
+                lines.append(f"| {terrain} | {task} | {n} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {np.median(dist):.2f} ({dist.min():.2f}–{dist.max():.2f}) | "
+                             f"{'–' if drift is None else f'{drift:.2f}'} |")
+    return lines
+
+
+def gait_table(runs: Path, run_id: str) -> list[str]:
+    lines = ["| scenario | gait | forward (m/s) | lateral (m) | yaw (rad) | falls |", "|---|---|---|---|---|---|"]
+    for scen in [f"{t}_grass" for t in TASKS] + ["goto_grass"]:
+        run = _run(runs, scen, run_id)
+        if run is None:
+            continue
+        for f in sorted((run / "gait").glob("gait*.json")):
+            g = json.loads(f.read_text())
+            v = g.get("verify") or {}
+            if not v:
+                continue
+            lines.append(f"| {scen} | {g.get('objective_task') or g.get('name')} | {v['forward_speed_mps']:+.3f} | {v['lateral_m_mean']:+.2f} | "
+                         f"{v['yaw_rad_mean']:+.2f} | {v['fall_rate']:.0%} |")
+    return lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=Path, default=Path("runs"), help="runs root of the scenarios")
+    ap.add_argument("--run-id", default="t18", help="run folder name inside each scenario's folder")
+    args = ap.parse_args()
+    cmd = f"python experiments/task_tables.py --runs {args.runs} --run-id {args.run_id}"
+    motion, goals = asked_tables(args.runs, args.run_id)
+    if not motion:
+        print(f"no control results under {args.runs}/<task>_<terrain>/{args.run_id}/ — run the scenarios first", file=sys.stderr)
+        return 2
+    out = [f"<!-- generated by `{cmd}` -->", "", "#### The goals, per task and terrain", "", *goals, "",
+           "#### What each controller did", "", *motion]
+    goto = goto_table(args.runs, args.run_id)
+    if len(goto) > 2:
+        out += ["#### goto: success within the radius, final distance, odometry drift (20 episodes per goal and controller)", "", *goto, ""]
+    out += ["#### The task gaits (gait stage verification: 20 episodes of 14 s, no noise, no randomization)", "", *gait_table(args.runs, args.run_id), ""]
+    print("\n".join(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
