@@ -110,7 +110,7 @@ def main():
         for label, cfg in MODES.items():
             cfg = dict(cfg)
             precision = cfg.pop("_precision", "fp32")
-            if hasattr(model, "set_plan_precision"):
+            if getattr(model, "supports", None) and model.supports("plan_precision"):
                 model.set_plan_precision(precision)  # (stages.control.plan_precision)
             elif precision != "fp32":
                 continue

@@ -108,7 +108,7 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
         if motions.shape != (n * horizon, 6):
             raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motions.shape}, expected ({n * horizon}, 6)")
         motions = motions.reshape(n, horizon, 6)
-        total = np.asarray(task.reward(motions[:, 0], state), dtype=np.float64)
+        total = np.array(task.reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
         for h in range(1, horizon):
             m = motions[:, h - 1]

@@ -8,11 +8,13 @@ turn_right) and goto on the four terrains (the scenarios of ``scenarios/``; run 
 
 1. **What each task asks for**, per terrain and controller: the true motion along the task's
    direction (y metres for forward/backward, yaw radians for the turns; start heading frame, end
-   of the 14 s episode) with its 95 % interval over episodes, and the falls;
+   of the episode) with its 95 % interval over episodes, and the falls (falls and unstable
+   physics, as the control stage counts them);
 2. **The goal of issue 18** per task and terrain: the best controller (highest mean score),
    whether it meets the goal (backward ≥ 1.5 m back, turns ≥ 1.8 rad the asked way, each with
    < 10 % falls; forward: the open-loop gait ≥ 0.14 m/s without noise), and the paired score
-   difference of the best MPC controller against the task's own open-loop gait;
+   difference of the best MPC controller against the task's own open-loop gait. "Best" is the
+   highest mean episode score (the task's own eqs. 8–11), which is what the controllers compete on;
 3. **goto**: per terrain, goal and controller, the success rate (final true distance ≤ the
    task's radius) with a 95 % interval, the median and range of the final distance, and the
    mean drift of the controller's own odometry at the end of the episode;
@@ -31,9 +33,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from egoframe.planar import start_frame_path
 from egoframe.stats import compare_scores, mean_interval
 
 TERRAINS = ("rug", "grids", "color_dots", "grass")
@@ -60,25 +60,17 @@ def _controllers(ctrl: dict, task: str) -> list[str]:
 
 
 def _episodes(run: Path, ctrl: dict, task: str, name: str) -> dict[str, np.ndarray]:
-    """Per-episode x, y, yaw and fell of one controller: from control.json where the run records
-    them, else from the trajectories (a fall ends an episode before the scenario's step count)."""
+    """Per-episode true x, y, yaw and fell (a fall or unstable physics) of one controller."""
     p = f"control.{task}.{name}"
-    if f"{p}.y_episodes" in ctrl:
-        return {k: np.asarray(ctrl[f"{p}.{k}_episodes"], np.float64) for k in ("x", "y", "yaw", "fell")}
-    steps = int(yaml.safe_load((run / "scenario.yaml").read_text())["stages"]["control"]["steps"])  # the resolved scenario
-    out: dict[str, list[float]] = {"x": [], "y": [], "yaw": [], "fell": []}
-    with np.load(run / "control" / "trajectories.npz") as z:
-        i = 0
-        while f"{task}/{name}/{i}/poses" in z.files:
-            poses = z[f"{task}/{name}/{i}/poses"]
-            x, y, yaw = start_frame_path(poses)[-1]
-            out["x"].append(x)
-            out["y"].append(y)
-            out["yaw"].append(yaw)
-            n_steps = len(z[f"{task}/{name}/{i}/actions"])
-            out["fell"].append(float(n_steps < steps))
-            i += 1
-    return {k: np.asarray(v, np.float64) for k, v in out.items()}
+    if f"{p}.y_episodes" not in ctrl:
+        raise SystemExit(f"{run}/control/control.json has no per-episode motion ({p}.y_episodes): it was written by an older "
+                         "egoframe; rerun the scenario with --force control")
+    return {k: np.asarray(ctrl[f"{p}.{k}_episodes"], np.float64) for k in ("x", "y", "yaw", "fell")}
+
+
+def _mean_score(ctrl: dict, task: str, name: str) -> float:
+    v = float(np.mean(ctrl[f"control.{task}.{name}.scores"]))
+    return v if np.isfinite(v) else -np.inf
 
 
 def _ci(v: np.ndarray, fmt: str = "{:+.2f}") -> str:
@@ -97,41 +89,42 @@ def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
               "best MPC − open loop, score [95 % CI] |", "|---|---|---|---|---|---|---|"]
     for task in TASKS:
         metric, sign, unit, threshold = ASKED[task]
-        rows = []
-        names_seen: list[str] = []
+        cells_of: dict[str, dict[str, str]] = {}
         for terrain in TERRAINS:
             run = _run(runs, f"{task}_{terrain}", run_id)
             if run is None:
                 continue
             ctrl = _control(run)
             names = _controllers(ctrl, task)
-            names_seen = names_seen or names
-            cells = []
-            best, best_score = None, -np.inf
+            if not names:
+                continue
+            cells_of[terrain] = {}
             for n in names:
                 e = _episodes(run, ctrl, task, n)
-                cells.append(f"{_ci(e[metric])} · {int(e['fell'].sum())}/{len(e['fell'])}")
-                sc = float(np.mean(ctrl[f"control.{task}.{n}.scores"]))
-                if sc > best_score:
-                    best, best_score = n, sc
-            rows.append(f"| {terrain} | " + " | ".join(cells) + " |")
+                cells_of[terrain][n] = f"{_ci(e[metric])} · {int(e['fell'].sum())}/{len(e['fell'])}"
+            best = max(names, key=lambda n: _mean_score(ctrl, task, n))
             e = _episodes(run, ctrl, task, best)
             falls = float(np.mean(e["fell"]))
             if threshold is not None:
                 met = sign * float(np.mean(e[metric])) >= threshold and falls < MAX_FALLS
-                goal = f"{'yes' if met else 'no'} (≥ {threshold} {unit}, < 10 % falls)"
+                goal = f"{'yes' if met else 'no'} (≥ {threshold} {unit} the asked way, < 10 % falls)"
             else:
                 v = json.loads((run / "gait" / "gait.json").read_text())["verify"]
                 speed = float(v["forward_speed_mps"])
                 goal = f"{'yes' if speed >= FORWARD_SPEED else 'no'} (open loop {speed:.3f} m/s without noise, ≥ {FORWARD_SPEED})"
             mpc = [n for n in names if n != OPEN_LOOP]
-            best_mpc = max(mpc, key=lambda n: float(np.mean(ctrl[f"control.{task}.{n}.scores"])))
-            c = compare_scores(best_mpc, OPEN_LOOP, ctrl[f"control.{task}.{best_mpc}.scores"], ctrl[f"control.{task}.{OPEN_LOOP}.scores"])
-            goals.append(f"| {task} | {terrain} | {best} | {_ci(e[metric])} {unit} | {int(e['fell'].sum())}/{len(e['fell'])} | {goal} | "
-                         f"{best_mpc}: {c.diff:+.2f} [{c.lo:+.2f}, {c.hi:+.2f}] {c.verdict} |")
-        if rows:
-            motion += [f"**{task}**: true {metric} ({unit}) at the end of the episode, mean [95 % CI] · falls / episodes", "",
-                       "| terrain | " + " | ".join(names_seen) + " |", "|---|" + "---|" * len(names_seen), *rows, ""]
+            versus = "–"
+            if mpc and OPEN_LOOP in names:
+                best_mpc = max(mpc, key=lambda n: _mean_score(ctrl, task, n))
+                c = compare_scores(best_mpc, OPEN_LOOP, ctrl[f"control.{task}.{best_mpc}.scores"], ctrl[f"control.{task}.{OPEN_LOOP}.scores"])
+                versus = f"{best_mpc}: {c.diff:+.2f} [{c.lo:+.2f}, {c.hi:+.2f}] {c.verdict}"
+            goals.append(f"| {task} | {terrain} | {best} | {_ci(e[metric])} {unit} | {int(e['fell'].sum())}/{len(e['fell'])} | {goal} | {versus} |")
+        if cells_of:
+            columns = sorted({n for c in cells_of.values() for n in c}, key=lambda n: (n != OPEN_LOOP, n))
+            rows = [f"| {t} | " + " | ".join(c.get(n, "–") for n in columns) + " |" for t, c in cells_of.items()]
+            motion += [f"**{task}**: the true {metric} ({unit}) at the end of the episode (start heading frame), "
+                       "mean [95 % CI] · falls / episodes", "", "| terrain | " + " | ".join(columns) + " |",
+                       "|---|" + "---|" * len(columns), *rows, ""]
     return motion, goals
 
 
@@ -186,8 +179,8 @@ def main() -> int:
            "#### What each controller did", "", *motion]
     goto = goto_table(args.runs, args.run_id)
     if len(goto) > 2:
-        out += ["#### goto: success within the radius, final distance, odometry drift (20 episodes per goal and controller)", "", *goto, ""]
-    out += ["#### The task gaits (gait stage verification: 20 episodes of 14 s, no noise, no randomization)", "", *gait_table(args.runs, args.run_id), ""]
+        out += ["#### goto: success within the radius, final distance, odometry drift", "", *goto, ""]
+    out += ["#### The task gaits (the gait stage's verification episodes: no noise, no randomization)", "", *gait_table(args.runs, args.run_id), ""]
     print("\n".join(out))
     return 0
 

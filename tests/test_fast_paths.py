@@ -26,7 +26,7 @@ def test_block_pooling_equals_the_float_mean(side, size):
     np.testing.assert_array_equal(out, ref)
 
 
-def test_the_cut_kernel_changes_no_grey_level():
+def test_the_cut_kernel_changes_no_pixel():
     import cv2
 
     rng = np.random.default_rng(0)
@@ -37,7 +37,7 @@ def test_the_cut_kernel_changes_no_grey_level():
         values = blur.sample(rng)
         full = cv2.GaussianBlur(frame, (values["kernel"],) * 2, values["sigma"], borderType=cv2.BORDER_REFLECT_101)
         worst = max(worst, int(np.abs(blur.apply_frame(frame, values).astype(int) - full).max()))
-    assert worst <= 1
+    assert worst == 0  # measured: no pixel changed on 2,106 (kernel, σ) draws, white noise and smooth frames
     assert effective_kernel(41, 0.5) == 7 and effective_kernel(5, 4.0) == 5
 
 
@@ -53,6 +53,18 @@ def test_precision_setting_chooses_the_encoder_dtype():
     assert CnnModel(CnnConfig()).encoder_dtype in (torch.float32, torch.bfloat16)  # auto: what the CPU computes natively
     with pytest.raises(Exception, match="precision"):
         CnnConfig(precision="fp8")
+
+
+def test_auto_is_decided_at_fit_and_kept_in_the_checkpoint(tmp_path):
+    from egoframe.testing.selfmodel import make_synthetic_dataset
+
+    ds = make_synthetic_dataset(tmp_path / "d", episodes=4, steps=6, size=16, imu_samples=4)
+    rows = np.arange(len(ds))
+    m = CnnModel(CnnConfig(base=None, max_epochs=0.5, preset="small", input_size=16))
+    m.fit(ds, rows, rows, seed=0)
+    assert m.config.precision in ("bf16", "fp32")  # no longer "auto": the machine's answer, recorded
+    m.save(tmp_path / "m.pt")
+    assert CnnModel.load(tmp_path / "m.pt").config.precision == m.config.precision
 
 
 def test_a_checkpoint_from_before_the_setting_runs_in_float32():

@@ -69,7 +69,7 @@ ABILITIES: dict[str, str] = {
     "memory": "memory (non-empty): the newest frames of the observations that many steps back join the context, the "
               "same frames offline and online",
     "plan_precision": "set_plan_precision('bf16' or 'fp32') sets the arithmetic of predictions of many candidates from one "
-                      "context at once (planning); single-candidate and offline predictions stay float32",
+                      "context at once (planning); single-candidate and offline predictions are unaffected",
     "offline_only": "the model reads something a live robot cannot sense (uses_ground: the privileged ground under the "
                     "feet; a control such as shuffled frames): offline accuracy only, observe() refuses",
 }
@@ -152,7 +152,7 @@ class SelfModel(abc.ABC):
 
         The default answers from the declarations: ``span`` — :attr:`span` > 1; ``memory`` —
         :attr:`memory` is not empty; ``offline_only`` — :attr:`offline_only`; a method ability
-        (``set_base``, ``fine_tune``, ``training_augmentation``) — the model's class implements
+        (``set_base``, ``fine_tune``, ``training_augmentation``, ``plan_precision``) — the model's class implements
         its method. A model whose ability depends on its configuration overrides this (e.g.
         a visual model is residual only when its config names a base). An unknown name is a
         ValueError.

@@ -26,6 +26,7 @@ class TaskState:
       the true position after the step in both uses.
     """
 
+    # floats; arrays (N,) of one pose per motion row for a task that declares ``vectorised_state``
     x: float = 0.0  # lateral, m, in the episode's start heading frame
     y: float = 0.0  # forward, m
     yaw: float = 0.0  # rad

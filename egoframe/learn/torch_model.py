@@ -112,10 +112,18 @@ def pick_device(name: str) -> torch.device:
 
 
 def native_bf16(device: torch.device) -> bool:
-    """Whether ``device`` computes bfloat16 natively (a CUDA GPU that supports it, or a CPU with
-    AVX-512 BF16 / AMX as oneDNN reports it): where bf16 autocast is faster, not emulated."""
+    """Whether ``device`` computes bfloat16 in hardware, where bf16 autocast is faster rather
+    than emulated: a CUDA GPU of compute capability 8 or newer (Ampere on), an x86 CPU with
+    AVX-512 BF16 or AMX, or another CPU (ARM) whose oneDNN reports bf16 support."""
     if device.type == "cuda":
-        return bool(torch.cuda.is_bf16_supported())
+        return torch.cuda.get_device_capability(device)[0] >= 8
+    if device.type != "cpu":
+        return False
+    import platform
+
+    if platform.machine().lower() in ("x86_64", "amd64", "i386", "i686"):
+        probes = [getattr(torch.cpu, n, None) for n in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+        return any(bool(p()) for p in probes if p is not None)
     try:
         return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
     except (AttributeError, RuntimeError):  # a torch build without oneDNN
@@ -152,6 +160,7 @@ class TorchSelfModel(SelfModel):
         self._feat_cache: dict[str, np.ndarray] = {}
         self._online_imu: OnlineImuFeatures | None = None
         self._online_dt: float | None = None
+        self._plan_dtype = torch.float32  # the plan_precision ability (set_plan_precision); never saved
         self.start_episode()
 
     @property
@@ -207,11 +216,14 @@ class TorchSelfModel(SelfModel):
         if not self.residual:
             raise ConfigError(f"{self.name or type(self).__name__} is not a residual model; it takes no base model")
         self.base = base
+        if self._plan_dtype != torch.float32 and base.supports("plan_precision"):
+            base.set_plan_precision("bf16")
 
     def set_plan_precision(self, precision: str) -> None:
         """The ``plan_precision`` ability: batched candidate predictions (N > 1) under bf16
-        autocast (the network's matrix products; measured ~3x faster on a CPU with AMX, predictions
-        within ~1 % of the float32 ones, docs/control.md) or float32. Passed on to a torch base."""
+        autocast (the heads' matrix products: measured 1.4x less CPU per batch of 1536 candidates on
+        a CPU with AMX; differences from float32 1-3 % of the candidates' spread in the median,
+        docs/control.md "Planning in bfloat16") or float32. Passed on to a base with the ability."""
         if precision not in PLAN_PRECISIONS:
             raise ValueError(f"plan precision must be one of {', '.join(PLAN_PRECISIONS)}, got {precision!r}")
         self._plan_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
@@ -483,6 +495,9 @@ class TorchSelfModel(SelfModel):
         self.frame_shape = tuple(int(s) for s in dataset.frames.shape[1:])
         if self.uses_ground:
             self.n_feet = int(dataset.foot_friction.shape[1])
+        if getattr(c, "precision", None) == "auto":
+            # decided once, here, and kept in the checkpoint: the model runs as it was trained on any machine
+            c = self.config = attrs.evolve(c, precision="bf16" if self.encoder_dtype == torch.bfloat16 else "fp32")
         self._fit_normalizers(dataset, train_rows)
         data = self._training_data(dataset, train_rows, val_rows)
 
@@ -707,7 +722,7 @@ class TorchSelfModel(SelfModel):
         if self.residual:
             step, span = self._base_predictions(cands)
             extra = self._base_extra(step, span)[None]
-        if N > 1 and getattr(self, "_plan_dtype", torch.float32) != torch.float32:
+        if N > 1 and self._plan_dtype != torch.float32:
             with torch.autocast(self.device.type, dtype=self._plan_dtype):
                 o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0].float()
         else:

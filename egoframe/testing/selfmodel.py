@@ -418,11 +418,17 @@ def check_plan_precision(model, ds: Dataset, ep: int, *, seed: int) -> None:
     the float32 ones by at most 5 % of the candidates' spread in the median and 50 % at worst
     (bfloat16 keeps 8 bits of mantissa: ~0.4 % of each product, and a context that dominates the
     activations leaves the candidates' differences a small part of them: measured 1-3 % median,
-    up to 11 % for imu_ekf); back under ``"fp32"`` they equal the float32 ones again; one-row predictions are
-    float32 under either setting; an unknown precision is a ValueError."""
+    up to 11 % for imu_ekf) and come back as float32/float64 arrays; back under ``"fp32"`` they
+    equal the float32 ones again; one-row and offline (``predict_rows``) predictions are unchanged
+    by the setting; an unknown precision is a ValueError."""
     observations, produced_by, ep_rows = episode_observations(ds, ep)
     rng = np.random.default_rng(seed)
     cands = np.clip(rng.normal(0, 0.5, (64, ds.action.shape[1])), -1, 1).astype(np.float32)
+    model.set_plan_precision("fp32")
+    offline = np.asarray(model.predict_rows(ds, ep_rows))
+    model.set_plan_precision("bf16")
+    np.testing.assert_array_equal(np.asarray(model.predict_rows(ds, ep_rows)), offline,
+                                  err_msg="predict_rows changed under plan precision bf16 (offline predictions must be unaffected)")
     try:
         model.set_plan_precision("fp8")
     except ValueError:
@@ -441,6 +447,8 @@ def check_plan_precision(model, ds: Dataset, ep: int, *, seed: int) -> None:
             low, low_span = np.asarray(model.predict(cands)), np.asarray(model.predict_span(cands))
             assert low.shape == (64, 6) and low_span.shape == (64, 6), f"bf16 predictions have shapes {low.shape}, {low_span.shape}"
             assert np.all(np.isfinite(low)) and np.all(np.isfinite(low_span)), "bf16 candidate predictions are not finite"
+            assert low.dtype in (np.float32, np.float64) and low_span.dtype in (np.float32, np.float64), (
+                f"bf16 candidate predictions come back as {low.dtype} / {low_span.dtype}: return float32 or float64 arrays")
             for a, b, what in ((low, ref, "predict"), (low_span, ref_span, "predict_span")):
                 scale = np.maximum(b.std(axis=0), 1e-3 * (np.abs(b).mean(axis=0) + 1e-9))
                 err = np.abs(a - b) / scale

@@ -44,8 +44,9 @@ class CnnConfig(TrainFields):
     precision: str = field(
         "auto",
         "arithmetic of the frame encoder (convolutions and their layers; heads stay float32), in training and prediction "
-        "alike: bf16 (torch autocast; measured equal accuracy at 1.5-2x the speed, docs/self_models.md), fp32, or auto "
-        "(bf16 where the device computes it natively: a CPU with AVX-512 BF16/AMX or a CUDA GPU; otherwise fp32)",
+        "alike: bf16 (torch autocast; docs/self_models.md 'Training speed' for its measured speed and accuracy), fp32, or "
+        "auto (bf16 where the device computes it in hardware: an x86 CPU with AVX-512 BF16 or AMX, a CUDA GPU of compute "
+        "capability >= 8; otherwise fp32), decided when the model is trained and kept in its checkpoint",
         choices=PRECISIONS,
     )
     augment: bool = field(True, "apply the scenario's training-time frame augmentation (randomizers with `at: train`); false: the ablation")
