@@ -78,6 +78,13 @@ def cnn_model():
     return m, n_params, torch.get_num_threads()
 
 
+def _has_plan_precision(model) -> bool:
+    try:
+        return bool(model.supports("plan_precision"))
+    except (AttributeError, ValueError):  # not a SelfModel, or an egoframe from before the ability
+        return False
+
+
 def obs(rng):
     return Observation(rng.integers(0, 255, (5, 128, 128), dtype=np.uint8), np.zeros((60, 6)), np.zeros(12), np.zeros(7), np.zeros(6))
 
@@ -110,7 +117,7 @@ def main():
         for label, cfg in MODES.items():
             cfg = dict(cfg)
             precision = cfg.pop("_precision", "fp32")
-            if getattr(model, "supports", None) and model.supports("plan_precision"):
+            if _has_plan_precision(model):
                 model.set_plan_precision(precision)  # (stages.control.plan_precision)
             elif precision != "fp32":
                 continue

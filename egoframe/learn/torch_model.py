@@ -223,7 +223,7 @@ class TorchSelfModel(SelfModel):
         """The ``plan_precision`` ability: batched candidate predictions (N > 1) under bf16
         autocast (the heads' matrix products: measured 1.4x less CPU per batch of 1536 candidates on
         a CPU with AMX; differences from float32 1-3 % of the candidates' spread in the median,
-        docs/control.md "Planning in bfloat16") or float32. Passed on to a base with the ability."""
+        docs/performance.md, "Planning") or float32. Passed on to a base with the ability."""
         if precision not in PLAN_PRECISIONS:
             raise ValueError(f"plan precision must be one of {', '.join(PLAN_PRECISIONS)}, got {precision!r}")
         self._plan_dtype = torch.bfloat16 if precision == "bf16" else torch.float32

@@ -141,7 +141,7 @@ class ControlStageConfig:
         "fp32",
         "arithmetic of the MPC models' candidate predictions in this stage (the self-model ability `plan_precision`): "
         "fp32, or bf16 (1.4x less CPU per batch of candidates on a CPU with AMX, differences 1-3 % of the candidates' "
-        "spread; docs/control.md 'Planning in bfloat16'); a model without the ability plans in its own arithmetic "
+        "spread; docs/performance.md, 'Planning'); a model without the ability plans in its own arithmetic "
         "(logged); the adapt stage plans in fp32",
         choices=("fp32", "bf16"),  # egoframe.interfaces.selfmodel.PLAN_PRECISIONS
     )

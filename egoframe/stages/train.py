@@ -94,10 +94,11 @@ def run(ctx) -> None:
         model = ctx.build(spec)
         b = base_of(spec)
         if b is not None:
-            if not hasattr(model, "set_base"):
-                raise ConfigError(f"models.{key}: plugin '{spec.plugin}' has a base but no set_base()")
+            if not model.supports("set_base"):
+                raise ConfigError(f"models.{key}: plugin '{spec.plugin}' names a base model but is not a residual model "
+                                  "(it does not support set_base)")
             model.set_base(load_model(ctx.registry, ctx.scenario, ctx.out, b))
-        if aug and hasattr(model, "set_training_augmentation"):
+        if aug and model.supports("training_augmentation"):
             model.set_training_augmentation(aug)
         out = models_dir / key
         out.mkdir(parents=True, exist_ok=True)

@@ -44,7 +44,7 @@ class CnnConfig(TrainFields):
     precision: str = field(
         "auto",
         "arithmetic of the frame encoder (convolutions and their layers; heads stay float32), in training and prediction "
-        "alike: bf16 (torch autocast; docs/self_models.md 'Training speed' for its measured speed and accuracy), fp32, or "
+        "alike: bf16 (torch autocast; docs/performance.md, 'Training' for its measured speed and accuracy), fp32, or "
         "auto (bf16 where the device computes it in hardware: an x86 CPU with AVX-512 BF16 or AMX, a CUDA GPU of compute "
         "capability >= 8; otherwise fp32), decided when the model is trained and kept in its checkpoint",
         choices=PRECISIONS,

@@ -14,13 +14,13 @@ def fine_tune(model, dataset: Dataset, train_rows: np.ndarray, val_rows: np.ndar
               epochs: float, seed: int, lr: float | None = None, log=None) -> dict[str, Any]:
     """Fine-tune ``model`` in place on dataset rows, starting from its current weights.
 
-    * a model with a ``fine_tune(dataset, train_rows, val_rows, *, mode, max_seconds,
-      max_epochs, seed, lr)`` method (every torch self-model: see
+    * a model with the ``fine_tune`` ability (``fine_tune(dataset, train_rows, val_rows, *, mode,
+      max_seconds, max_epochs, seed, lr)``; every torch self-model: see
       :func:`egoframe.learn.fine_tune.fine_tune`) continues from its current weights;
     * anything else is re-fitted from scratch on the new rows (``SelfModel.fit``).
     """
     t0 = time.perf_counter()
-    if hasattr(model, "fine_tune"):
+    if model.supports("fine_tune"):
         info = model.fine_tune(dataset, train_rows, val_rows, mode=mode, max_seconds=seconds, max_epochs=epochs, seed=seed, lr=lr)
         out = {"method": "model.fine_tune", **(info if isinstance(info, dict) else {})}
     else:
