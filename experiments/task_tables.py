@@ -68,6 +68,12 @@ def _episodes(run: Path, ctrl: dict, task: str, name: str) -> dict[str, np.ndarr
     return {k: np.asarray(ctrl[f"{p}.{k}_episodes"], np.float64) for k in ("x", "y", "yaw", "fell")}
 
 
+def _meets(e: dict[str, np.ndarray], metric: str, sign: float, threshold: float) -> bool:
+    """Issue 18's goal for one controller: the mean motion the asked way at least ``threshold``
+    with fewer than 10 % of the episodes falling."""
+    return sign * float(np.mean(e[metric])) >= threshold and float(np.mean(e["fell"])) < MAX_FALLS
+
+
 def _mean_score(ctrl: dict, task: str, name: str) -> float:
     v = float(np.mean(ctrl[f"control.{task}.{name}.scores"]))
     return v if np.isfinite(v) else -np.inf
@@ -85,8 +91,8 @@ def _run(runs: Path, scenario: str, run_id: str) -> Path | None:
 
 def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
     motion, goals = [], []
-    goals += ["| task | terrain | best controller | asked motion of the best [95 % CI] | falls | goal met | "
-              "best MPC − open loop, score [95 % CI] |", "|---|---|---|---|---|---|---|"]
+    goals += ["| task | terrain | best controller (score) | asked motion of the best [95 % CI] | falls | goal met by the best; by any |"
+              " best MPC − open loop, score [95 % CI] |", "|---|---|---|---|---|---|---|"]
     for task in TASKS:
         metric, sign, unit, threshold = ASKED[task]
         cells_of: dict[str, dict[str, str]] = {}
@@ -107,7 +113,9 @@ def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
             falls = float(np.mean(e["fell"]))
             if threshold is not None:
                 met = sign * float(np.mean(e[metric])) >= threshold and falls < MAX_FALLS
-                goal = f"{'yes' if met else 'no'} (≥ {threshold} {unit} the asked way, < 10 % falls)"
+                meeting = [n for n in names if _meets(_episodes(run, ctrl, task, n), metric, sign, threshold)]
+                goal = (f"{'yes' if met else 'no'}; met by: {', '.join(meeting) or 'none'} "
+                        f"(≥ {threshold} {unit} the asked way, < 10 % falls)")
             else:
                 v = json.loads((run / "gait" / "gait.json").read_text())["verify"]
                 speed = float(v["forward_speed_mps"])

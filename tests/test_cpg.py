@@ -94,3 +94,33 @@ def test_hill_climbing_improves_on_fake_robot():
     start = evaluate([g.params])[0]
     res = g.optimize(evaluate, np.random.default_rng(0), generations=8, population=10)
     assert res.reward > start + 1.0, (start, res.reward)
+
+
+def test_mirror_swaps_the_left_and_right_legs():
+    p = np.array([0.3, 0.1, -0.2, 0.8, 0.3, -0.2, 0.4, 4.9, 3.3, 0.37])  # an asymmetric trot (a turn)
+    plain, mirrored = CPGGait(CPGConfig()), CPGGait(CPGConfig(mirror=True))
+    for t in range(4):
+        a, m = plain.action(t, p), mirrored.action(t, p)
+        for leg, twin in ((0, 3), (1, 2), (2, 1), (3, 0)):  # LH, LF, RF, RH
+            np.testing.assert_array_equal(m[3 * leg : 3 * leg + 3], a[3 * twin : 3 * twin + 3])
+    check_gait_generator(lambda: CPGGait(CPGConfig(mirror=True)))
+
+
+def test_the_mirror_of_a_turn_turns_the_other_way_on_the_dart_robot():
+    pytest.importorskip("dartpy")
+    from egoframe.planar import start_frame_path
+    from egoframe_dart.config import CameraConfig, DartConfig, ImuConfig
+    from egoframe_dart.simulator import DartSimulator
+
+    p = np.array([0.3, 0.1, -0.2, 0.8, 0.3, -0.2, 0.4, 4.9, 3.3, 0.37])
+    ends = []
+    for mirror in (False, True):
+        gait = CPGGait(CPGConfig(mirror=mirror))
+        sim = DartSimulator(DartConfig(camera=CameraConfig(enabled=False), imu=ImuConfig(preset="ideal")))
+        poses = [np.asarray(sim.reset(0).base_pose)]
+        for t in range(12):
+            poses.append(np.asarray(sim.step(gait.action(t, p)).base_pose))
+        ends.append(start_frame_path(np.array(poses))[-1])
+    (x, y, yaw), (mx, my, myaw) = ends
+    assert abs(yaw) > 0.05  # it turns
+    assert myaw == pytest.approx(-yaw, abs=1e-6) and mx == pytest.approx(-x, abs=1e-6) and my == pytest.approx(y, abs=1e-6)

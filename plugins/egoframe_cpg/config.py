@@ -30,6 +30,12 @@ class CPGConfig:
     period: float | None = field(
         None, "gait period T in control steps (None: the layout's tuned period; trot: 4 = 1 s; shared/free: 8 = 2 s, the reference's)", gt=0
     )
+    mirror: bool = field(
+        False,
+        "emit the mirror image of the gait: the left and right legs' commands swapped (LH↔RH, LF↔RF). On a robot that is "
+        "left-right symmetric with mirrored joint signs (the dart robot) the mirror of a gait that turns or steps left "
+        "turns or steps right by the same amount (docs/tasks.md, 'turn_right: the mirror of turn_left')",
+    )
     initial: tuple[float, ...] | None = field(
         None, "initial parameters (None: the layout's built-in hand-tuned gait)"
     )

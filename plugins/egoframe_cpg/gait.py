@@ -49,6 +49,8 @@ LH, LF, RF, RH = 0, 1, 2, 3
 HIND = (LH, RH)
 FRONT = (LF, RF)
 LEFT = (LH, LF)
+#: joint permutation of the mirror image: each leg takes the commands of its left/right twin
+MIRROR = np.array([3 * twin + k for twin in (RH, RF, LF, LH) for k in range(3)])
 
 
 @attrs.frozen
@@ -186,11 +188,15 @@ class CPGGait(GaitGenerator):
         return self.layout.names
 
     def coefficients(self, params: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-joint (a, b, c) of eq. 1."""
+        """Per-joint (a, b, c) of eq. 1 (with ``mirror``: the left and right legs' swapped)."""
         p = self.params if params is None else np.asarray(params, np.float64)
         if self.layout.name == "shared":
-            return _expand_shared(p, self.config.inner_offsets == "mirrored")
-        return self.layout.expand(p)
+            abc = _expand_shared(p, self.config.inner_offsets == "mirrored")
+        else:
+            abc = self.layout.expand(p)
+        if self.config.mirror:
+            return tuple(v[MIRROR] for v in abc)
+        return abc
 
     def action(self, t: int, params: np.ndarray | None = None) -> np.ndarray:
         a, b, c = self.coefficients(params)
