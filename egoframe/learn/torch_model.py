@@ -220,10 +220,10 @@ class TorchSelfModel(SelfModel):
             base.set_plan_precision("bf16")
 
     def set_plan_precision(self, precision: str) -> None:
-        """The ``plan_precision`` ability: batched candidate predictions (N > 1) under bf16
-        autocast (the heads' matrix products: measured 1.4x less CPU per batch of 1536 candidates on
-        a CPU with AMX; differences from float32 1-3 % of the candidates' spread in the median,
-        docs/performance.md, "Planning") or float32. Passed on to a base with the ability."""
+        """The ``plan_precision`` ability: batched candidate predictions (N > 1) through a bf16
+        copy of the branch and heads (:meth:`_low_precision_heads`; the encoder and one-row
+        predictions stay as they are) or float32. Passed on to a base with the ability.
+        docs/performance.md, "Planning", has the time it saves and the error it costs."""
         if precision not in PLAN_PRECISIONS:
             raise ValueError(f"plan precision must be one of {', '.join(PLAN_PRECISIONS)}, got {precision!r}")
         self._plan_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
@@ -723,13 +723,38 @@ class TorchSelfModel(SelfModel):
             step, span = self._base_predictions(cands)
             extra = self._base_extra(step, span)[None]
         if N > 1 and self._plan_dtype != torch.float32:
-            with torch.autocast(self.device.type, dtype=self._plan_dtype):
-                o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0].float()
+            low, dt = self._low_precision_heads(), self._plan_dtype
+            o = low.heads(None if self._emb is None else self._emb.to(dt), self._t_as(self._vec, dt), self._t_as(act, dt),
+                          self._t_as(extra, dt))[0].float()
         else:
             o = self.net.heads(self._emb, self._t(self._vec), self._t(act), self._t(extra))[0]
         if self.residual:
             o = o + self._t(extra[0])
         return o
+
+    def _t_as(self, a: np.ndarray | None, dtype: torch.dtype) -> torch.Tensor | None:
+        t = self._t(a)
+        return None if t is None else t.to(dtype)
+
+    def _low_precision_heads(self) -> SelfModelNet:
+        """The branch and heads of :attr:`net` (no encoder) cast once to the plan dtype, for
+        candidate batches. Pure bf16 weights run the CPU's bf16 matrix units directly: 4.6x the
+        float32 rate on a 1536x128 @ 128x256 product, where autocast, recasting the weights on every
+        call, gained 1.4x on the whole plan. Rebuilt whenever a parameter of ``net`` has changed
+        (fit, fine_tune, load: torch counts in-place updates in ``_version``)."""
+        key = (id(self.net), self._plan_dtype, tuple(p._version for p in self.net.parameters()))
+        cached = getattr(self, "_low_heads", None)
+        if cached is None or cached[0] != key:
+            import copy
+
+            encoder, self.net.encoder = self.net.encoder, None
+            try:
+                low = copy.deepcopy(self.net).to(self._plan_dtype).eval()
+            finally:
+                self.net.encoder = encoder
+            low.emb_dim = self.net.emb_dim
+            cached = self._low_heads = (key, low)
+        return cached[1]
 
     def _base_predictions(self, cands: np.ndarray) -> tuple[np.ndarray, Callable[[], np.ndarray]]:
         """The base model's step prediction of ``cands`` and a function giving its span
