@@ -162,6 +162,8 @@ class MPCController(Controller):
 
     The heading used by the task's reward is integrated from the model's prediction of every
     executed action (made with the context the action was chosen in), never from the truth.
+    Once the task says it has arrived at that estimate (:meth:`Task.arrived`) the controller
+    stops planning and holds the neutral stance (the zero action) to the episode's end.
     """
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step"):
@@ -170,6 +172,7 @@ class MPCController(Controller):
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
         self.horizon = int(getattr(planner, "horizon", 1))
         self.state = TaskState()
+        self.holding = False
 
     @property
     def estimate(self):
@@ -179,15 +182,22 @@ class MPCController(Controller):
         self.model.start_episode()
         self.planner.reset()
         self.state = TaskState()
+        self.holding = False  # the task has arrived (by the controller's own estimate): stand
+
 
     def observe(self, obs, action):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
 
     def act(self, t, nominal, rng):
-        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
-        t0 = time.perf_counter()
-        action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
-        self.last_plan_seconds = time.perf_counter() - t0
+        arrived = getattr(self.task, "arrived", None)  # (a duck-typed task may lack it)
+        self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
+        if self.holding:
+            action = np.zeros(np.shape(nominal)[-1])  # the neutral stance
+        else:
+            score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
+            t0 = time.perf_counter()
+            action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
+            self.last_plan_seconds = time.perf_counter() - t0
         predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]
         self.state = self.state.advance(predicted)
         return action

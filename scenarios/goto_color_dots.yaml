@@ -1,6 +1,7 @@
 # goto on color_dots: walk to a goal 1.5 m away — straight ahead, 30° to the left, 30° to the right —
 # steering with the position and heading integrated from the self-model's own predictions.
-# Each goal gets its own gait (hill-climbed on its reward over the episode's 80 steps), the data
+# Each goal gets its own gait (hill-climbed on its reward over 40 steps, half the episode: the robot
+# stops once its own odometry says it has arrived, so the gait should get there early), the data
 # mix the three gaits, and the 4 goto_<terrain> scenarios share gait, data and models (they
 # differ only in the control stage), so after the first one only the control stage runs anew.
 extends: base.yaml
@@ -11,7 +12,7 @@ tasks:
   - {plugin: goto, distance: 1.5, bearing: 30, label: goto_left30}
   - {plugin: goto, distance: 1.5, bearing: -30, label: goto_right30}
 stages:
-  gait: {rollout_steps: 80}   # the goto objective telescopes to the distance gained by the rollout's end: climb it over the episode
+  gait: {rollout_steps: 40}   # the goto objective telescopes to the distance gained by the rollout's end: the gait that gains most in 10 s
   control:
     terrain: color_dots
     steps: 80                 # 20 s

@@ -9,6 +9,6 @@ tasks:
   - {plugin: goto, distance: 1.5, bearing: 30, label: goto_left30}
   - {plugin: goto, distance: 1.5, bearing: -30, label: goto_right30}
 stages:
-  gait: {rollout_steps: 80}
+  gait: {rollout_steps: 40}   # as goto_grass.yaml
   control:
     steps: 80

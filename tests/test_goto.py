@@ -95,6 +95,36 @@ class Lazy(Goto):
         return 0.0
 
 
+class ArrivedAtStart(Goto):
+    """A goto that says it has arrived wherever the robot is."""
+
+    def arrived(self, state):
+        return True
+
+
+class ArrivesAsNumber(Goto):
+    """A goto whose arrival answer is a distance, not a bool."""
+
+    def arrived(self, state):
+        return float(self._distance(state.x, state.y))
+
+
+def test_the_contract_catches_a_broken_arrival(registry):
+    with pytest.raises(AssertionError, match="start"):
+        check_task(lambda: ArrivedAtStart(goto(registry).config))
+    with pytest.raises(AssertionError, match="not a bool"):
+        check_task(lambda: ArrivesAsNumber(goto(registry).config))
+
+
+def test_arrival_and_its_settings(registry):
+    t = goto(registry, goal=[1.0, 0.0], stop_distance=0.1)
+    assert not t.arrived(TaskState()) and not t.arrived(TaskState(0.0, 0.85, 0.0))
+    assert t.arrived(TaskState(0.0, 0.95, 2.0)) and t.arrived(TaskState(0.05, 1.05, 0.0))
+    assert not goto(registry, goal=[1.0, 0.0], stop_distance=0.0).arrived(TaskState(0.0, 0.999, 0.0))
+    with pytest.raises(ConfigError, match="stop_distance"):
+        goto(registry, distance=1.0, stop_distance=1.0)
+
+
 def test_the_contract_catches_a_wrong_direction(registry):
     """The direction check has teeth: a goto whose reward or score does not point at its goal fails it."""
     with pytest.raises(AssertionError, match="along"):
@@ -123,6 +153,22 @@ def test_mpc_steers_to_the_goal_with_its_own_odometry(registry, bearing):
     assert all(e.score > o.score for e, o in zip(good, ol, strict=True)) or bearing == 30.0  # the fake gait veers left itself
     # the drift: the controller's estimate against the truth at the end — small with the perfect model
     assert all(e.drift[0] < 0.05 for e in good) and all(math.isnan(o.drift[0]) for o in ol)
+
+
+def test_mpc_stands_once_its_own_estimate_has_arrived(registry):
+    """The controller stops planning and holds the neutral stance (zeros) from the first step its
+    own estimate is within stop_distance of the goal, to the episode's end; the open loop walks on."""
+    task = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.05)
+    e = run(registry, mpc(registry, task), task, 1, steps=40)
+    est_d = np.hypot(task.goal[0] - e.estimates[:-1, 0], task.goal[1] - e.estimates[:-1, 1])
+    first = int(np.argmax(est_d <= 0.05))
+    assert est_d[first] <= 0.05 and 5 < first < 35, est_d
+    assert np.all(e.actions[first:] == 0.0) and np.all(np.isnan(e.plan_seconds[first:]))
+    assert not np.any(np.all(e.actions[:first] == 0.0, axis=1)) and np.all(np.isfinite(e.plan_seconds[:first]))
+    assert e.metrics["success"] == 1.0
+    walking_on = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
+    ol = run(registry, OpenLoopController(), walking_on, 1, steps=40)
+    assert not np.any(np.all(ol.actions == 0.0, axis=1))
 
 
 def test_a_biased_self_model_drifts(registry):

@@ -56,7 +56,9 @@ class Simulator(abc.ABC):
 
     @abc.abstractmethod
     def step(self, action: np.ndarray) -> Observation:
-        """Apply a normalised action in [-1, 1]^n_joints for one control step."""
+        """Apply a normalised action in [-1, 1]^n_joints for one control step. The zero action
+        holds the neutral stance the robot settles in at ``reset`` (a controller that has arrived
+        stands so: :meth:`egoframe.interfaces.Task.arrived`)."""
 
     def sensor_timing(self) -> dict[str, Any]:
         """When the sensors sample, recorded in every dataset at collection time (readers take

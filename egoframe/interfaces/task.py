@@ -63,6 +63,11 @@ class Task(abc.ABC):
     rewards as N one-row calls (the contract suite checks it). Multi-step planning scores every
     candidate from its own predicted pose: with the flag in one call, without it in N calls.
 
+    Optional: :meth:`arrived` — whether the task is accomplished at a pose (the controller's own
+    estimate). An MPC controller whose estimate has arrived stops walking and holds the neutral
+    stance (the zero action) for the rest of the episode; a task that is never accomplished
+    before the episode ends (walking, turning: the default) never stops the robot.
+
     Optional: :meth:`episode_metrics` — task-specific measures of an episode beyond the score
     (``goto``: the final distance to the goal and success), reported by the control stage per
     controller as ``control.<task>.<controller>.<name>_mean`` (and the per-episode list).
@@ -83,6 +88,11 @@ class Task(abc.ABC):
     def score(self, x: float, y: float, yaw: float) -> float:
         """Episode score from the net displacement (x lateral, y forward, m) and heading
         change (rad) in the episode's start heading frame."""
+
+    def arrived(self, state: TaskState) -> bool:
+        """Whether the task is accomplished at ``state`` (a scalar pose: the controller's own
+        estimate): the controller then holds the neutral stance. Default: never."""
+        return False
 
     def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:
         """Task-specific measures of an episode (default none) from its true net displacement and

@@ -34,6 +34,9 @@ What :func:`check_task` tests, and why:
   multi-step planning relies on it to score every candidate from its own predicted pose.
 * **Episode metrics** — :meth:`~egoframe.interfaces.Task.episode_metrics`, when given, returns
   a dict of finite numbers, deterministic, with the same names for every episode.
+* **Arrival** — :meth:`~egoframe.interfaces.Task.arrived`, when given, answers a bool, the same
+  on a fresh instance, for ordinary and extreme states, and is False at the episode's start (a
+  task accomplished before the first step would make the controller stand for the whole episode).
 """
 
 from __future__ import annotations
@@ -199,6 +202,7 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
 
     _check_vectorised_state(task, probes, labels)
     _check_episode_metrics(task, factory)
+    _check_arrived(task, factory)
     reward_signs, score_signs = declared_signs(task, expect)
     reward_dirs, score_dirs = declared_directions(task, expect)
     label = expect if isinstance(expect, str) else (getattr(task, "name", "") or type(task).__name__)
@@ -257,6 +261,18 @@ def _check_directions(task: Task, label: str, reward_dirs: list | None, score_di
             raise AssertionError(
                 f"{label}: the score should {_WORDS[int(sign)]} a displacement along {name} (declared sign {sign:+g}): "
                 f"score at -0.5, 0, +0.5 along it: {lo:.4g}, {mid:.4g}, {hi:.4g}")
+
+
+def _check_arrived(task: Task, factory: Callable[[], Task]) -> None:
+    fn = getattr(task, "arrived", None)
+    if fn is None:
+        return
+    for st in PROBE_STATES:
+        a = fn(st)
+        assert isinstance(a, bool | np.bool_), f"arrived({st}) returned {type(a).__name__}, not a bool"
+        assert a == factory().arrived(st), "arrived is not deterministic"
+    assert not fn(TaskState()), ("arrived(TaskState()) is True: the task is accomplished at the episode's start, so a "
+                                 "controller would stand for the whole episode")
 
 
 def _check_episode_metrics(task: Task, factory: Callable[[], Task]) -> None:

@@ -47,7 +47,8 @@ class GotoConfig:
     toward the goal, ``progress_weight·(d_before − d_after)``, where the position comes from the
     state — in a control episode the controller's own odometry, integrated from its self-model's
     predictions, never the simulator's pose. Episode score on the true final position:
-    ``a·(d_start − d_end)``; success when the final true distance is within ``radius``.
+    ``a·(d_start − d_end)``; success when the final true distance is within ``radius``. An MPC
+    controller whose own estimate comes within ``stop_distance`` of the goal stops and stands.
     """
 
     distance: float = field(1.5, "distance of the goal from the start, m", gt=0, le=100)
@@ -55,6 +56,8 @@ class GotoConfig:
     goal: tuple[float, float] | None = field(
         None, "the goal as [ahead, left] metres in the start heading frame (overrides distance and bearing)")
     radius: float = field(0.3, "success radius around the goal, m", gt=0)
+    stop_distance: float = field(
+        0.1, "the controller stops and stands once its own estimate is this close to the goal, m (0: it never stops)", ge=0)
     progress_weight: float = field(2.0, "weight of the step's progress toward the goal in the reward (2: as forward's 2·δy)", gt=0)
     a: float = field(10.0, "score weight of the progress toward the goal over the episode (10: as forward's a·y)", gt=0)
     label: str | None = field(
@@ -74,6 +77,9 @@ class GotoConfig:
             if d <= self.radius:
                 problems.append(("goal" if g is not None else "distance",
                                  f"the goal ({d:.3g} m away) must lie outside the success radius ({self.radius} m)"))
+            if self.stop_distance >= d:
+                problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot at the start: use less than "
+                                                  f"the goal's distance ({d:.3g} m)"))
         if self.label is not None and not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,63}", self.label):
             problems.append(("label", f"use a letter, then letters, digits and '_' (at most 64), got {self.label!r}"))
         check_cross_fields(problems)

@@ -157,6 +157,11 @@ class Goto(Task):
     def score(self, x: float, y: float, yaw: float) -> float:
         return float(self.config.a * (self.start_distance - float(self._distance(x, y))))
 
+    def arrived(self, state: TaskState) -> bool:
+        """The estimate is within ``stop_distance`` of the goal (the robot then stands: walking on
+        past the goal only loses what was gained)."""
+        return bool(self._distance(float(state.x), float(state.y)) <= self.config.stop_distance)
+
     def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:
         final = float(self._distance(x, y))
         closest = final
