@@ -30,8 +30,14 @@ collect    samples per CPU-second of the real ``collect`` stage (``run_stage``; 
 train      training samples per CPU-second of ``cnn`` (standalone) and ``action_only`` (an
            MLP) on a synthetic dataset of 5×128×128 frames (deterministic epoch budgets)
 plan       ms per MPC plan: the ``mpc`` planner (its default candidates) scoring with the
-           ``cnn`` model on the span objective, after the model observed the step
+           ``cnn`` model on the span objective, after the model observed the step; and at
+           TD-MPC2's sizes (MPPI, 512 samples, horizon 3, 6 iterations) in float32 and under
+           ``plan_precision: bf16``
 =========  =================================================================================
+
+Where the reference system (PyBullet, its own code, measured on the 2-core machine) has a figure
+for the same work, the line ends with it (:data:`REFERENCE`), and the collection figure with its
+share of the physics limit measured in the same run.
 
 ``--quick`` takes about 15 s on the 2-core development machine (20 s at a load of 7), the default
 suite about 1.5 minutes. Nothing here is a test: figures are printed, never asserted.
@@ -55,6 +61,15 @@ import attrs
 
 #: the items of the suite, in the order they run
 ITEMS = ("physics", "control", "camera", "collect", "train", "plan")
+
+#: the reference system's figures for the same work (its code on PyBullet, measured on the 2-core
+#: development machine; wall-clock rates of one process), printed beside egoframe's
+REFERENCE = {
+    "full control steps": "5.4 steps/s with its camera",
+    "collection samples": "5.1 samples/s",
+    "training samples: cnn": "≈ 9 samples/s (ResNet-50)",
+    "MPC plan (cnn)": "1,240 ms per decision",
+}
 
 #: the versions reported with every figure (distribution names)
 VERSIONED = ("egoframe", "numpy", "torch", "dartpy")
@@ -177,7 +192,8 @@ class Result:
         clock = "per core" if self.per_core else "wall"
         wall = f"; wall {_num(self.wall)}" if self.wall is not None and self.per_core else ""
         notes = f"  — {self.notes}" if self.notes else ""
-        return f"  {self.name:<{width}} {_num(self.value):>10} {self.unit} ({clock}{wall}){notes}"
+        ref = f"  [reference: {REFERENCE[self.name]}]" if self.name in REFERENCE else ""
+        return f"  {self.name:<{width}} {_num(self.value):>10} {self.unit} ({clock}{wall}){notes}{ref}"
 
 
 def _num(x: float | None) -> str:
@@ -328,6 +344,7 @@ class Suite:
         self.overrides = list(overrides)
         self._data = None
         self.cnn = None
+        self.physics_limit: float | None = None  # control steps per CPU-second, once measured
 
     # ------------------------------------------------------------------ shared resources
     def gait(self):
@@ -355,6 +372,7 @@ class Suite:
         n = self.size["physics"]
         tm = time_steps(sim, n, gait.action)
         sub = n * sim.config.substeps
+        self.physics_limit = tm.per_cpu_s(n)
         return [
             Result("physics: DART sub-steps", tm.per_cpu_s(sub), "sub-steps/CPU-s", wall=tm.per_wall_s(sub),
                    notes=f"dart robot, cpg trot, camera off; {n} control steps × {sim.config.substeps} sub-steps"),
@@ -399,9 +417,11 @@ class Suite:
         with Timer(children=True) as tm:
             s = run_stage(scenario(), "collect", self.scratch / "collect", inputs={"gait": gait_dir}, registry=self.registry, seed=0)
         rows = int(s["rows"])
-        return [Result("collection samples", tm.per_cpu_s(rows), "samples/CPU-s", wall=tm.per_wall_s(rows),
+        rate = tm.per_cpu_s(rows)
+        share = f"; {rate / self.physics_limit:.0%} of the physics limit above" if self.physics_limit else ""
+        return [Result("collection samples", rate, "samples/CPU-s", wall=tm.per_wall_s(rows),
                        notes=f"collect stage, 1 worker, {rows} rows ({episodes} episodes ≤ {max_steps} steps), rug + Table 1 "
-                             "randomizers, after a one-episode warm-up; writing and splitting the dataset included")]
+                             f"randomizers, after a one-episode warm-up; writing and splitting the dataset included{share}")]
 
     def train(self) -> list[Result]:
         import torch
@@ -446,10 +466,25 @@ class Suite:
         n = self.size["plan"]
         wall, cpu, observe = time_mpc(ctrl, observations[1:], produced_by[1:], nominal, n)
         cfg = planner.config
-        return [Result("MPC plan (cnn)", 1000 * float(np.mean(cpu)), "ms CPU/plan", wall=1000 * float(np.mean(wall)),
-                       notes=f"mpc {cfg.mode}, {cfg.candidates} candidates, horizon {cfg.horizon}, {objective} objective; "
-                             f"mean of {n} steps; p95 wall {1000 * float(np.percentile(wall, 95)):.2f} ms; the model's observe "
-                             f"{1000 * float(np.mean(observe)):.2f} ms more")]
+        out = [Result("MPC plan (cnn)", 1000 * float(np.mean(cpu)), "ms CPU/plan", wall=1000 * float(np.mean(wall)),
+                      notes=f"mpc {cfg.mode}, {cfg.candidates} candidates, horizon {cfg.horizon}, {objective} objective; "
+                            f"mean of {n} steps; p95 wall {1000 * float(np.percentile(wall, 95)):.2f} ms; the model's observe "
+                            f"{1000 * float(np.mean(observe)):.2f} ms more")]
+        big = self.registry.build("planner", "mpc", {"mode": "mppi", "candidates": 512, "horizon": 3, "iterations": 6})
+
+        def nominal3(t: int):
+            return np.stack([gait.action(t + h) for h in range(3)])
+
+        for precision in ("fp32", "bf16"):
+            self.cnn.set_plan_precision(precision)
+            ctrl = MPCController(self.cnn, big, self.registry.build("task", "forward"))
+            wall, cpu, _ = time_mpc(ctrl, observations[1:], produced_by[1:], nominal3, n, warmup=10)
+            out.append(Result(f"MPC plan TD-MPC2 sizes ({precision})", 1000 * float(np.mean(cpu)), "ms CPU/plan",
+                              wall=1000 * float(np.mean(wall)),
+                              notes=f"mppi, 512 samples × horizon 3 × 6 iterations with the cnn, plan_precision {precision}; "
+                                    f"mean of {n} steps after 10 untimed"))
+        self.cnn.set_plan_precision("fp32")
+        return out
 
 
 def check_items(only: Sequence[str] | None) -> tuple[str, ...]:
@@ -527,6 +562,6 @@ def report_json(report: dict[str, Any]) -> str:
 
 
 __all__ = [
-    "ITEMS", "Result", "Suite", "Timer", "camera_poses", "check_items", "cpu_seconds", "load_avg", "machine_facts", "machine_line",
+    "ITEMS", "REFERENCE", "Result", "Suite", "Timer", "camera_poses", "check_items", "cpu_seconds", "load_avg", "machine_facts", "machine_line",
     "noise_texture", "one_core", "report_json", "report_text", "run_suite", "time_camera", "time_mpc", "time_steps", "versions",
 ]

@@ -48,11 +48,16 @@ def test_every_item_of_the_suite_measures_at_a_tiny_size(tmp_path):
     results = [r for item in bench.ITEMS for r in getattr(suite, item)()]
     names = [r.name for r in results]
     assert names == ["physics: DART sub-steps", "physics limit", "full control steps", "camera frames", "collection samples",
-                     "training samples: cnn", "training samples: action_only", "MPC plan (cnn)"]
+                     "training samples: cnn", "training samples: action_only", "MPC plan (cnn)",
+                     "MPC plan TD-MPC2 sizes (fp32)", "MPC plan TD-MPC2 sizes (bf16)"]
     for r in results:
         assert math.isfinite(r.value) and r.value > 0 and r.wall > 0, r
         assert r.name in r.line() and r.unit in r.line()
+        assert ("[reference: " in r.line()) == (r.name in bench.REFERENCE)
     assert "4 rows" in results[4].notes  # one episode of 4 steps (the built-in trot does not fall in 4)
+    share = results[4].value / results[1].value
+    assert f"{share:.0%} of the physics limit" in results[4].notes
+    assert set(bench.REFERENCE) <= set(names)  # every reference figure sits beside a measured one
 
 
 def test_the_harness_pieces():
