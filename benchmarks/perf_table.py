@@ -3,8 +3,10 @@ figure before the work and the physics limit, from the outputs that measured the
 
     egoframe bench --json bench.json                                   # the one-core suite
     python benchmarks/bench_collect.py --steps 2000 > collect.jsonl     # 1 and 2 workers
+    python benchmarks/bench_planning.py --threads 1 --warmup 40 > plan.txt # and with the old code: plan_old.txt
     egoframe run scenarios/forward_grass.yaml --out runs --run-id main  # the main job, empty cache
-    python benchmarks/perf_table.py --bench bench.json --collect collect.jsonl --main runs/forward_grass/main
+    python benchmarks/perf_table.py --bench bench.json --collect collect.jsonl --planning plan.txt \
+        --planning-before plan_old.txt --main runs/forward_grass/main
 
 Every figure printed comes from those files; "before" is the figure issue 15 quotes for the
 code before the work (same machine kind), "reference" the reference system's (its code on
@@ -26,7 +28,7 @@ BEFORE = {
     "full control steps": "132–147 steps/CPU-s",
     "camera frames": "7,000–7,500 frames/CPU-s",
     "collection, 1 worker": "126 samples/CPU-s",
-    "collection, 2 workers": "109–111 samples/CPU-s per worker",
+    "collection, 2 workers": "109–111 samples/CPU-s",
     "training cnn (main job)": "484 samples/s",
     "training cnn_imu (main job)": "399 samples/s",
     "MPC plan (cnn)": "3 ms (50 one-step candidates)",
@@ -46,7 +48,7 @@ def bench_rows(path: Path) -> tuple[list[tuple[str, ...]], dict]:
     for name, r in results.items():
         value = f"{_fmt(r['value'])} {r['unit']}"
         share = ""
-        if limit and r["unit"] in ("steps/CPU-s", "samples/CPU-s") and name != "physics limit":
+        if limit and name in ("full control steps", "collection samples"):
             share = f"{r['value'] / limit['value']:.0%} of it"
         rows.append((name, value, BEFORE.get(name, "–"), REFERENCE.get(name, "–"), share))
     return rows, report
@@ -64,8 +66,22 @@ def collect_rows(path: Path) -> list[tuple[str, ...]]:
                          f"{_fmt(d['samples_per_s'])} samples/s wall ({_fmt(per)} per CPU-s; load {d['load_before'][0]:.2f})",
                          BEFORE.get(f"collection, {w} worker{'s' if w > 1 else ''}", "–"), REFERENCE["collection samples"] if w == 1 else "–", ""))
     if 1 in rates and 2 in rates:
-        rows.append(("collection, 2 workers ÷ 1", f"{rates[2] / rates[1]:.2f}×", "0.87×", "–", "goal ≥ 1.8×"))
+        rows.append(("collection, 2 workers ÷ 1 (wall)", f"{rates[2] / rates[1]:.2f}×", "–", "–", "goal ≥ 1.8×"))
     return rows
+
+
+def planning_rows(path: Path, before: Path | None) -> list[tuple[str, ...]]:
+    """The cnn lines of benchmarks/bench_planning.py's output (the default residual cnn, one thread)."""
+    def read(f: Path) -> dict[str, str]:
+        got = {}
+        for line in f.read_text().splitlines():
+            if line.startswith("cnn ") and "CPU" in line:
+                label = line[3:].split("plan+exec-predict")[0].strip()
+                got[label] = line.rsplit("CPU", 1)[1].strip()
+        return got
+
+    now, old = read(path), read(before) if before else {}
+    return [(f"MPC plan, residual cnn: {label}", v, old.get(label, "–"), "–", "") for label, v in now.items()]
 
 
 def main_rows(run: Path) -> list[tuple[str, ...]]:
@@ -74,12 +90,14 @@ def main_rows(run: Path) -> list[tuple[str, ...]]:
     for key in ("cnn", "cnn_imu"):
         if key in train:
             t = train[key]
-            rows.append((f"training {key} (main job)", f"{_fmt(t['samples_per_s'])} samples/s ({t['epochs']:g} epochs, "
+            rows.append((f"training {key} (main job)", f"{_fmt(t['samples_per_s'])} samples/s ({t['epochs']:.1f} epochs, "
                          f"{t['train_seconds']:.0f} s)", BEFORE[f"training {key} (main job)"], REFERENCE["training samples: cnn"], ""))
     metrics = json.loads((run / "metrics.json").read_text())
     stages = {k[len("timings_s."):]: v for k, v in metrics.items() if k.startswith("timings_s.") and isinstance(v, int | float)}
     total = sum(v for k, v in stages.items() if k != "total") if "total" not in stages else stages["total"]
-    detail = ", ".join(f"{k} {v:.0f} s" for k, v in stages.items() if k != "total")
+    order = ("gait", "collect", "train", "evaluate", "control")
+    detail = ", ".join(f"{k} {stages[k]:.0f} s" for k in sorted((k for k in stages if k != "total"),
+                                                                key=lambda k: order.index(k) if k in order else len(order)))
     rows.append(("main job, empty cache", f"{int(total // 60)} min {total % 60:.0f} s ({detail})", BEFORE["main job, empty cache"], "–", "goal ≤ 15 min"))
     return rows
 
@@ -88,6 +106,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bench", type=Path, help="egoframe bench --json output")
     ap.add_argument("--collect", type=Path, help="benchmarks/bench_collect.py output (JSON lines)")
+    ap.add_argument("--planning", type=Path, help="benchmarks/bench_planning.py output")
+    ap.add_argument("--planning-before", type=Path, help="the same with the code before (its 'before' column)")
     ap.add_argument("--main", type=Path, help="the main job's run folder (runs/forward_grass/<run-id>)")
     args = ap.parse_args()
     rows, machine = [], None
@@ -97,12 +117,14 @@ def main() -> int:
         machine = report["machine"]
     if args.collect:
         rows += collect_rows(args.collect)
+    if args.planning:
+        rows += planning_rows(args.planning, args.planning_before)
     if args.main:
         rows += main_rows(args.main)
     if not rows:
         print("nothing to tabulate: give --bench, --collect and/or --main", file=sys.stderr)
         return 2
-    cmd = "python benchmarks/perf_table.py" + "".join(f" --{k} {v}" for k, v in vars(args).items() if v is not None)
+    cmd = "python benchmarks/perf_table.py" + "".join(f" --{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None)
     print(f"<!-- generated by `{cmd}` -->\n")
     if machine:
         v = machine.get("versions", {})

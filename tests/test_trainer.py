@@ -31,6 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import attrs
 import numpy as np
 import pytest
 
@@ -72,6 +73,8 @@ def head_fit(self, dataset, train_rows, val_rows, *, seed: int, progress: Callab
     self._online_dt = self._control_dt(dataset)
     self._online_imu = None
     self.frame_shape = tuple(int(s) for s in dataset.frames.shape[1:])
+    if getattr(c, "precision", None) == "auto":  # (bookkeeping added since: the resolved precision goes into the checkpoint)
+        c = self.config = attrs.evolve(c, precision="bf16" if self.encoder_dtype == torch.bfloat16 else "fp32")
     if self.uses_ground:
         self.n_feet = int(dataset.foot_friction.shape[1])
     motion = np.asarray(dataset.motion[train_rows], np.float64)
