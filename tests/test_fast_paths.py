@@ -70,3 +70,38 @@ def test_auto_is_decided_at_fit_and_kept_in_the_checkpoint(tmp_path):
 def test_a_checkpoint_from_before_the_setting_runs_in_float32():
     assert CnnModel._checkpoint_config({"preset": "small"})["precision"] == "fp32"
     assert CnnModel._checkpoint_config({"precision": "bf16"})["precision"] == "bf16"
+
+
+def test_the_bf16_plan_copy_follows_the_weights(tmp_path):
+    """plan_precision bf16 plans through a bf16 copy of the heads, cast once: it must be rebuilt
+    when the weights change (fine-tuning, a loaded state), never plan with stale weights."""
+    from egoframe.control import SensedObservation
+    from egoframe.testing.selfmodel import episode_observations, make_synthetic_dataset
+
+    ds = make_synthetic_dataset(tmp_path / "d", episodes=3, steps=6, size=16, imu_samples=4)
+    rows = np.arange(len(ds))
+    m = CnnModel(CnnConfig(base=None, max_epochs=0.5, preset="small", input_size=16))
+    m.fit(ds, rows, rows, seed=0)
+    obs, acts, _ = episode_observations(ds, 0)
+    cands = np.random.default_rng(0).uniform(-1, 1, (64, 12))
+
+    def both():
+        m.start_episode()
+        m.observe(SensedObservation(obs[0]), acts[0])
+        m.set_plan_precision("fp32")
+        full = m.predict(cands)
+        m.set_plan_precision("bf16")
+        return full, m.predict(cands)
+
+    full, low = both()
+    spread = full.std(axis=0) + 1e-9
+    assert np.median(np.abs(low - full) / spread) < 0.05
+    with torch.no_grad():  # an in-place update, as an optimiser step makes
+        for p in m.net.head.parameters():
+            p.mul_(1.5)
+    full2, low2 = both()
+    assert not np.allclose(full2, full)
+    assert np.median(np.abs(low2 - full2) / (full2.std(axis=0) + 1e-9)) < 0.05, "bf16 planned with the weights before the update"
+    m.net.load_state_dict({k: v * 0.5 for k, v in m.net.state_dict().items()})
+    full3, low3 = both()
+    assert np.median(np.abs(low3 - full3) / (full3.std(axis=0) + 1e-9)) < 0.05, "bf16 planned with the weights before load_state_dict"
