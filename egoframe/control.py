@@ -163,7 +163,8 @@ class MPCController(Controller):
     The heading used by the task's reward is integrated from the model's prediction of every
     executed action (made with the context the action was chosen in), never from the truth.
     Once the task says it has arrived at that estimate (:meth:`Task.arrived`) the controller
-    stops planning and holds the neutral stance (the zero action) to the episode's end.
+    stops planning and holds the neutral stance (the zero action) to the episode's end, its
+    estimate kept where it stopped.
     """
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step"):
@@ -198,8 +199,9 @@ class MPCController(Controller):
             t0 = time.perf_counter()
             action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
             self.last_plan_seconds = time.perf_counter() - t0
-        predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]
-        self.state = self.state.advance(predicted)
+        if not self.holding:  # standing, the estimate stays where the robot stopped: a self-model
+            predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]  # trained on walking never saw it stand
+            self.state = self.state.advance(predicted)
         return action
 
 

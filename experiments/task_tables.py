@@ -173,7 +173,7 @@ def gait_table(runs: Path, run_id: str, goto: bool = True) -> list[str]:
             v = g.get("verify") or {}
             if not v:
                 continue
-            lines.append(f"| {scen} | {g.get('objective_task') or g.get('name')} | {v['forward_speed_mps']:+.3f} | {v['lateral_m_mean']:+.2f} | "
+            lines.append(f"| {scen} | {g.get('name') or g.get('objective_task')} | {v['forward_speed_mps']:+.3f} | {v['lateral_m_mean']:+.2f} | "
                          f"{v['yaw_rad_mean']:+.2f} | {v['fall_rate']:.0%} |")
     return lines
 

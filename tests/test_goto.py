@@ -164,6 +164,7 @@ def test_mpc_stands_once_its_own_estimate_has_arrived(registry):
     first = int(np.argmax(est_d <= 0.05))
     assert est_d[first] <= 0.05 and 5 < first < 35, est_d
     assert np.all(e.actions[first:] == 0.0) and np.all(np.isnan(e.plan_seconds[first:]))
+    assert np.all(e.estimates[first:] == e.estimates[first])  # standing: the estimate stays where it stopped
     assert not np.any(np.all(e.actions[:first] == 0.0, axis=1)) and np.all(np.isfinite(e.plan_seconds[:first]))
     assert e.metrics["success"] == 1.0
     walking_on = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
