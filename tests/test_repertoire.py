@@ -119,3 +119,11 @@ def test_the_search_starts_from_the_prior_measured_as_a_trial_measures():
     res = search_repertoire(elites, AXES, lambda i, p: [2.0, 6.0][i], budget=5)
     assert res.trials[0] == (1, 6.0) and res.stopped_by == "alpha" and res.chosen == 1
     assert elites[0].expected == 2.0 and Elite(np.zeros(2), (0, 0), 3.0, (0, 0)).expected == 3.0
+
+
+def test_an_elite_replaces_the_incumbent_gait_only_if_its_trial_beats_it():
+    elites, _ = repertoire(batches=10)
+    res = search_repertoire(elites, AXES, lambda i, p: damaged(p), budget=6, incumbent=100.0)
+    assert res.chosen is None and len(res.trials) >= 1
+    res = search_repertoire(elites, AXES, lambda i, p: damaged(p), budget=6, incumbent=-100.0)
+    assert res.chosen == max(res.trials, key=lambda t: t[1])[0]

@@ -118,7 +118,7 @@ def _matern52(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
 
 @attrs.frozen(eq=False)
 class SearchResult:
-    chosen: int  # index into the elites of the best trial
+    chosen: int | None  # index into the elites of the best trial; None: keep the incumbent gait
     trials: list[tuple[int, float]]  # (elite index, fitness) in the order tried
     stopped_by: str  # "alpha" (good enough) or "budget"
     expected_best: float  # the model's highest posterior mean at the end
@@ -126,7 +126,7 @@ class SearchResult:
 
 def search_repertoire(elites: Sequence[Elite], axes: Sequence[Axis], trial: Callable[[int, np.ndarray], float], *, budget: int = 20,
                       alpha: float = 0.9, kappa: float = 0.05, length: float = 0.4, noise: float = 1e-3,
-                      scale: float | None = None) -> SearchResult:
+                      scale: float | None = None, incumbent: float | None = None) -> SearchResult:
     """Intelligent trial and error over the repertoire: a Gaussian process (Matérn 5/2 over the
     descriptors scaled to [0, 1], length ``length``) models ``fitness_damaged − prior`` (the
     elite's :attr:`Elite.expected` intact fitness);
@@ -134,7 +134,9 @@ def search_repertoire(elites: Sequence[Elite], axes: Sequence[Axis], trial: Call
     params)`` returns its fitness on the damaged robot. Stops when the best trial reaches
     ``alpha`` × the highest posterior mean, or after ``budget`` trials. Fitnesses are divided by
     ``scale`` (default: the spread of the intact fitnesses) so that the kernel's unit variance
-    and ``kappa`` mean the same on any task."""
+    and ``kappa`` mean the same on any task. ``incumbent``: the measured fitness (on the damaged
+    robot) of the gait walking when the damage struck; an elite replaces it only if its trial
+    scores higher (``chosen`` None: keep it)."""
     if not elites:
         raise ValueError("the repertoire is empty")
     X = np.stack([np.array([ax.unit(v) for ax, v in zip(axes, e.descriptor, strict=True)]) for e in elites])
@@ -163,7 +165,9 @@ def search_repertoire(elites: Sequence[Elite], axes: Sequence[Axis], trial: Call
         if best >= alpha * float(np.max(mean)) * s:
             stopped = "alpha"
             break
-    chosen = max(tried, key=lambda t: t[1])[0]
+    chosen: int | None = max(tried, key=lambda t: t[1])[0]
+    if incumbent is not None and not max(v for _, v in tried) > float(incumbent):
+        chosen = None
     return SearchResult(chosen=chosen, trials=tried, stopped_by=stopped, expected_best=float(np.max(mean)) * s)
 
 
