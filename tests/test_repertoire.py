@@ -103,6 +103,7 @@ def test_the_gaming_guard_scores_a_robot_that_does_not_move_as_not_walking():
     assert guarded_fitness(308.0, frames_progress=0.02, standing_progress=0.05) == 0.0  # stamping in place, odometry fooled
     assert guarded_fitness(120.0, frames_progress=0.9, standing_progress=0.05) == 120.0
     assert guarded_fitness(-5.0, frames_progress=0.9, standing_progress=0.05) == -5.0
+    assert guarded_fitness(-1000.0, frames_progress=0.0, standing_progress=0.05) == -1000.0  # a fall stays a fall
 
 
 def test_axes_bin_and_refuse_nonsense():

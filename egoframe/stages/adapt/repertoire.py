@@ -175,8 +175,9 @@ def guarded_fitness(fitness: float, frames_progress: float, standing_progress: f
     """The gaming guard: a trial's self-sensed ``fitness`` counts only if the camera alone saw the
     robot progress (``frames_progress``, m, along the task's direction) beyond what it reads when
     the robot stands still (``standing_progress``: a high quantile of the frames-only progress
-    over standing episodes of the intact robot); otherwise the trial scores 0, "not walking"."""
-    return float(fitness) if float(frames_progress) > float(standing_progress) else 0.0
+    over standing episodes of the intact robot); otherwise the trial scores at most 0, "not
+    walking" (a fall's penalty stays)."""
+    return float(fitness) if float(frames_progress) > float(standing_progress) else min(float(fitness), 0.0)
 
 
 __all__ = ["Axis", "Elite", "SearchResult", "build_repertoire", "guarded_fitness", "search_repertoire"]
