@@ -91,7 +91,8 @@ def main_rows(run: Path) -> list[tuple[str, ...]]:
         if key in train:
             t = train[key]
             rows.append((f"training {key} (main job)", f"{_fmt(t['samples_per_s'])} samples/s ({t['epochs']:.1f} epochs, "
-                         f"{t['train_seconds']:.0f} s)", BEFORE[f"training {key} (main job)"], REFERENCE["training samples: cnn"], ""))
+                         f"{t['train_seconds']:.0f} s)", BEFORE[f"training {key} (main job)"],
+                         REFERENCE["training samples: cnn"] if key == "cnn" else "–", "goal ≥ 3× before"))
     metrics = json.loads((run / "metrics.json").read_text())
     stages = {k[len("timings_s."):]: v for k, v in metrics.items() if k.startswith("timings_s.") and isinstance(v, int | float)}
     total = sum(v for k, v in stages.items() if k != "total") if "total" not in stages else stages["total"]
@@ -130,7 +131,7 @@ def main() -> int:
         v = machine.get("versions", {})
         print(f"Machine: {machine.get('cpu')}, {machine.get('cores')} cores, load {machine.get('load', ['?'])[0]} at the bench's start; "
               + ", ".join(f"{k} {x}" for k, x in v.items()) + "\n")
-    print("| figure | egoframe now | before (issue 15) | reference system | physics limit |")
+    print("| figure | egoframe now | before (issue 15) | reference system | share of the physics limit; goal |")
     print("|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")

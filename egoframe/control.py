@@ -164,13 +164,16 @@ class MPCController(Controller):
     executed action (made with the context the action was chosen in), never from the truth.
     Once the task says it has arrived at that estimate (:meth:`Task.arrived`) the controller
     stops planning and holds the neutral stance (the zero action) to the episode's end, its
-    estimate kept where it stopped.
+    estimate kept where it stopped (``stop_on_arrival=False``: it never stops, as the damage
+    monitor needs: its episodes compare predictions of walking with what the robot sensed).
     """
 
-    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step"):
+    def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step",
+                 stop_on_arrival: bool = True):
         if score_on not in SCORE_ON:
             raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
+        self.stop_on_arrival = bool(stop_on_arrival)
         self.horizon = int(getattr(planner, "horizon", 1))
         self.state = TaskState()
         self.holding = False
@@ -190,7 +193,7 @@ class MPCController(Controller):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
 
     def act(self, t, nominal, rng):
-        arrived = getattr(self.task, "arrived", None)  # (a duck-typed task may lack it)
+        arrived = getattr(self.task, "arrived", None) if self.stop_on_arrival else None  # (a duck-typed task may lack it)
         self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
         if self.holding:
             action = np.zeros(np.shape(nominal)[-1])  # the neutral stance

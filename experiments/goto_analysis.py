@@ -27,23 +27,21 @@ import numpy as np
 
 
 def analyse(run: Path) -> list[str]:
-    import yaml
-
     from egoframe.planar import start_frame_path
 
     ctrl = json.loads((run / "control" / "control.json").read_text())
     z = np.load(run / "control" / "trajectories.npz")
-    scn = yaml.safe_load((run / "scenario.yaml").read_text())
     lines = []
+    from egoframe.control_setup import task_names
     from egoframe.registry import default_registry
 
     reg = default_registry()
-    for spec in scn.get("tasks", []):
-        if spec.get("plugin") != "goto":
+    from egoframe.scenario import load_scenario
+
+    for label, spec in task_names(load_scenario(run / "scenario.yaml", registry=reg)):  # the names results use (goto, goto_2, …)
+        if spec.plugin != "goto":
             continue
-        cfg = {k: v for k, v in spec.items() if k != "plugin"}
-        task = reg.build("task", "goto", cfg)
-        label = cfg.get("label") or "goto"
+        task = spec.build(reg)
         gx, gy = task.goal
         names = sorted({k.split("/")[1] for k in z.files if k.startswith(f"{label}/") and "+" in k.split("/")[1]})
         for name in names:

@@ -147,6 +147,10 @@ def main() -> int:
     scn0 = load_scenario(args.scenarios[0], registry=reg)
     task_name, task_spec = task_names(scn0)[0]
     task = task_spec.build(reg)
+    if getattr(task, "name", "") not in ("forward", "backward"):
+        raise SystemExit(f"{args.scenarios[0]}: the guard measures progress forward or backward; task {task_name!r} is neither")
+    if args.budget < 1 + bool(args.incumbent):
+        raise SystemExit(f"--budget {args.budget}: at least {1 + bool(args.incumbent)} trials (the incumbent's and one elite's)")
     gait = load_gait(args.gait, reg, scn0.gait)
     gcfg = scn0.stages.gait
     tuning = stage_seed(scn0.seed, "adapt", space="tuning")

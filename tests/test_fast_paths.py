@@ -96,6 +96,8 @@ def test_the_bf16_plan_copy_follows_the_weights(tmp_path):
     full, low = both()
     spread = full.std(axis=0) + 1e-9
     assert np.median(np.abs(low - full) / spread) < 0.05
+    assert not np.array_equal(low, full)  # the bf16 path ran (bf16 rounding shows)
+    assert all(q.dtype == torch.bfloat16 for q in m._low_heads[2].parameters())
     with torch.no_grad():  # an in-place update, as an optimiser step makes
         for p in m.net.head.parameters():
             p.mul_(1.5)

@@ -122,7 +122,9 @@ def test_arrival_and_its_settings(registry):
     assert t.arrived(TaskState(0.0, 0.95, 2.0)) and t.arrived(TaskState(0.05, 1.05, 0.0))
     assert not goto(registry, goal=[1.0, 0.0], stop_distance=0.0).arrived(TaskState(0.0, 0.999, 0.0))
     with pytest.raises(ConfigError, match="stop_distance"):
-        goto(registry, distance=1.0, stop_distance=1.0)
+        goto(registry, distance=1.0, stop_distance=1.0, radius=1.2)
+    with pytest.raises(ConfigError, match="outside the success radius"):
+        goto(registry, stop_distance=0.3)
 
 
 def test_the_contract_catches_a_wrong_direction(registry):
@@ -170,6 +172,8 @@ def test_mpc_stands_once_its_own_estimate_has_arrived(registry):
     walking_on = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
     ol = run(registry, OpenLoopController(), walking_on, 1, steps=40)
     assert not np.any(np.all(ol.actions == 0.0, axis=1))
+    never = MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake", stop_on_arrival=False)
+    assert not np.any(np.all(run(registry, never, task, 1, steps=40).actions == 0.0, axis=1))  # the damage monitor's way
 
 
 def test_a_biased_self_model_drifts(registry):

@@ -128,3 +128,25 @@ def test_an_elite_replaces_the_incumbent_gait_only_if_its_trial_beats_it():
     assert res.chosen is None and len(res.trials) >= 1
     res = search_repertoire(elites, AXES, lambda i, p: damaged(p), budget=6, incumbent=-100.0)
     assert res.chosen == max(res.trials, key=lambda t: t[1])[0]
+
+
+def test_the_stop_rule_does_not_depend_on_where_zero_is():
+    """Falls give negative fitness: a landscape shifted below zero must stop as early as the original."""
+    elites, _ = repertoire()
+    base = search_repertoire(elites, AXES, lambda i, p: intact(p), budget=20)
+    shifted_elites = [Elite(e.params, e.descriptor, e.fitness - 20.0, e.cell) for e in elites]
+    shifted = search_repertoire(shifted_elites, AXES, lambda i, p: intact(p) - 20.0, budget=20)
+    assert len(base.trials) == len(shifted.trials) == 1 and shifted.stopped_by == "alpha"
+
+
+def test_no_walking_trial_means_no_switch_and_bad_settings_are_refused():
+    elites, _ = repertoire(batches=5)
+    assert search_repertoire(elites, AXES, lambda i, p: float("-inf"), budget=3).chosen is None
+    with pytest.raises(ValueError, match="budget"):
+        search_repertoire(elites, AXES, lambda i, p: 0.0, budget=0)
+    with pytest.raises(ValueError, match="scale"):
+        search_repertoire(elites, AXES, lambda i, p: 0.0, scale=-1.0)
+    # a rollout whose descriptor is not finite (a diverged simulation) does not enter the archive
+    got, _ = build_repertoire(lambda b: [(5.0, (float("nan"), 0.5)) for _ in b] if len(b) > 1 else [(5.0, (0.5, 0.5))],
+                              [np.zeros(2)], vary, AXES, batches=2, batch_size=3, rng=np.random.default_rng(0))
+    assert len(got) == 1

@@ -524,6 +524,7 @@ class TorchSelfModel(SelfModel):
         )
         if log_dir is not None:
             write_curve(Path(log_dir), curve, title=f"{self.name or type(self).__name__}")
+        self._low_heads = None
         return report
 
     def fine_tune(self, dataset, train_rows, val_rows, *, mode: str = "full", max_seconds: float | None = None, max_epochs: float = 30.0,
@@ -578,6 +579,7 @@ class TorchSelfModel(SelfModel):
                 p.requires_grad_(True)
             net.eval()
             self.start_episode()
+        self._low_heads = None
         return {
             "method": f"torch ({mode})",
             "trainable_parameters": int(sum(p.numel() for p in params)),
@@ -741,10 +743,11 @@ class TorchSelfModel(SelfModel):
         candidate batches. Pure bf16 weights run the CPU's bf16 matrix units directly: 4.6x the
         float32 rate on a 1536x128 @ 128x256 product, where autocast, recasting the weights on every
         call, gained 1.4x on the whole plan. Rebuilt whenever a parameter of ``net`` has changed
-        (fit, fine_tune, load: torch counts in-place updates in ``_version``)."""
-        key = (id(self.net), self._plan_dtype, tuple(p._version for p in self.net.parameters()))
+        (torch counts in-place updates in ``_version``) or the net was replaced; :meth:`fit` and
+        :meth:`fine_tune` drop it too (a fused optimiser's update leaves ``_version`` alone)."""
+        key = (self._plan_dtype, tuple(p._version for p in self.net.parameters()))
         cached = getattr(self, "_low_heads", None)
-        if cached is None or cached[0] != key:
+        if cached is None or cached[0] is not self.net or cached[1] != key:
             import copy
 
             encoder, self.net.encoder = self.net.encoder, None
@@ -753,8 +756,9 @@ class TorchSelfModel(SelfModel):
             finally:
                 self.net.encoder = encoder
             low.emb_dim = self.net.emb_dim
-            cached = self._low_heads = (key, low)
-        return cached[1]
+            low.aux_head = None  # (planning never reads the auxiliary head)
+            cached = self._low_heads = (self.net, key, low)
+        return cached[2]
 
     def _base_predictions(self, cands: np.ndarray) -> tuple[np.ndarray, Callable[[], np.ndarray]]:
         """The base model's step prediction of ``cands`` and a function giving its span

@@ -80,6 +80,9 @@ class GotoConfig:
             if self.stop_distance >= d:
                 problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot at the start: use less than "
                                                   f"the goal's distance ({d:.3g} m)"))
+        if self.stop_distance >= self.radius:
+            problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot outside the success radius "
+                                              f"({self.radius} m): use less than the radius"))
         if self.label is not None and not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,63}", self.label):
             problems.append(("label", f"use a letter, then letters, digits and '_' (at most 64), got {self.label!r}"))
         check_cross_fields(problems)

@@ -92,7 +92,8 @@ def run_monitored(world, texture, model, planner, task, gait, odometry, seeds, s
     """One monitored episode per seed (``score_on``: what the MPC scores a candidate on,
     ``stages.control.score_on``)."""
     out = []
-    ctrl = MonitoredController(MPCController(model, planner, task, name="mpc", score_on=score_on), odometry)
+    # never standing on arrival: the monitor's errors compare predictions of walking with what was sensed
+    ctrl = MonitoredController(MPCController(model, planner, task, name="mpc", score_on=score_on, stop_on_arrival=False), odometry)
     for k, seed in enumerate(seeds):
         res = run_control_episode(world.sim, world.schedule, ctrl, gait, seed=int(seed), steps=steps, task=task, texture=texture,
                                   episode=k, on_step=(lambda _t: bar.update(1)) if bar is not None else None)

@@ -86,10 +86,10 @@ def build_repertoire(evaluate: EvaluateFn, start: Sequence[np.ndarray], vary: Ca
     def add(batch):
         for p, got in zip(batch, evaluate(batch), strict=True):
             fit, desc = float(got[0]), got[1]
-            prior = float(got[2]) if len(got) > 2 else None
-            if not np.isfinite(fit) or fit <= min_fitness:
-                continue
+            prior = float(got[2]) if len(got) > 2 and np.isfinite(got[2]) else None
             d = tuple(float(v) for v in desc)
+            if not np.isfinite(fit) or fit <= min_fitness or not all(np.isfinite(d)):
+                continue
             cell = tuple(ax.bin(v) for ax, v in zip(axes, d, strict=True))
             if cell not in archive or fit > archive[cell].fitness:
                 archive[cell] = Elite(np.asarray(p, np.float64).copy(), d, fit, cell, prior)
@@ -132,15 +132,21 @@ def search_repertoire(elites: Sequence[Elite], axes: Sequence[Axis], trial: Call
     elite's :attr:`Elite.expected` intact fitness);
     each trial walks the elite of highest ``mean + kappa · std`` not tried yet, ``trial(index,
     params)`` returns its fitness on the damaged robot. Stops when the best trial reaches
-    ``alpha`` × the highest posterior mean, or after ``budget`` trials. Fitnesses are divided by
+    ``alpha`` of the highest posterior mean (within ``1 − alpha`` of it, whatever its sign; the
+    incumbent's fitness counts as reached), or after ``budget`` trials. Fitnesses are divided by
     ``scale`` (default: the spread of the intact fitnesses) so that the kernel's unit variance
     and ``kappa`` mean the same on any task. ``incumbent``: the measured fitness (on the damaged
     robot) of the gait walking when the damage struck; an elite replaces it only if its trial
     scores higher (``chosen`` None: keep it)."""
     if not elites:
         raise ValueError("the repertoire is empty")
+    if int(budget) < 1:
+        raise ValueError(f"the search needs a budget of at least 1 trial, got {budget}")
+    if scale is not None and not float(scale) > 0:
+        raise ValueError(f"scale must be positive, got {scale}")
     X = np.stack([np.array([ax.unit(v) for ax, v in zip(axes, e.descriptor, strict=True)]) for e in elites])
-    prior = np.array([e.expected for e in elites], np.float64)
+    prior = np.array([e.expected if np.isfinite(e.expected) else e.fitness for e in elites], np.float64)
+    prior = np.where(np.isfinite(prior), prior, np.min(prior[np.isfinite(prior)], initial=0.0))
     s = float(scale) if scale else float(np.std(prior)) or float(np.max(np.abs(prior))) or 1.0
     tried: list[tuple[int, float]] = []
     mean, std = prior / s, np.ones(len(elites))
@@ -161,12 +167,16 @@ def search_repertoire(elites: Sequence[Elite], axes: Sequence[Axis], trial: Call
         v = np.linalg.solve(L, k.T)
         mean = prior / s + k @ a
         std = np.sqrt(np.maximum(1.0 - (v * v).sum(0), 0.0))
-        best = max(v for _, v in tried)
-        if best >= alpha * float(np.max(mean)) * s:
+        best = max([v for _, v in tried] + ([float(incumbent)] if incumbent is not None else []))
+        expected = float(np.max(mean)) * s
+        # "within 1 − alpha of the best expected": alpha × expected for a positive expectation, and
+        # the same margin below it for a negative one (a fall's penalty must not make it unreachable)
+        if best >= expected - (1.0 - alpha) * abs(expected):
             stopped = "alpha"
             break
-    chosen: int | None = max(tried, key=lambda t: t[1])[0]
-    if incumbent is not None and not max(v for _, v in tried) > float(incumbent):
+    top = max(tried, key=lambda t: t[1])
+    chosen: int | None = top[0] if np.isfinite(top[1]) else None  # no trial walked: nothing to switch to
+    if incumbent is not None and not top[1] > float(incumbent):
         chosen = None
     return SearchResult(chosen=chosen, trials=tried, stopped_by=stopped, expected_best=float(np.max(mean)) * s)
 
