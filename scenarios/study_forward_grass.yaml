@@ -5,7 +5,7 @@
 # a paired difference with a 95 % bootstrap interval and a verdict (report.md, study.md).
 #
 # Size: 120 collected episodes (≈ 11 k steps) instead of the main job's 400, so that the whole
-# study (3 × 9 trainings) fits about 35 min on the 2-core machine; the models keep the main
+# study (3 × 9 trainings) fits well inside 45 min on the 2-core machine (18 min measured); the models keep the main
 # job's epoch budgets. docs/results.md gives its wall time and peak memory.
 extends: forward_grass.yaml
 name: study_forward_grass
