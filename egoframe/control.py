@@ -110,10 +110,11 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
         motions = motions.reshape(n, horizon, 6)
         total = np.array(task.reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
+        vectorised = getattr(task, "vectorised_state", False)  # (a duck-typed task may lack the attribute)
         for h in range(1, horizon):
             m = motions[:, h - 1]
             x, y, yaw = planar.advance(x, y, yaw, m[:, 0], m[:, 1], m[:, 5])
-            if getattr(task, "vectorised_state", False):  # a duck-typed task may lack the attribute
+            if vectorised:
                 r = np.asarray(task.reward(motions[:, h], TaskState(x, y, yaw)), dtype=np.float64)
             else:
                 r = np.concatenate(
@@ -188,23 +189,20 @@ class MPCController(Controller):
         self.state = TaskState()
         self.holding = False  # the task has arrived (by the controller's own estimate): stand
 
-
     def observe(self, obs, action):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
 
     def act(self, t, nominal, rng):
         arrived = getattr(self.task, "arrived", None) if self.stop_on_arrival else None  # (a duck-typed task may lack it)
         self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
-        if self.holding:
-            action = np.zeros(np.shape(nominal)[-1])  # the neutral stance
-        else:
-            score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
-            t0 = time.perf_counter()
-            action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
-            self.last_plan_seconds = time.perf_counter() - t0
-        if not self.holding:  # standing, the estimate stays where the robot stopped: a self-model
-            predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]  # trained on walking never saw it stand
-            self.state = self.state.advance(predicted)
+        if self.holding:  # the neutral stance; the estimate stays where the robot stopped (a self-model
+            return np.zeros(np.shape(nominal)[-1])  # trained on walking never saw it stand)
+        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
+        t0 = time.perf_counter()
+        action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
+        self.last_plan_seconds = time.perf_counter() - t0
+        predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]
+        self.state = self.state.advance(predicted)
         return action
 
 

@@ -141,6 +141,9 @@ def main() -> int:
     from egoframe.stages.adapt.repertoire import Axis, Elite, build_repertoire, guarded_fitness, search_repertoire
     from egoframe.world import WorldSpec
 
+    for what, path in (("--collect", args.collect / "split.npz"), ("--gait", args.gait)):
+        if not path.exists():
+            raise SystemExit(f"{what}: {path} does not exist (a collect stage folder with dataset/ and split.npz; a gait.json)")
     reg = default_registry()
     out = args.out
     out.mkdir(parents=True, exist_ok=True)

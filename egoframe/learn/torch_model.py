@@ -161,6 +161,7 @@ class TorchSelfModel(SelfModel):
         self._online_imu: OnlineImuFeatures | None = None
         self._online_dt: float | None = None
         self._plan_dtype = torch.float32  # the plan_precision ability (set_plan_precision); never saved
+        self._low_heads: tuple | None = None  # (net, key, its bf16 copy): _low_precision_heads
         self.start_episode()
 
     @property
@@ -746,7 +747,7 @@ class TorchSelfModel(SelfModel):
         (torch counts in-place updates in ``_version``) or the net was replaced; :meth:`fit` and
         :meth:`fine_tune` drop it too (a fused optimiser's update leaves ``_version`` alone)."""
         key = (self._plan_dtype, tuple(p._version for p in self.net.parameters()))
-        cached = getattr(self, "_low_heads", None)
+        cached = self._low_heads
         if cached is None or cached[0] is not self.net or cached[1] != key:
             import copy
 
