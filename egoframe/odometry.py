@@ -274,7 +274,9 @@ class Odometry:
 
     # ------------------------------------------------------------- estimation
     def estimate_features(self, X: np.ndarray) -> np.ndarray:
-        X = np.atleast_2d(np.asarray(X, np.float64))
+        # the frame features come first (step_features): a model fitted on the first d columns alone
+        # (frames only, :func:`egoframe.stages.adapt.odometry.fit_frames_only`) reads those of a full row
+        X = np.atleast_2d(np.asarray(X, np.float64))[:, : self.x_mean.shape[0]]
         return np.clip((X - self.x_mean) / self.x_std, -CLIP_SIGMA, CLIP_SIGMA) @ self.weights + self.bias
 
     def estimate(self, obs: Any, prev_frame: np.ndarray | None = None) -> np.ndarray:
@@ -443,3 +445,45 @@ class Calibration:
 
     def to_json(self) -> dict[str, Any]:
         return attrs.asdict(self)
+
+
+class OnlineDetector:
+    """The calibrated statistic run step by step, as the robot runs it during control: :meth:`update`
+    takes one step's error (6,) and says whether the statistic now exceeds the threshold. Up to the
+    first alarm the value after step t equals ``calibration.statistic(errors)[t]`` (every statistic is
+    causal; a test checks it). ``alarms`` lists the steps executed at each alarm; after an alarm the
+    statistic restarts from zero (:meth:`restart`), so a long run counts every alarm it would raise."""
+
+    def __init__(self, calibration: Calibration):
+        self.calibration = calibration
+        self._mu, self._sigma = np.asarray(calibration.mu, np.float64), np.asarray(calibration.sigma, np.float64)
+        self.steps = 0
+        self.alarms: list[int] = []
+        self.value = float("nan")
+        self.restart()
+
+    def restart(self) -> None:
+        """Start the statistic afresh (``value`` keeps the last one until the next update)."""
+        self._sum = 0.0
+        self._recent: list[np.ndarray] = []
+
+    @property
+    def first_alarm(self) -> int | None:
+        """Steps executed when the first alarm rose (None: none yet)."""
+        return self.alarms[0] if self.alarms else None
+
+    def update(self, error) -> bool:
+        c = self.calibration
+        e = np.asarray(error, np.float64).reshape(1, -1)
+        self.steps += 1
+        if c.kind == "cusum":
+            self._sum = max(0.0, self._sum + float(step_energy(e, self._mu, self._sigma)[0]) - c.cusum_k)
+            self.value = self._sum
+        else:
+            self._recent = (self._recent + [e[0]])[-c.window:]
+            self.value = float(discrepancy_statistic(np.array(self._recent), self._mu, self._sigma, c.window, c.kind)[-1])
+        alarm = bool(np.isfinite(self.value) and self.value > c.threshold)
+        if alarm:
+            self.alarms.append(self.steps)
+            self.restart()
+        return alarm

@@ -355,6 +355,9 @@ def test_adapt_detects_damage_without_false_alarm(adapt_run):
     assert m["adaptation.false_alarm_rate"] == 0.0
     assert m["adaptation.detected_fraction"] == 1.0
     assert 1 <= m["adaptation.detection_delay_steps"] <= 24
+    assert m["adaptation.false_alarms_per_hour"] == 0.0  # the online detector's count on the intact episodes
+    # the fake robot's control period: the delay in simulated seconds
+    assert m["adaptation.detection_delay_seconds"] == pytest.approx(m["adaptation.detection_delay_steps"] * LinearSim.control_dt)
     # the damage is real (it costs forward motion) and fine-tuning lowers the forward error
     assert m["adaptation.y.damaged"] < m["adaptation.y.intact"]
     assert m["adaptation.prediction_rmse_after.dy"] < m["adaptation.prediction_rmse_before.dy"]

@@ -92,6 +92,7 @@ def run(ctx) -> dict[str, Any]:
     damaged_ws = WorldSpec.from_scenario(scn, ctx.registry, simulator=damaged_spec)
     intact = intact_ws.build()
     damaged = damaged_ws.build()
+    control_dt = float(intact.sim.sensor_timing()["control_dt"])
     terrain = terrain_label(scn)
     texture = None
     tseed = 0
@@ -189,6 +190,7 @@ def run(ctx) -> dict[str, Any]:
         data_episodes=n_train, data_steps=len(rows.adapt), heldout_steps=len(rows.heldout), y_held=y_held, pred_before=pred_before,
         pred_after=pred_after,
         times={"stage": t_stage, "adapt": t_adapt, "regait": t_regait, "collected": t_collected, "labelled": t_labelled, "tuned": t_tuned},
+        control_dt=control_dt,
     )
     metrics = report.metric_keys(outcome, time.perf_counter())
     report.write(out, outcome, metrics, scn)

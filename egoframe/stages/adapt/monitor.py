@@ -14,23 +14,28 @@ import attrs
 import numpy as np
 
 from ...control import Controller, MPCController, run_control_episode
-from ...odometry import Calibration, Odometry, OnlineOdometry, first_alarm
+from ...odometry import Calibration, Odometry, OnlineDetector, first_alarm, step_features
 from ...records import step_motions
 
 
 class MonitoredController(Controller):
     """Wraps an MPC controller; records per executed step the model's prediction for the
-    executed action (in the context it was chosen in) and the odometry estimate of the
-    motion then observed. Reads only sensed data (the loop hands it SensedObservations)."""
+    executed action (in the context it was chosen in), the odometry features and estimate of the
+    motion then observed, and the step's IMU samples. Reads only sensed data (the loop hands it
+    SensedObservations). With a ``detector`` (:class:`~egoframe.odometry.OnlineDetector`) the
+    discrepancy statistic runs online: every observed step's error updates it as it arrives."""
 
-    def __init__(self, inner: MPCController, odometry: Odometry):
+    def __init__(self, inner: MPCController, odometry: Odometry, detector: OnlineDetector | None = None):
         self.inner = inner
         self.name = inner.name
         self.horizon = inner.horizon
-        self.online = OnlineOdometry(odometry)
+        self.odometry_model = odometry
+        self.detector = detector
         self.predictions: list[np.ndarray] = []
         self.odometry: list[np.ndarray] = []
-        self._started = False
+        self.features: list[np.ndarray] = []
+        self.imu: list[np.ndarray] = []
+        self._prev: np.ndarray | None = None
 
     @property
     def estimate(self):
@@ -38,15 +43,23 @@ class MonitoredController(Controller):
 
     def start_episode(self) -> None:
         self.inner.start_episode()
-        self.predictions, self.odometry = [], []
-        self._started = False
+        self.predictions, self.odometry, self.features, self.imu = [], [], [], []
+        self._prev = None
+        if self.detector is not None:
+            self.detector = OnlineDetector(self.detector.calibration)
 
     def observe(self, obs, action) -> None:
-        if not self._started:
-            self.online.start_episode(obs)
-            self._started = True
-        else:
-            self.odometry.append(np.asarray(self.online.update(obs), np.float64))
+        if self._prev is not None:  # (the reset's observation holds no motion)
+            odo = self.odometry_model
+            f = step_features(obs.frames, obs.imu, self._prev, odo.control_dt)
+            est = np.asarray(odo.estimate_features(f)[0], np.float64)
+            self.features.append(f)
+            self.odometry.append(est)
+            self.imu.append(np.asarray(obs.imu, np.float64))
+            n = len(self.odometry)
+            if self.detector is not None and len(self.predictions) >= n:
+                self.detector.update(self.predictions[n - 1] - est)
+        self._prev = np.array(obs.frames[-1])
         self.inner.observe(obs, action)
 
     def act(self, t, nominal, rng):

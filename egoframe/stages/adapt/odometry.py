@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ...odometry import FEATURE_VERSION, Odometry, dataset_features
+from ...odometry import FEATURE_VERSION, Odometry, control_dt_of, dataset_features, n_frame_features
 from ...stage_artifacts import ODOMETRY_FILE, load_split
 
 #: at most this many rows (evenly spaced) of each split are used
@@ -45,6 +45,21 @@ def fit(ds, split, progress=None) -> Odometry:
     odo = Odometry.fit(ds, train, val, progress=progress)
     odo.info["test"] = odo.evaluate(ds, test_rows, features=dataset_features(ds, test_rows, control_dt=odo.control_dt, progress=progress))
     odo.info["fit_seconds"] = time.perf_counter() - t0
+    return odo
+
+
+def fit_frames_only(ds, split, *, max_train: int = ROW_CAPS["train"], progress=None) -> Odometry:
+    """The paper's detector input: the same ridge on the camera's features alone (no IMU), its test
+    figures in ``info["test"]``. It reads a full feature row too (:meth:`Odometry.estimate_features`)."""
+    train, val = cap_rows(split.train, max_train), cap_rows(split.val, max(max_train // 6, 1))
+    test_rows = cap_rows(split.test if len(split.test) else split.val, ROW_CAPS["test"])
+    nf = n_frame_features(int(ds.frames.shape[1]))
+    dt = control_dt_of(ds)
+    X = {k: dataset_features(ds, r, control_dt=dt, progress=progress) for k, r in (("train", train), ("val", val), ("test", test_rows))}
+    Y = {k: np.asarray(ds.motion[r], np.float64) for k, r in (("train", train), ("val", val), ("test", test_rows))}
+    odo = Odometry.fit_features(X["train"][:, :nf], Y["train"], X["val"][:, :nf], Y["val"], n_frames=int(ds.frames.shape[1]), control_dt=dt)
+    odo.info.update({"inputs": "frames", "train_rows": int(len(train)), "val_rows": int(len(val))})
+    odo.info["test"] = odo.evaluate(ds, test_rows, features=X["test"])
     return odo
 
 

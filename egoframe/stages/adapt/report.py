@@ -12,7 +12,7 @@ from typing import Any
 import attrs
 import numpy as np
 
-from ...odometry import Calibration, rmse_per_output
+from ...odometry import Calibration, OnlineDetector, rmse_per_output
 from ...records import MOTION_NAMES
 from .monitor import MonitoredEpisode, alarms
 
@@ -49,6 +49,8 @@ class Outcome:
     pred_after: np.ndarray
     #: wall-clock marks (perf_counter): stage, adapt (after control), regait, collected, labelled, tuned
     times: dict[str, float]
+    #: the control period, s (delays and false alarms in simulated time)
+    control_dt: float = float("nan")
 
     @property
     def open_loop(self) -> bool:
@@ -81,6 +83,19 @@ REGAIT_KEYS = ("fitness", "generations", "evaluations", "seconds", "changed", "o
                "fitness_rank_correlation")
 
 
+def _alarms_per_hour(calib: Calibration, episodes, control_dt: float) -> float:
+    steps = sum(len(e.errors) for e in episodes)
+    if not steps or not np.isfinite(control_dt):
+        return float("nan")
+    count = 0
+    for e in episodes:
+        det = OnlineDetector(calib)
+        for err in e.errors:
+            det.update(err)
+        count += len(det.alarms)
+    return count / (steps * control_dt / 3600.0)
+
+
 def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
     """The flat ``adaptation.*`` keys (docs/adaptation.md, "Main keys"); ``now``: perf_counter at the end."""
     cfg, calib, t = o.cfg, o.calib, o.times
@@ -109,6 +124,9 @@ def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
         "adaptation.recovered_fraction": float((sa[0] - sd[0]) / gap) if abs(gap) > 1e-12 else float("nan"),
         "adaptation.detection_delay_steps": float(np.mean(delays)) if delays else float("nan"),
         "adaptation.detection_delay_steps_max": float(np.max(delays)) if delays else float("nan"),
+        "adaptation.detection_delay_seconds": float(np.mean(delays)) * o.control_dt if delays else float("nan"),
+        # every alarm the online detector (restarting after each) raises on the intact monitored episodes, per hour walked
+        "adaptation.false_alarms_per_hour": _alarms_per_hour(calib, o.ok_m, o.control_dt),
         "adaptation.monitor": cfg.detect.monitor,
         "adaptation.detected_fraction": float(len(delays) / max(len(dmg_m), 1)),
         # a monitored damaged episode that ended in a fall before any alarm (the fall itself is sensed)
