@@ -15,11 +15,13 @@ learn it. This script separates them with the run's own dataset and split:
    foot, the PRIVILEGED material under it now (``foot_material``: training labels only). Trained on
    the split's training episodes, scored on its test episodes: accuracy against chance (the most
    frequent material) per lag, and for the frames ``cnn``'s ``memory`` shows it (now, 6, 12, 20).
+   A second probe, a small CNN (:class:`CnnProbe`), reads the frames of ``CNN_LAGS`` as image channels
+   (32 × 32), so it also knows *where* in each frame a texture lies.
 2. **Does it carry the oracle's gain?** ``friction_oracle_imu``'s network (the scenario's
    configuration, the same trainer, budget and seed as the run's oracle) trained and evaluated with the probe's *expected*
-   friction under each foot (Σ_k p_k μ_k, from the memory frames) in place of the true friction:
+   friction under each foot (Σ_k p_k μ_k) in place of the true friction:
    a visual model (frames → material → friction, plus the IMU) with nothing privileged at
-   prediction time. Training rows get out-of-fold estimates (two folds over the training episodes),
+   prediction time, once per probe. Training rows get out-of-fold estimates (two folds over the training episodes),
    test rows the estimate of a probe fitted on all training episodes. Its R² is compared with
    ``imu_ekf`` and the true oracle from the run's evaluate stage on the same test rows (paired
    bootstrap intervals over rows), overall and after a crossing.
@@ -40,6 +42,9 @@ sys.path.insert(0, str(REPO))
 
 LAGS = (0, 3, 6, 9, 12, 16, 20, 27, 35)
 MEMORY = (0, 6, 12, 20)
+#: the CNN probe's frames: lags spread over the 6-27 steps after which the feet reach the ground a frame
+#: shows (docs/world.md, "What the camera sees"; fixed from that geometry, not from these results)
+CNN_LAGS = (6, 9, 12, 16, 20, 27)
 OUTPUTS = ("dx", "dy", "dyaw")
 
 
@@ -103,6 +108,54 @@ class Probe:
             return torch.softmax(logits, dim=-1).numpy().astype(np.float64)
 
 
+class CnnProbe:
+    """A small CNN per foot on the lagged frames as channels (32 × 32, block means of the gray
+    frames): three 3 × 3 convolutions (16, 32, 32 channels, two 2 × 2 max-pools), then 64 → one
+    softmax per foot. The flattened map keeps where in the frame a texture lies, which decides
+    which foot will stand on it. Adam (lr 1e-3, batch 256, ``epochs``), fixed seed."""
+
+    def __init__(self, n_classes: int, seed: int = 0, epochs: int = 12):
+        self.k, self.seed, self.epochs = n_classes, seed, epochs
+
+    def _net(self, channels: int, n_feet: int):
+        import torch.nn as nn
+
+        return nn.Sequential(nn.Conv2d(channels, 16, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+                             nn.Conv2d(16, 32, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+                             nn.Conv2d(32, 32, 3, padding=1), nn.ReLU(), nn.Flatten(),
+                             nn.Linear(32 * 8 * 8, 64), nn.ReLU(), nn.Linear(64, n_feet * self.k))
+
+    def fit(self, X: np.ndarray, Y: np.ndarray) -> CnnProbe:
+        import torch
+
+        torch.manual_seed(self.seed)
+        self.n_feet = Y.shape[1]
+        self.net = self._net(X.shape[1], self.n_feet)
+        opt = torch.optim.Adam(self.net.parameters(), lr=1e-3)
+        rng = np.random.default_rng(self.seed)
+        Yt = torch.tensor(Y, dtype=torch.long)
+        for _ in range(self.epochs):
+            order = rng.permutation(len(X))
+            for i in range(0, len(X), 256):
+                b = order[i:i + 256]
+                logits = self.net(torch.tensor(X[b], dtype=torch.float32) / 255.0).reshape(-1, self.k)
+                loss = torch.nn.functional.cross_entropy(logits, Yt[b].reshape(-1))
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        return self
+
+    def proba(self, X: np.ndarray) -> np.ndarray:
+        import torch
+
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(X), 1024):
+                logits = self.net(torch.tensor(X[i:i + 1024], dtype=torch.float32) / 255.0).reshape(-1, self.n_feet, self.k)
+                out.append(torch.softmax(logits, dim=-1).numpy().astype(np.float64))
+        return np.concatenate(out)
+
+
 class GroundView:
     """A dataset with its ``foot_friction`` replaced (everything else read through)."""
 
@@ -149,6 +202,12 @@ def main() -> int:
     def X_of(rows, lags):
         return np.hstack([feats[lagged(ds, row_obs[rows], L)] for L in lags])
 
+    small = ds.frames[:, -1].reshape(len(ds.frames), 32, ds.frames.shape[2] // 32, 32, ds.frames.shape[3] // 32).mean(axis=(2, 4))
+    small = small.astype(np.float32)
+
+    def images_of(rows, lags):
+        return np.stack([small[lagged(ds, row_obs[rows], L)] for L in lags], axis=1)
+
     tr, te = np.asarray(split.train), np.asarray(split.test)
     y_tr, y_te = mat[row_obs[tr]], mat[row_obs[te]]
     chance = float(max(np.mean(y_te == c) for c in range(k)))
@@ -164,40 +223,53 @@ def main() -> int:
             np.add.at(conf, (y_te.ravel(), p.argmax(-1).ravel()), 1)
             out["confusion_memory"] = conf.tolist()
 
-    # 2. a visual friction estimate in the oracle's place
-    train_eps = np.unique(ep_rows[tr])
-    folds = [train_eps[0::2], train_eps[1::2]]
-    est = np.full(mu_obs.shape, np.nan)
-    for i, held in enumerate(folds):
-        fit_rows = tr[np.isin(ep_rows[tr], folds[1 - i])]
-        pred_rows = tr[np.isin(ep_rows[tr], held)]
-        pr = Probe(k).fit(X_of(fit_rows, MEMORY), mat[row_obs[fit_rows]]).proba(X_of(pred_rows, MEMORY))
-        est[row_obs[pred_rows]] = pr @ mu_of
-    other = np.setdiff1d(np.arange(len(ds)), tr)
-    full = Probe(k).fit(X_of(tr, MEMORY), y_tr)
-    est[row_obs[other]] = full.proba(X_of(other, MEMORY)) @ mu_of
-    view = GroundView(ds, est.astype(np.float32))
+    # the CNN probe on the frames of CNN_LAGS
+    cnn = CnnProbe(k).fit(images_of(tr, CNN_LAGS), y_tr)
+    p = cnn.proba(images_of(te, CNN_LAGS))
+    out["accuracy"]["cnn " + ",".join(map(str, CNN_LAGS))] = {"all feet": float(np.mean(p.argmax(-1) == y_te)),
+                                                              "per foot": np.mean(p.argmax(-1) == y_te, axis=0).tolist()}
+    conf = np.zeros((k, k), int)
+    np.add.at(conf, (y_te.ravel(), p.argmax(-1).ravel()), 1)
+    out["confusion_cnn"] = conf.tolist()
+    print(f"cnn probe {CNN_LAGS}: accuracy {np.mean(p.argmax(-1) == y_te):.3f}", file=sys.stderr)
 
+    # 2. a visual friction estimate in the oracle's place
     reg = default_registry()
     scn = load_scenario(run / "scenario.yaml", registry=reg)
     spec = scn.models["friction_oracle_imu"]
-    model = spec.build(reg)
-    # the train stage's seed of the oracle: the two networks differ in their friction input alone
+    # the train stage's seed of the oracle: the networks differ in their friction input alone
     seed = derive_seed(stage_seed(scn.seed, "train", space=scn.study.seed_space), "train", "friction_oracle_imu")
-    model.fit(view, split.train, split.val, seed=seed)
     pred = np.load(run / "evaluate" / "predictions.npz", allow_pickle=False)
     rows = np.asarray(pred["rows"], np.int64)
     test = ~np.asarray(pred["heldout"], bool)
     cols = [MOTION_NAMES.index(o) for o in OUTPUTS]
     y = np.asarray(pred["motion"], np.float64)[:, cols]
     preds = {m: np.asarray(pred[f"pred/{m}"], np.float64)[:, cols] for m in ("imu_ekf", "cnn_imu", "friction_oracle_imu")}
-    preds["visual_friction_imu"] = np.asarray(model.predict_rows(view, rows), np.float64)[:, cols]
+    train_eps = np.unique(ep_rows[tr])
+    folds = [train_eps[0::2], train_eps[1::2]]
+    other = np.setdiff1d(np.arange(len(ds)), tr)
+    probes = {"stats": (lambda: Probe(k), lambda r: X_of(r, MEMORY)), "cnn": (lambda: CnnProbe(k), lambda r: images_of(r, CNN_LAGS))}
+    out["visual_friction_rmse"] = {}
+    for pname, (make, inputs) in probes.items():
+        est = np.full(mu_obs.shape, np.nan)
+        for i, held in enumerate(folds):  # out-of-fold estimates for the training rows
+            fit_rows = tr[np.isin(ep_rows[tr], folds[1 - i])]
+            pred_rows = tr[np.isin(ep_rows[tr], held)]
+            est[row_obs[pred_rows]] = make().fit(inputs(fit_rows), mat[row_obs[fit_rows]]).proba(inputs(pred_rows)) @ mu_of
+        est[row_obs[other]] = make().fit(inputs(tr), y_tr).proba(inputs(other)) @ mu_of
+        known = np.isfinite(est[row_obs[te]])
+        out["visual_friction_rmse"][pname] = float(np.sqrt(np.mean((est[row_obs[te]][known] - mu_obs[row_obs[te]][known]) ** 2)))
+        view = GroundView(ds, est.astype(np.float32))
+        model = spec.build(reg)
+        model.fit(view, split.train, split.val, seed=seed)
+        preds[f"visual_friction_imu ({pname})"] = np.asarray(model.predict_rows(view, rows), np.float64)[:, cols]
+    out["friction_std"] = float(np.nanstd(mu_obs[row_obs[te]]))
     _, crossed = ds.ground_of_rows()
     out["comparisons"] = {}
     for subset, idx in (("all", np.flatnonzero(test)), ("after a crossing", np.flatnonzero(test & crossed[rows]))):
         cmp = {}
-        for a, b in (("visual_friction_imu", "imu_ekf"), ("friction_oracle_imu", "imu_ekf"), ("visual_friction_imu", "cnn_imu"),
-                     ("friction_oracle_imu", "visual_friction_imu")):
+        pairs = [("friction_oracle_imu", "imu_ekf")] + [(f"visual_friction_imu ({p})", b) for p in probes for b in ("imu_ekf", "cnn_imu")]
+        for a, b in pairs:
             cs = compare_predictions(a, b, preds[a][idx] - y[idx], preds[b][idx] - y[idx], y[idx], metric="r2", outputs=OUTPUTS, seed=1)
             cmp[f"{a} - {b}"] = {c.metric.split(".")[1]: [c.diff, c.lo, c.hi, c.verdict] for c in cs}
         out["comparisons"][subset] = {"rows": int(len(idx)), **cmp}

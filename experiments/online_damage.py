@@ -125,7 +125,8 @@ def render(doc) -> str:
     h = doc["intact_hours"]
     lines += ["", f"Reflex on the intact hours: {h['trips']} precursor crossings ({h['trips'] / h['hours']:.2f} per hour); "
               f"threshold {doc['reflex']['threshold'] * 180 / np.pi:.1f}° (largest intact precursor "
-              f"{doc['reflex']['quantile_value'] * 180 / np.pi:.1f}°).", "",
+              f"{doc['reflex']['quantile_value'] * 180 / np.pi:.1f}°); the first {len(doc['reflex']['early'])} steps of an episode: "
+              + ", ".join(f"{v * 180 / np.pi:.1f}°" for v in doc["reflex"]["early"]) + ".", "",
               f"Per damage ({m['episodes']} episodes of {m['steps']} steps = {m['steps'] * dt:.1f} s, damage from step 0); delay: "
               "steps executed at the first alarm, median [min, max] over the detected episodes; falls / episodes; "
               "y: mean metres forward [95 % bootstrap interval over episodes].", "",
@@ -170,6 +171,7 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--lead", type=float, default=0.1, help="the reflex's extrapolation of the tilt, s")
     ap.add_argument("--reflex-margin", type=float, default=1.2, help="reflex threshold = largest intact precursor × this")
+    ap.add_argument("--reflex-early", type=int, default=4, help="first steps of an episode with thresholds of their own")
     ap.add_argument("--stance-from", default="0,1,2,3", help="steps at which a forced stance starts (the reflex's window)")
     args = ap.parse_args()
     if args.table is not None:
@@ -252,7 +254,8 @@ def main() -> int:
     calibs = {name: Calibration.from_episodes([errors_with(o, e) for e in cal], window=det.window, quantile=det.calibration_quantile,
                                               margin=det.threshold_margin, kind=det.statistic, drift=det.cusum_drift)
               for name, o in odometries.items()}
-    reflex = ReflexCalibration.from_imu([e["imu"] for e in cal], lead=args.lead, quantile=1.0, margin=args.reflex_margin)
+    reflex = ReflexCalibration.from_imu([e["imu"] for e in cal], lead=args.lead, quantile=1.0, margin=args.reflex_margin,
+                                        early_steps=args.reflex_early)
     print(f"calibration: thresholds {({k: round(c.threshold, 2) for k, c in calibs.items()})}; reflex {np.degrees(reflex.threshold):.1f}°",
           file=sys.stderr)
 
@@ -262,7 +265,7 @@ def main() -> int:
     walked = sum(e["steps"] for e in hours)
 
     def trips(ep):
-        above = np.array([reflex.signal(s) > reflex.threshold for s in ep["imu"]], bool)
+        above = np.array([reflex.signal(s) > reflex.threshold_at(k) for k, s in enumerate(ep["imu"])], bool)
         return int(np.sum(above[1:] & ~above[:-1]) + (above[0] if len(above) else 0))
 
     hour_doc = {"episodes": len(hours), "steps": args.hour_steps, "hours": walked * dt / 3600, "falls": sum(e["fell"] for e in hours),
@@ -295,10 +298,10 @@ def main() -> int:
 
     doc = {"run": str(args.run), "settings": {
         "monitor": det.monitor, "model": acfg.model, "statistic": det.statistic, "margin": det.threshold_margin, "lead": args.lead,
-        "reflex_margin": args.reflex_margin, "cal_episodes": args.cal_episodes, "cal_steps": args.cal_steps, "episodes": args.episodes,
+        "reflex_margin": args.reflex_margin, "reflex_early": args.reflex_early, "cal_episodes": args.cal_episodes, "cal_steps": args.cal_steps, "episodes": args.episodes,
         "steps": acfg.steps, "control_dt": dt},
         "odometry": {name: {"test": o.info.get("test", {}), "threshold": calibs[name].threshold} for name, o in odometries.items()},
-        "reflex": {"threshold": reflex.threshold, "quantile_value": reflex.quantile_value, "mu": reflex.mu},
+        "reflex": {"threshold": reflex.threshold, "quantile_value": reflex.quantile_value, "mu": reflex.mu, "early": list(reflex.early)},
         "intact_hours": hour_doc, "intact_short": condition(intact), "damages": {}}
     for path in args.scenarios:
         scn = load_scenario(path, registry=reg)

@@ -356,6 +356,11 @@ def test_adapt_detects_damage_without_false_alarm(adapt_run):
     assert m["adaptation.detected_fraction"] == 1.0
     assert 1 <= m["adaptation.detection_delay_steps"] <= 24
     assert m["adaptation.false_alarms_per_hour"] == 0.0  # the online detector's count on the intact episodes
+    # the adaptation's effect as a paired interval over the seeds, and the recovered fraction's
+    lo, hi = m["adaptation.compare.adapted_vs_damaged.lo"], m["adaptation.compare.adapted_vs_damaged.hi"]
+    assert lo <= m["adaptation.compare.adapted_vs_damaged.diff"] <= hi
+    assert m["adaptation.compare.adapted_vs_damaged.diff"] == pytest.approx(m["adaptation.score.adapted"] - m["adaptation.score.damaged"])
+    assert m["adaptation.recovered_fraction_lo"] <= m["adaptation.recovered_fraction_hi"]
     # the fake robot's control period: the delay in simulated seconds
     assert m["adaptation.detection_delay_seconds"] == pytest.approx(m["adaptation.detection_delay_steps"] * LinearSim.control_dt)
     # the damage is real (it costs forward motion) and fine-tuning lowers the forward error

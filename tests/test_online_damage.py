@@ -85,6 +85,14 @@ def test_reflex_calibration_is_the_largest_intact_precursor_times_the_margin():
     assert cal.quantile_value == pytest.approx(max(values)) and cal.threshold == pytest.approx(1.5 * max(values))
     with pytest.raises(ValueError, match="at least two steps"):
         ReflexCalibration.from_imu([[eps[0][0]]], lead=0.1)
+    # an episode's first steps get the same rule on the intact values at that step, never above the global one
+    calm_start = [[_imu(_rot(0, 0.01 * (k + 1) * (1 + 0.1 * j))) for k in range(3)] + list(ep[3:]) for j, ep in enumerate(eps)]
+    early = ReflexCalibration.from_imu(calm_start, lead=0.0, quantile=1.0, margin=1.5, early_steps=2)
+    first = [precursor(ep[0], early.mu, 0.0) for ep in calm_start]
+    assert early.threshold_at(0) == pytest.approx(1.5 * max(first)) and early.threshold_at(0) < early.threshold
+    assert early.threshold_at(5) == early.threshold
+    with pytest.raises(ValueError, match="early_steps 40"):
+        ReflexCalibration.from_imu(calm_start, lead=0.0, early_steps=40)
 
 
 class _Walker(Controller):
@@ -107,7 +115,7 @@ class _Obs:
 
 
 def test_reflex_holds_the_stance_from_the_step_after_the_precursor_crosses():
-    cal = ReflexCalibration((0.0, 0.0), 0.1, 1.0, 1.2, 0.1, 0.12, 100)
+    cal = ReflexCalibration((0.0, 0.0), 0.1, 1.0, 1.2, 0.1, 0.12, 100, early=(0.04,))
     walker = _Walker()
     ctrl = ReflexController(walker, cal)
     ctrl.start_episode()
@@ -119,11 +127,16 @@ def test_reflex_holds_the_stance_from_the_step_after_the_precursor_crosses():
         actions.append(ctrl.act(t, nominal, None))
         ctrl.observe(_Obs(_imu(_rot(1, tilt))), actions[-1])
     actions.append(ctrl.act(len(tilts), nominal, None))
-    assert ctrl.tripped_at == 3  # the third observed step crossed 0.12 rad
+    assert ctrl.tripped_at == 3  # the third observed step crossed 0.12 rad (the first stayed below its own 0.04)
     assert [float(a.sum()) for a in actions] == [12, 12, 12, 0, 0]  # stance from the next step on, for good
     assert walker.acted == 3
     ctrl.start_episode()
     assert ctrl.tripped_at is None and ctrl.signals == []
+    # the first step has a threshold of its own: 0.05 rad there trips (later it would not)
+    ctrl.observe(_Obs(_imu(np.eye(3))), np.zeros(12))
+    ctrl.act(0, nominal, None)
+    ctrl.observe(_Obs(_imu(_rot(1, 0.05))), np.zeros(12))
+    assert ctrl.tripped_at == 1 and float(ctrl.act(1, nominal, None).sum()) == 0
 
 
 def test_frames_only_odometry_reads_a_full_feature_row():

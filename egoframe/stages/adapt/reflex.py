@@ -13,8 +13,11 @@ from the IMU samples of that step only (what the robot senses),
 
 When ``s_t`` exceeds the threshold the controller holds the neutral stance (the zero action,
 :class:`~egoframe.interfaces.Simulator`) from the next step to the episode's end. The threshold is
-the ``quantile`` of ``s_t`` on intact episodes times ``margin`` (:meth:`ReflexCalibration.from_signals`),
-calibrated on tuning seeds like the detector. Measured: ``experiments/online_damage.py``.
+the ``quantile`` of ``s_t`` on intact episodes times ``margin`` (:meth:`ReflexCalibration.from_imu`),
+calibrated on tuning seeds like the detector. The first ``early_steps`` steps of an episode have
+thresholds of their own, the same rule applied to the intact values at that step: a gait starting
+from the stance rocks little at first, and a damage that topples the robot within a few steps
+shows there (measured: ``experiments/online_damage.py``, docs/adaptation.md).
 """
 
 from __future__ import annotations
@@ -57,23 +60,38 @@ class ReflexCalibration:
     quantile_value: float
     threshold: float
     steps: int
+    #: thresholds of an episode's first steps (step k: the same rule on the intact values at step k)
+    early: tuple[float, ...] = ()
 
     @classmethod
     def from_imu(cls, episodes: Sequence[Sequence[np.ndarray]], *, lead: float, quantile: float = 1.0,
-                 margin: float = 1.2) -> ReflexCalibration:
-        """Calibrate on intact episodes, each a sequence of per-step IMU arrays (S, 6)."""
+                 margin: float = 1.2, early_steps: int = 0) -> ReflexCalibration:
+        """Calibrate on intact episodes, each a sequence of per-step IMU arrays (S, 6), from the
+        step after the reset."""
         steps = [np.asarray(s, np.float64) for ep in episodes for s in ep]
         if len(steps) < 2:
             raise ValueError("the reflex calibration needs at least two steps of intact walking")
-        if not (0.0 < quantile <= 1.0) or margin <= 0 or lead < 0:
-            raise ValueError(f"reflex: quantile in (0, 1], margin > 0 and lead >= 0 (got {quantile}, {margin}, {lead})")
+        if not (0.0 < quantile <= 1.0) or margin <= 0 or lead < 0 or early_steps < 0:
+            raise ValueError(f"reflex: quantile in (0, 1], margin > 0, lead >= 0 and early_steps >= 0 "
+                             f"(got {quantile}, {margin}, {lead}, {early_steps})")
         mu = np.mean([step_tilt(s)[0] for s in steps], axis=0)
-        values = np.array([precursor(s, mu, lead) for s in steps])
-        q = float(np.quantile(values, quantile))
-        return cls((float(mu[0]), float(mu[1])), float(lead), float(quantile), float(margin), q, q * float(margin), len(steps))
+        values = [[precursor(s, mu, lead) for s in ep] for ep in episodes]
+        q = float(np.quantile(np.concatenate([np.asarray(v, np.float64) for v in values]), quantile))
+        early = []
+        for k in range(int(early_steps)):
+            at_k = [v[k] for v in values if len(v) > k]
+            if len(at_k) < 2:
+                raise ValueError(f"reflex: early_steps {early_steps} needs at least two intact episodes of {k + 1} steps")
+            early.append(min(float(np.quantile(at_k, quantile)), q) * float(margin))
+        return cls((float(mu[0]), float(mu[1])), float(lead), float(quantile), float(margin), q, q * float(margin), len(steps),
+                   tuple(early))
 
     def signal(self, imu: np.ndarray) -> float:
         return precursor(imu, self.mu, self.lead)
+
+    def threshold_at(self, k: int) -> float:
+        """The threshold of an episode's step ``k`` (0: the first step after the reset)."""
+        return self.early[k] if k < len(self.early) else self.threshold
 
 
 class ReflexController(Controller):
@@ -101,7 +119,7 @@ class ReflexController(Controller):
         if self._started:
             s = self.calibration.signal(obs.imu)
             self.signals.append(s)
-            if self.tripped_at is None and s > self.calibration.threshold:
+            if self.tripped_at is None and s > self.calibration.threshold_at(len(self.signals) - 1):
                 self.tripped_at = len(self.signals)
         self._started = True
         self.inner.observe(obs, action)

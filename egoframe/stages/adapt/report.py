@@ -14,6 +14,7 @@ import numpy as np
 
 from ...odometry import Calibration, OnlineDetector, rmse_per_output
 from ...records import MOTION_NAMES
+from ...stats import compare_scores
 from .monitor import MonitoredEpisode, alarms
 
 
@@ -81,6 +82,25 @@ def _nan_json(o):
 REGAIT_KEYS = ("fitness", "generations", "evaluations", "seconds", "changed", "odometry_before", "odometry_after", "privileged_before",
                "privileged_after", "forward_mm_per_step_before", "forward_mm_per_step_after", "falls_before", "falls_after",
                "fitness_rank_correlation")
+
+
+def _per_episode(eps) -> np.ndarray:
+    return np.array([e.score for e in eps], np.float64)
+
+
+def _recovered_interval(intact: np.ndarray, damaged: np.ndarray, adapted: np.ndarray, n_boot: int = 2000, seed: int = 0) -> dict[str, float]:
+    """95 % bootstrap interval of the recovered fraction (adapted − damaged) / (intact − damaged) of the
+    mean scores, resampling the paired episodes (the same seeds in the three conditions)."""
+    n = len(intact)
+    if n < 2 or not (len(damaged) == len(adapted) == n):
+        return {"adaptation.recovered_fraction_lo": float("nan"), "adaptation.recovered_fraction_hi": float("nan")}
+    idx = np.random.default_rng(seed).integers(0, n, (n_boot, n))
+    gap = intact[idx].mean(axis=1) - damaged[idx].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (adapted[idx].mean(axis=1) - damaged[idx].mean(axis=1)) / gap
+    r = r[np.isfinite(r) & (np.abs(gap) > 1e-12)]
+    lo, hi = (np.quantile(r, [0.025, 0.975]) if len(r) else (float("nan"), float("nan")))
+    return {"adaptation.recovered_fraction_lo": float(lo), "adaptation.recovered_fraction_hi": float(hi)}
 
 
 def _alarms_per_hour(calib: Calibration, episodes, control_dt: float) -> float:
@@ -157,6 +177,8 @@ def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
         "adaptation.y.damaged": float(np.mean([e.y for e in dmg])),
         "adaptation.y.adapted": float(np.mean([e.y for e in post])),
     }
+    metrics.update(compare_scores("adapted", "damaged", _per_episode(post), _per_episode(dmg)).to_flat("adaptation.compare.adapted_vs_damaged"))
+    metrics.update(_recovered_interval(_per_episode(ok), _per_episode(dmg), _per_episode(post)))
     metrics["adaptation.regait"] = o.regait_info is not None
     if o.regait_info is not None:
         for k in REGAIT_KEYS:
@@ -164,6 +186,10 @@ def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
         metrics["adaptation.score.regait_only"], metrics["adaptation.score.regait_only_std"] = _scores(o.regait_only)
         metrics["adaptation.falls.regait_only"] = int(sum(e.fell for e in o.regait_only))
         metrics["adaptation.y.regait_only"] = float(np.mean([e.y for e in o.regait_only]))
+        # what each half of the adaptation adds, paired over the same seeds: the new gait, then the fine-tuned model
+        only = _per_episode(o.regait_only)
+        metrics.update(compare_scores("regait_only", "damaged", only, _per_episode(dmg)).to_flat("adaptation.compare.regait_only_vs_damaged"))
+        metrics.update(compare_scores("adapted", "regait_only", _per_episode(post), only).to_flat("adaptation.compare.adapted_vs_regait_only"))
     if o.heldout_steps:
         for n, b, a in zip(MOTION_NAMES, rmse_per_output(o.y_held, o.pred_before), rmse_per_output(o.y_held, o.pred_after), strict=True):
             metrics[f"adaptation.prediction_rmse_before.{n}"] = float(b)
@@ -289,7 +315,14 @@ def markdown(m: dict[str, Any], o: Outcome, scn) -> str:
                      f"{_f(m[f'adaptation.y.{k}'], 3)} | {m[f'adaptation.falls.{k}']} |")
     lines += [
         "",
-        f"Recovered fraction of the gap (adapted − damaged)/(intact − damaged): **{_f(m['adaptation.recovered_fraction'])}**.",
+        f"Recovered fraction of the gap (adapted − damaged)/(intact − damaged): **{_f(m['adaptation.recovered_fraction'])}** "
+        f"[{_f(m['adaptation.recovered_fraction_lo'])}, {_f(m['adaptation.recovered_fraction_hi'])}] (95 % bootstrap over the paired episodes).",
+        "",
+        "| A − B (paired over the same seeds) | score difference [95 % interval] | verdict |",
+        "|---|---|---|",
+        *[f"| {a} − {b} | {_f(m[f'{k}.diff'])} [{_f(m[f'{k}.lo'])}, {_f(m[f'{k}.hi'])}] | {m[f'{k}.verdict']} |"
+          for a, b in (("adapted", "damaged"), ("regait_only", "damaged"), ("adapted", "regait_only"))
+          for k in [f"adaptation.compare.{a}_vs_{b}"] if f"{k}.diff" in m],
         "",
         f"Detection (monitored under {'the open-loop gait' if o.open_loop else 'the MPC'}; "
         f"scores above from MPC episodes on the same seeds): {_statistic_words(calib)}, threshold {_f(calib.threshold)} "
