@@ -386,6 +386,12 @@ def test_adapt_regait_reoptimises_the_gait_on_the_damaged_robot(adapt_run):
     for k in ("privileged_before", "privileged_after", "forward_mm_per_step_after", "fitness_rank_correlation"):
         assert f"adaptation.regait.{k}" in m
     assert np.isfinite(m["adaptation.score.regait_only"]) and m["adaptation.regait_time_s"] > 0
+    # robot time: every rollout of every candidate, plus the new data; at most their full lengths
+    rcfg = _scenario(reg, {"gain": 0.3}, monitor="mpc", regait=2).stages.adapt.regait
+    assert m["adaptation.trials"] == m["adaptation.regait.evaluations"] * rcfg.episodes
+    dt = LinearSim.control_dt
+    assert m["adaptation.data_steps"] * dt < m["adaptation.robot_time_s"] <= (m["adaptation.trials"] * rcfg.steps + m["adaptation.data_steps"]) * dt
+    assert "adaptation.compare.adapted_vs_regait_only.diff" in json.loads((out / "adapt.json").read_text())
     assert "regait_only" in {k.split("/")[0] for k in np.load(out / "episodes.npz").files}
     assert "new gait, adapted model" in (out / "adapt.md").read_text()
 

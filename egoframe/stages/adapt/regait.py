@@ -88,7 +88,7 @@ def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fal
     texture = world.texture_image(terrain, texture_seed) if terrain else None
     ctrl = NoisyGaitController(odometry, sigma)
     fit: dict[str, list[float]] = {"odometry": [], "privileged": []}
-    forward, falls = [], 0
+    forward, falls, walked = [], 0, 0
     for seed in seeds:
         res = run_control_episode(world.sim, None, ctrl, g, seed=int(seed), steps=int(steps), task=task, texture=texture)
         fell = bool(res.fell or res.unstable)
@@ -100,8 +100,9 @@ def regait_rollout(world_spec, gait, params, seeds, steps, objective, sigma, fal
         fit["odometry"].append(objective_of_motions(est, objective, reward_scale) - penalty if odometry is not None else float("nan"))
         forward.append(1000.0 * float(res.y) / max(n, 1))
         falls += fell
+        walked += int(res.steps)
     return {"odometry": float(np.mean(fit["odometry"])), "privileged": float(np.mean(fit["privileged"])),
-            "forward_mm_per_step": float(np.mean(forward)), "falls": int(falls)}
+            "forward_mm_per_step": float(np.mean(forward)), "falls": int(falls), "steps_walked": walked}
 
 
 def _spearman(a, b) -> float:
@@ -153,6 +154,9 @@ def reoptimize_gait(ctx, cfg, population: int, world_spec, gait, odometry, task,
         "evaluations": int(result.evaluations),
         "seconds": seconds,
         "steps": int(cfg.steps),
+        # the robot time the search cost: every step walked on the damaged robot (a rollout ends at a fall)
+        "steps_walked": int(sum(r["steps_walked"] for r in tried)),
+        "rollouts": int(len(tried) * len(seeds)),
         "sigma": float(cfg.sigma),
         "history": [float(h) for h in result.history],
         "params_before": [float(v) for v in np.asarray(gait.params)],

@@ -165,6 +165,9 @@ def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
         "adaptation.data_episodes": int(o.data_episodes),
         "adaptation.heldout_steps": int(o.heldout_steps),
         "adaptation.wall_time_s": float(t["tuned"] - t["adapt"]),
+        # robot time: simulated seconds walked on the damaged robot to adapt (the new gait's rollouts and the new data)
+        "adaptation.robot_time_s": float(((o.regait_info or {}).get("steps_walked", 0) + o.data_steps) * o.control_dt),
+        "adaptation.trials": int((o.regait_info or {}).get("rollouts", 0)),
         "adaptation.regait_time_s": float(t["regait"] - t["adapt"]),
         "adaptation.collect_time_s": float(t["collected"] - t["regait"]),
         "adaptation.label_time_s": float(t["labelled"] - t["collected"]),
@@ -345,6 +348,9 @@ def markdown(m: dict[str, Any], o: Outcome, scn) -> str:
         + ", ".join(f"{n} {_f(odo_damaged.get('r2.' + n), 2)}" for n in MOTION_NAMES) + ".",
         "",
         *(_regait_lines(regait_info) if regait_info is not None else []),
+        f"Robot time spent adapting (simulated seconds walked on the damaged robot): {_f(m['adaptation.robot_time_s'] / 60, 1)} min "
+        f"({m['adaptation.trials']} rollouts of candidate gaits and {m['adaptation.data_steps']} steps of new data).",
+        "",
         f"Adaptation: {m['adaptation.data_episodes']} episodes, {m['adaptation.data_steps']} steps of the noisy gait on the damaged robot, "
         f"labels `{cfg.fine_tune.labels}`, fine-tuning `{cfg.fine_tune.mode}` ({ft.get('method', '')}, {ft.get('epochs', '?')} epochs, "
         f"stopped by {ft.get('stopped_by', '?')}); time {_f(m['adaptation.wall_time_s'], 1)} s "
