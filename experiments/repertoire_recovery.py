@@ -127,6 +127,8 @@ def main() -> int:
     ap.add_argument("--budget", type=int, default=20)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--length", type=float, default=0.4, help="the search's kernel length (descriptors scaled to [0, 1])")
+    ap.add_argument("--alpha", type=float, default=0.9,
+                    help="the search stops once its best trial reaches this share of the best expected fitness (1: spend the budget)")
     ap.add_argument("--incumbent", action=argparse.BooleanOptionalAction, default=True,
                     help="try the gait walking when the damage struck first, and keep it unless an elite's trial beats it")
     args = ap.parse_args()
@@ -267,7 +269,8 @@ def main() -> int:
         incumbent = None
         if args.incumbent:  # the gait walking when the damage struck: one trial, and the bar to beat
             incumbent = trial(-1, gait.params)
-        found = search_repertoire(elites, axes, trial, budget=args.budget - bool(args.incumbent), length=args.length, incumbent=incumbent)
+        found = search_repertoire(elites, axes, trial, budget=args.budget - bool(args.incumbent), length=args.length, incumbent=incumbent,
+                                  alpha=args.alpha)
         search_s = time.perf_counter() - t0
         chosen = gait.params if found.chosen is None else elites[found.chosen].params
         n_trials = len(found.trials) + bool(args.incumbent)
