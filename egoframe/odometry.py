@@ -274,9 +274,14 @@ class Odometry:
 
     # ------------------------------------------------------------- estimation
     def estimate_features(self, X: np.ndarray) -> np.ndarray:
-        # the frame features come first (step_features): a model fitted on the first d columns alone
-        # (frames only, :func:`egoframe.stages.adapt.odometry.fit_frames_only`) reads those of a full row
-        X = np.atleast_2d(np.asarray(X, np.float64))[:, : self.x_mean.shape[0]]
+        X = np.atleast_2d(np.asarray(X, np.float64))
+        d = self.x_mean.shape[0]
+        if X.shape[1] != d:
+            # the frame features come first (step_features): a frames-only model
+            # (:func:`egoframe.stages.adapt.odometry.fit_frames_only`) reads those of a full row
+            if self.info.get("inputs") != "frames" or X.shape[1] < d:
+                raise ValueError(f"odometry: features of width {X.shape[1]}, the model reads {d}")
+            X = X[:, :d]
         return np.clip((X - self.x_mean) / self.x_std, -CLIP_SIGMA, CLIP_SIGMA) @ self.weights + self.bias
 
     def estimate(self, obs: Any, prev_frame: np.ndarray | None = None) -> np.ndarray:

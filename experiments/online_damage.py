@@ -54,7 +54,7 @@ def episodes(world, ctrl, gait, seeds, steps, task, texture, bar=None):
             "seed": int(seed), "steps": int(res.steps), "fell": bool(res.fell or res.unstable), "y": float(res.y),
             "yaw": float(res.yaw), "score": float(res.score),
             "predictions": np.asarray(mon.predictions[:n], np.float64).reshape(-1, 6),
-            "features": np.asarray(mon.features).reshape(n, -1), "imu": list(mon.imu),
+            "features": np.stack(mon.features) if n else np.zeros((0, 0)), "imu": list(mon.imu),
             "alarms": list(mon.detector.alarms) if mon.detector is not None else [],
             "tripped_at": getattr(ctrl, "tripped_at", None),
         })
@@ -123,7 +123,8 @@ def render(doc) -> str:
                      f"{h['hours']:.2f} h ({h['episodes']} × {h['steps']} steps, {h['falls']} falls) | {h['alarms'][name]} | "
                      f"{h['alarms'][name] / h['hours']:.2f} |")
     h = doc["intact_hours"]
-    lines += ["", f"Reflex on the intact hours: {h['trips']} precursor crossings ({h['trips'] / h['hours']:.2f} per hour); "
+    lines += ["", f"Reflex on the intact hours: its precursor crossed the threshold {h['trips']} times ({h['trips'] / h['hours']:.2f} "
+              "per hour; each would have stopped the robot); "
               f"threshold {doc['reflex']['threshold'] * 180 / np.pi:.1f}° (largest intact precursor "
               f"{doc['reflex']['quantile_value'] * 180 / np.pi:.1f}°); the first {len(doc['reflex']['early'])} steps of an episode: "
               + ", ".join(f"{v * 180 / np.pi:.1f}°" for v in doc["reflex"]["early"]) + ".", "",
@@ -150,7 +151,8 @@ def render(doc) -> str:
     ats = list(doc["intact_short"].get("stance_from", {}))
     if ats:
         lines += ["", "The reflex's window: falls / episodes when the neutral stance starts at a fixed step whatever the robot senses "
-                  "(the same seeds; the best a precursor that trips at that step could do):", "",
+                  "(the same seeds; the open-loop gait before it, the controller the rows above walk under with `detect.monitor: "
+                  "open_loop`; the best a precursor that trips at that step could do):", "",
                   "| robot | " + " | ".join(f"stance from step {a}" for a in ats) + " |", "|---|" + "---|" * len(ats)]
         for dmg, d in [("intact", doc["intact_short"])] + list(doc["damages"].items()):
             lines.append(f"| {dmg} | " + " | ".join(f"{d['stance_from'][a]} / {m['episodes']}" for a in ats) + " |")

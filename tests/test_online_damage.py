@@ -43,9 +43,16 @@ def test_online_detector_restarts_after_an_alarm_and_counts_every_alarm():
     rng = np.random.default_rng(4)
     calib = Calibration.from_episodes([_errors(rng, 80) for _ in range(10)], window=6, quantile=1.0, margin=1.2)
     det = OnlineDetector(calib)
-    for e in _errors(rng, 200, bias=0.08):  # a lasting mismatch: alarm after alarm
+    errors = _errors(rng, 200, bias=0.08)  # a lasting mismatch: alarm after alarm
+    for e in errors:
         det.update(e)
-    assert len(det.alarms) >= 3 and det.alarms == sorted(det.alarms)
+    # each alarm is the offline statistic's first alarm on the errors after the previous one (restarted from zero;
+    # without the restart it would alarm at every step after the first)
+    expected, start = [], 0
+    while (a := first_alarm(calib.statistic(errors[start:]), calib.threshold)) is not None:
+        start += a + 1
+        expected.append(start)
+    assert len(expected) >= 3 and det.alarms == expected and len(expected) < len(errors) - expected[0]
     quiet = OnlineDetector(calib)
     for e in _errors(np.random.default_rng(5), 200):
         quiet.update(e)
@@ -144,15 +151,23 @@ def test_frames_only_odometry_reads_a_full_feature_row():
     X = rng.normal(size=(500, 8))
     Y = X[:, :3] @ rng.normal(size=(3, 6))
     frames_only = Odometry.fit_features(X[:400, :3], Y[:400], X[400:, :3], Y[400:], n_frames=2, control_dt=0.1)
+    with pytest.raises(ValueError, match="width 8, the model reads 3"):  # not declared frames-only: a mismatch
+        frames_only.estimate_features(X[400:])
+    frames_only.info["inputs"] = "frames"  # as fit_frames_only declares it
     assert np.allclose(frames_only.estimate_features(X[400:]), frames_only.estimate_features(X[400:, :3]))
+    with pytest.raises(ValueError, match="width 2"):
+        frames_only.estimate_features(X[400:, :2])
 
 
 class _Model:
+    """Predicts a bias that grows with every call: an error paired with the wrong step shows."""
+
     def __init__(self, bias):
-        self.bias = bias
+        self.bias, self.calls = bias, 0
 
     def predict(self, actions):
-        return np.tile(self.bias, (len(actions), 1))
+        self.calls += 1
+        return np.tile(self.bias * self.calls, (len(actions), 1))
 
 
 class _Inner(Controller):
@@ -182,7 +197,7 @@ def test_monitored_controller_runs_the_detector_online_as_the_recorded_errors_re
     d = n_frame_features(2) + n_imu_features()
     odo = Odometry.fit_features(rng.normal(size=(200, d)), rng.normal(size=(200, 6)) * SCALE, None, None, n_frames=2, control_dt=0.1)
     calib = Calibration.from_episodes([_errors(rng, 60) for _ in range(5)], window=5, quantile=1.0, margin=1.2)
-    ctrl = MonitoredController(_Inner(_Model(np.array([0.0, 0.2, 0, 0, 0, 0]))), odo, OnlineDetector(calib))  # a biased model
+    ctrl = MonitoredController(_Inner(_Model(np.array([0.0, 0.02, 0, 0, 0, 0]))), odo, OnlineDetector(calib))  # a drifting model
     ctrl.start_episode()
     prev = _Sensed(rng)
     ctrl.observe(prev, np.zeros(12))
@@ -193,6 +208,7 @@ def test_monitored_controller_runs_the_detector_online_as_the_recorded_errors_re
         assert np.allclose(ctrl.odometry[-1], odo.estimate_features(step_features(obs.frames, obs.imu, prev.frames[-1], 0.1))[0])
         prev = obs
     errors = np.asarray(ctrl.predictions) - np.asarray(ctrl.odometry)
+    assert np.allclose(np.asarray(ctrl.predictions)[:, 1], 0.02 * np.arange(1, 31))  # step t's prediction, in order
     replay = OnlineDetector(calib)
     for e in errors:
         replay.update(e)
@@ -200,3 +216,26 @@ def test_monitored_controller_runs_the_detector_online_as_the_recorded_errors_re
     assert len(ctrl.imu) == len(ctrl.features) == 30
     ctrl.start_episode()  # a fresh detector per episode
     assert ctrl.detector.alarms == [] and ctrl.detector.steps == 0
+
+
+def test_false_alarms_per_hour_counts_every_alarm_of_the_online_detector_per_hour_walked():
+    from egoframe.stages.adapt.monitor import MonitoredEpisode
+    from egoframe.stages.adapt.report import _alarms_per_hour
+
+    rng = np.random.default_rng(8)
+    calib = Calibration.from_episodes([_errors(rng, 80) for _ in range(10)], window=6, quantile=1.0, margin=1.2)
+    zeros = np.zeros((1, 6))
+
+    def episode(errors):
+        return MonitoredEpisode(0, 0.0, len(errors), False, errors, np.zeros_like(errors), np.zeros_like(errors), 0.0, 0.0, 0.0)
+
+    eps = [episode(_errors(rng, 100, bias=0.08)), episode(_errors(rng, 100))]
+    expected = 0
+    for e in eps:
+        det = OnlineDetector(calib)
+        for err in e.errors:
+            det.update(err)
+        expected += len(det.alarms)
+    assert expected >= 3
+    assert _alarms_per_hour(calib, eps, 0.25) == pytest.approx(expected / (200 * 0.25 / 3600))
+    assert np.isnan(_alarms_per_hour(calib, [episode(zeros[:0])], 0.25))
