@@ -492,3 +492,11 @@ class OnlineDetector:
             self.alarms.append(self.steps)
             self.restart()
         return alarm
+
+
+def online_alarms(calibration: Calibration, errors: np.ndarray) -> list[int]:
+    """The alarms (steps executed at each) that :class:`OnlineDetector` raises on one episode's errors."""
+    det = OnlineDetector(calibration)
+    for e in np.asarray(errors, np.float64).reshape(-1, len(calibration.mu)):
+        det.update(e)
+    return det.alarms

@@ -297,6 +297,26 @@ def compare_predictions(
     ]
 
 
+def ratio_interval(adapted, damaged, intact, *, n_boot: int = N_BOOT, level: float = LEVEL, seed=0) -> tuple[float, float, float]:
+    """``(mean(adapted) − mean(damaged)) / (mean(intact) − mean(damaged))`` (a recovered fraction) and its
+    percentile bootstrap interval, resampling the paired episodes (one index draw for all three);
+    draws whose gap vanishes are dropped (NaN bounds when all do)."""
+    _check_boot(n_boot, level)
+    a, d, i = (np.asarray(v, np.float64).ravel() for v in (adapted, damaged, intact))
+    if not (len(a) == len(d) == len(i)) or len(a) < 2:
+        raise ValueError(f"ratio_interval needs paired scores of at least 2 episodes, got {len(a)}, {len(d)}, {len(i)}")
+    gap0 = i.mean() - d.mean()
+    point = float((a.mean() - d.mean()) / gap0) if abs(gap0) > 1e-9 else float("nan")
+    idx = np.random.default_rng(seed).integers(0, len(a), (int(n_boot), len(a)))
+    gap = i[idx].mean(axis=1) - d[idx].mean(axis=1)
+    ok = np.abs(gap) > 1e-9
+    r = (a[idx].mean(axis=1) - d[idx].mean(axis=1))[ok] / gap[ok]
+    if not len(r):
+        return point, float("nan"), float("nan")
+    lo, hi = _interval(r, level)
+    return point, float(lo), float(hi)
+
+
 def iqm(x) -> float:
     """Interquartile mean: trim 25 % of the (flattened) values from each end and average the rest.
 

@@ -84,16 +84,6 @@ class StanceFrom:
         return np.zeros(np.shape(nominal)[-1]) if t >= self.at else np.clip(np.asarray(nominal, np.float64)[0], -1, 1)
 
 
-def replay(calib, errors):
-    """The online detector fed one episode's recorded errors: its alarms (steps executed)."""
-    from egoframe.odometry import OnlineDetector
-
-    det = OnlineDetector(calib)
-    for e in errors:
-        det.update(e)
-    return det.alarms
-
-
 def bootstrap_mean(x, n_boot=4000, seed=0):
     x = np.asarray(x, np.float64)
     if not len(x):
@@ -195,7 +185,7 @@ def main() -> int:
     from egoframe.control import MPCController, run_control_episode
     from egoframe.control_setup import task_names, terrain_label
     from egoframe.dataset import Split
-    from egoframe.odometry import Calibration, Odometry, OnlineDetector
+    from egoframe.odometry import Calibration, Odometry, OnlineDetector, online_alarms
     from egoframe.progress import progress_bar
     from egoframe.registry import default_registry
     from egoframe.scenario import damaged_simulator, load_scenario
@@ -279,7 +269,7 @@ def main() -> int:
         return int(np.sum(above[1:] & ~above[:-1]) + (above[0] if len(above) else 0))
 
     hour_doc = {"episodes": len(hours), "steps": args.hour_steps, "hours": walked * dt / 3600, "falls": sum(e["fell"] for e in hours),
-                "alarms": {name: sum(len(replay(calibs[name], errors_with(o, e))) for e in hours) for name, o in odometries.items()},
+                "alarms": {name: sum(len(online_alarms(calibs[name], errors_with(o, e))) for e in hours) for name, o in odometries.items()},
                 "online_alarms": sum(len(e["alarms"]) for e in hours), "trips": sum(trips(e) for e in hours)}
     assert hour_doc["online_alarms"] == hour_doc["alarms"]["frames + IMU"], "online and replayed detector disagree"
 
@@ -292,7 +282,7 @@ def main() -> int:
         with_reflex = episodes(world, ReflexController(monitor(), reflex), gait, seeds, acfg.steps, task, texture, bar)
         detection = {}
         for name, o in odometries.items():
-            firsts = [(replay(calibs[name], errors_with(o, e)) or [None])[0] for e in plain]
+            firsts = [(online_alarms(calibs[name], errors_with(o, e)) or [None])[0] for e in plain]
             detection[name] = {"episodes": len(plain), "detected": sum(a is not None for a in firsts),
                                "delays": [int(a) for a in firsts if a is not None],
                                "fell_before_alarm": sum(e["fell"] and (a is None or a >= e["steps"]) for e, a in zip(plain, firsts, strict=True))}

@@ -310,3 +310,19 @@ def test_module_does_not_import_scipy():
     imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
     assert "scipy" not in imported
+
+
+def test_ratio_interval_is_the_recovered_fraction_with_a_paired_bootstrap():
+    from egoframe.stats import ratio_interval
+
+    rng = np.random.default_rng(0)
+    intact, damaged = 10 + rng.normal(0, 1, 20), rng.normal(0, 1, 20)
+    adapted = damaged + 0.5 * (intact - damaged)  # half of every episode's gap back
+    point, lo, hi = ratio_interval(adapted, damaged, intact)
+    assert point == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    noisy = damaged + 0.5 * (intact - damaged) + rng.normal(0, 2, 20)
+    point, lo, hi = ratio_interval(noisy, damaged, intact)
+    assert lo < point < hi and hi - lo > 0.05
+    assert np.isnan(ratio_interval(damaged, damaged, damaged)[0])  # no gap: no fraction
+    with pytest.raises(ValueError, match="paired"):
+        ratio_interval(adapted[:5], damaged, intact)

@@ -12,9 +12,9 @@ from typing import Any
 import attrs
 import numpy as np
 
-from ...odometry import Calibration, OnlineDetector, rmse_per_output
+from ...odometry import Calibration, online_alarms, rmse_per_output
 from ...records import MOTION_NAMES
-from ...stats import compare_scores
+from ...stats import compare_scores, ratio_interval
 from .monitor import MonitoredEpisode, alarms
 
 
@@ -88,32 +88,19 @@ def _per_episode(eps) -> np.ndarray:
     return np.array([e.score for e in eps], np.float64)
 
 
-def _recovered_interval(intact: np.ndarray, damaged: np.ndarray, adapted: np.ndarray, n_boot: int = 2000, seed: int = 0) -> dict[str, float]:
-    """95 % bootstrap interval of the recovered fraction (adapted − damaged) / (intact − damaged) of the
-    mean scores, resampling the paired episodes (the same seeds in the three conditions)."""
-    n = len(intact)
-    if n < 2 or not (len(damaged) == len(adapted) == n):
+def _recovered_interval(intact: np.ndarray, damaged: np.ndarray, adapted: np.ndarray) -> dict[str, float]:
+    """95 % bootstrap interval of the recovered fraction over the paired episodes (:func:`~egoframe.stats.ratio_interval`)."""
+    if len(intact) < 2 or not (len(damaged) == len(adapted) == len(intact)):
         return {"adaptation.recovered_fraction_lo": float("nan"), "adaptation.recovered_fraction_hi": float("nan")}
-    idx = np.random.default_rng(seed).integers(0, n, (n_boot, n))
-    gap = intact[idx].mean(axis=1) - damaged[idx].mean(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = (adapted[idx].mean(axis=1) - damaged[idx].mean(axis=1)) / gap
-    r = r[np.isfinite(r) & (np.abs(gap) > 1e-12)]
-    lo, hi = (np.quantile(r, [0.025, 0.975]) if len(r) else (float("nan"), float("nan")))
-    return {"adaptation.recovered_fraction_lo": float(lo), "adaptation.recovered_fraction_hi": float(hi)}
+    _, lo, hi = ratio_interval(adapted, damaged, intact)
+    return {"adaptation.recovered_fraction_lo": lo, "adaptation.recovered_fraction_hi": hi}
 
 
 def _alarms_per_hour(calib: Calibration, episodes, control_dt: float) -> float:
     steps = sum(len(e.errors) for e in episodes)
     if not steps or not np.isfinite(control_dt):
         return float("nan")
-    count = 0
-    for e in episodes:
-        det = OnlineDetector(calib)
-        for err in e.errors:
-            det.update(err)
-        count += len(det.alarms)
-    return count / (steps * control_dt / 3600.0)
+    return sum(len(online_alarms(calib, e.errors)) for e in episodes) / (steps * control_dt / 3600.0)
 
 
 def metric_keys(o: Outcome, now: float) -> dict[str, Any]:
