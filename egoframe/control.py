@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import abc
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import attrs
@@ -85,13 +85,30 @@ class SensedObservation:
 SCORE_ON = ("span", "step")
 
 
-def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step") -> ScoreFn:
+def tilt(motions: np.ndarray) -> np.ndarray:
+    """|droll| + |dpitch| (rad) of predicted motions (..., 6): how far a step tips the torso."""
+    return np.abs(motions[..., 3]) + np.abs(motions[..., 4])
+
+
+def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step",
+                  tilt_cost: float = 0.0) -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
     task reward of the model's predicted motion, starting from ``state`` (the heading integrated
     from the model's own predictions). See the module docstring for the H > 1 approximation and
-    for ``score_on="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1)."""
+    for ``score_on="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1).
+
+    ``tilt_cost`` > 0 subtracts ``tilt_cost`` × :func:`tilt` of every predicted step (or span)
+    from its reward: the controller's own preference for keeping the torso level, which no task
+    reward expresses (a turn's reward is the yaw alone, so the planner may tip the robot over for
+    a little more of it). 0: the task's reward alone."""
     if score_on not in SCORE_ON:
         raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
+    if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
+        raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
+
+    def reward(motions: np.ndarray, st: TaskState) -> np.ndarray:
+        r = np.asarray(task.reward(motions, st), dtype=np.float64)
+        return r - tilt_cost * tilt(motions) if tilt_cost else r
 
     def score(seqs: np.ndarray) -> np.ndarray:
         seqs = np.asarray(seqs, dtype=np.float64)
@@ -102,24 +119,22 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
             motion = np.asarray(model.predict_span(seqs[:, 0]), dtype=np.float64)
             if motion.shape != (n, 6):
                 raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
-            return np.asarray(task.reward(motion, state), dtype=np.float64)
+            return reward(motion, state)
         # every step of every sequence has the same context: one batched prediction of all N·H steps
         motions = np.asarray(model.predict(seqs.reshape(n * horizon, seqs.shape[2])), dtype=np.float64)
         if motions.shape != (n * horizon, 6):
             raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motions.shape}, expected ({n * horizon}, 6)")
         motions = motions.reshape(n, horizon, 6)
-        total = np.array(task.reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
+        total = np.array(reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
         vectorised = getattr(task, "vectorised_state", False)  # (a duck-typed task may lack the attribute)
         for h in range(1, horizon):
             m = motions[:, h - 1]
             x, y, yaw = planar.advance(x, y, yaw, m[:, 0], m[:, 1], m[:, 5])
             if vectorised:
-                r = np.asarray(task.reward(motions[:, h], TaskState(x, y, yaw)), dtype=np.float64)
+                r = reward(motions[:, h], TaskState(x, y, yaw))
             else:
-                r = np.concatenate(
-                    [np.asarray(task.reward(motions[i : i + 1, h], TaskState(x[i], y[i], yaw[i])), dtype=np.float64) for i in range(n)]
-                )
+                r = np.concatenate([reward(motions[i : i + 1, h], TaskState(x[i], y[i], yaw[i])) for i in range(n)])
             total += (discount**h) * r
         return total
 
@@ -167,13 +182,29 @@ class MPCController(Controller):
     stops planning and holds the neutral stance (the zero action) to the episode's end, its
     estimate kept where it stopped (``stop_on_arrival=False``: it never stops, as the damage
     monitor needs: its episodes compare predictions of walking with what the robot sensed).
+    ``tilt_cost``: see :func:`make_score_fn`.
+
+    ``alternatives``: further gait generators to plan around (``stages.control.plan_gaits: all``).
+    The planner then plans once around each gait's nominal actions of the step (the task's own
+    gait first) and the plan whose action the model scores best is executed: the planner can
+    steer by switching gaits where noise around one gait cannot. Without alternatives the planner
+    is called exactly as before (once, with the loop's nominal).
+
+    After planning, a task that is :meth:`~egoframe.interfaces.Task.settled` at the estimate,
+    given the pose the planned step is predicted to reach, stops the robot as on arrival.
     """
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step",
-                 stop_on_arrival: bool = True):
+                 stop_on_arrival: bool = True, tilt_cost: float = 0.0, alternatives: Sequence[Any] = ()):
         if score_on not in SCORE_ON:
             raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
+        if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
+            raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
+        self.tilt_cost = float(tilt_cost)
+        self.alternatives = tuple(alternatives)
+        #: per executed step, which nominal its action was planned around: 0 the task's gait, k the k-th alternative
+        self.chosen: list[int] = []
         self.stop_on_arrival = bool(stop_on_arrival)
         self.horizon = int(getattr(planner, "horizon", 1))
         self.state = TaskState()
@@ -188,6 +219,7 @@ class MPCController(Controller):
         self.planner.reset()
         self.state = TaskState()
         self.holding = False  # the task has arrived (by the controller's own estimate): stand
+        self.chosen = []
 
     def observe(self, obs, action):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
@@ -197,12 +229,28 @@ class MPCController(Controller):
         self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
         if self.holding:  # the neutral stance; the estimate stays where the robot stopped (a self-model
             return np.zeros(np.shape(nominal)[-1])  # trained on walking never saw it stand)
-        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on)
+        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on, tilt_cost=self.tilt_cost)
         t0 = time.perf_counter()
         action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
+        chosen = 0
+        if self.alternatives:
+            horizon = np.shape(nominal)[0]
+            plans = [action] + [
+                np.clip(np.asarray(self.planner.plan(score, np.stack([np.asarray(g.action(t + h), np.float64) for h in range(horizon)]),
+                                                     rng), dtype=np.float64), -1.0, 1.0)
+                for g in self.alternatives
+            ]
+            chosen = int(np.argmax(score(np.stack(plans)[:, None, :])))
+            action = plans[chosen]
         self.last_plan_seconds = time.perf_counter() - t0
         predicted = np.asarray(self.model.predict(action[None]), dtype=np.float64)[0]
-        self.state = self.state.advance(predicted)
+        planned = self.state.advance(predicted)
+        settled = getattr(self.task, "settled", None) if self.stop_on_arrival else None
+        if settled is not None and bool(settled(self.state, planned)):
+            self.holding = True
+            return np.zeros(np.shape(nominal)[-1])
+        self.chosen.append(chosen)
+        self.state = planned
         return action
 
 
@@ -240,6 +288,9 @@ class EpisodeResult:
     frames: np.ndarray | None = None  # (steps + 1, F, H, W) uint8 when recorded
     #: the task's own measures of the episode (:meth:`Task.episode_metrics`: goto's final distance, success, …)
     metrics: dict = attrs.field(factory=dict)
+    #: per planned step, the nominal its action was planned around (0: the task's gait, k: the k-th
+    #: alternative gait); None unless the controller planned around alternative gaits
+    gait_choices: np.ndarray | None = None
 
     @property
     def drift(self) -> tuple[float, float]:
@@ -362,4 +413,5 @@ def run_control_episode(
         plan_seconds=np.asarray(loop.plan_s, dtype=np.float64),
         frames=np.stack(loop.frames) if record_frames else None,
         metrics=metrics,
+        gait_choices=np.asarray(controller.chosen, np.int64) if getattr(controller, "alternatives", ()) else None,
     )

@@ -47,6 +47,7 @@ ASKED = {
     "turn_right": ("yaw", -1, "rad", 1.8),
 }
 MAX_FALLS = 0.10  # "< 10 % falls"
+GOTO_SUCCESS = 0.80  # "within 0.3 m in at least 80 % of episodes"
 FORWARD_SPEED = 0.14  # m/s, the open-loop forward gait without noise
 
 
@@ -142,8 +143,9 @@ def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
 
 
 def goto_table(runs: Path, run_id: str) -> list[str]:
-    lines = ["| terrain | goal | controller | success [95 % CI] | final distance median (min–max), m | odometry drift at the end, m |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| terrain | goal | controller | success [95 % CI] | final distance median (min–max), m | odometry drift at the end, m | "
+             "heading error at the end, rad (mean abs) | steps planned on another goal's gait |",
+             "|---|---|---|---|---|---|---|---|"]
     for terrain in TERRAINS:
         run = _run(runs, f"goto_{terrain}", run_id)
         if run is None:
@@ -156,9 +158,65 @@ def goto_table(runs: Path, run_id: str) -> list[str]:
                 succ = np.asarray(ctrl[f"{p}.success_episodes"], np.float64)
                 dist = np.asarray(ctrl[f"{p}.final_distance_episodes"], np.float64)
                 m, lo, hi = mean_interval(succ)
-                drift = ctrl.get(f"{p}.drift_m_mean")
+                drift, yaw_err = ctrl.get(f"{p}.drift_m_mean"), ctrl.get(f"{p}.drift_yaw_abs_mean")
+                share = ctrl.get(f"{p}.alternative_gait_share")
                 lines.append(f"| {terrain} | {task} | {n} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {np.median(dist):.2f} ({dist.min():.2f}–{dist.max():.2f}) | "
-                             f"{'–' if drift is None else f'{drift:.2f}'} |")
+                             f"{'–' if drift is None else f'{drift:.2f}'} | {'–' if yaw_err is None else f'{yaw_err:.2f}'} | "
+                             f"{'–' if share is None else f'{share:.0%}'} |")
+    return lines
+
+
+def goto_goals(runs: Path, run_id: str) -> list[str]:
+    """Issue 18's goto goal per terrain and goal: the controller with the highest success rate, and
+    whether it succeeds in at least 80 % of the episodes."""
+    lines = ["| terrain | goal | best controller (success) | success [95 % CI] | goal met (≥ 80 %) |", "|---|---|---|---|---|"]
+    for terrain in TERRAINS:
+        run = _run(runs, f"goto_{terrain}", run_id)
+        if run is None:
+            continue
+        ctrl = _control(run)
+        for task in sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")}):
+            names = _controllers(ctrl, task)
+            rate = {n: float(np.mean(ctrl[f"control.{task}.{n}.success_episodes"])) for n in names}
+            best = max(names, key=lambda n: (rate[n], _mean_score(ctrl, task, n)))
+            m, lo, hi = mean_interval(np.asarray(ctrl[f"control.{task}.{best}.success_episodes"], np.float64))
+            lines.append(f"| {terrain} | {task} | {best} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {'yes' if m >= GOTO_SUCCESS else 'no'} |")
+    return lines
+
+
+#: control settings shown per scenario (dotted path in the run's scenario.yaml → its default)
+SETTINGS = {"stages.control.tilt_cost": 0.0, "stages.control.plan_gaits": "task", "planner.sigma": None,
+            "planner.action_cost": None, "stages.control.steps": None}
+
+
+def settings_table(runs: Path, run_id: str) -> list[str]:
+    """The control settings each task's scenarios ran with (from the grass run's scenario.yaml),
+    and goto's settle_distance / stop_distance."""
+    import yaml
+
+    def get(doc, path):
+        for part in path.split("."):
+            doc = doc.get(part) if isinstance(doc, dict) else None
+        return doc
+
+    lines = ["| scenario | " + " | ".join(k.rsplit(".", 1)[1] for k in SETTINGS) + " | goto stop / settle distance, m |",
+             "|---|" + "---|" * (len(SETTINGS) + 1)]
+    for scen in [f"{t}_grass" for t in TASKS + ("goto",)]:
+        run = _run(runs, scen, run_id)
+        if run is None:
+            continue
+        if not (run / "scenario.yaml").exists():
+            lines.append(f"| {scen} | " + " | ".join("?" for _ in SETTINGS) + " | (the run's scenario.yaml was not kept) |")
+            continue
+        doc = yaml.safe_load((run / "scenario.yaml").read_text())
+        cells = []
+        for k, default in SETTINGS.items():
+            v = get(doc, k)
+            cells.append(f"{default if v is None else v}")
+        gotos = [t for t in doc.get("tasks") or [] if isinstance(t, dict) and t.get("plugin") == "goto"]
+        stops = sorted({(t.get("stop_distance", t.get("config", {}).get("stop_distance", 0.1)) if isinstance(t, dict) else 0.1,
+                         t.get("settle_distance", (t.get("config") or {}).get("settle_distance", 0.0))) for t in gotos})
+        lines.append(f"| {scen} | " + " | ".join(cells) + f" | {'; '.join(f'{a} / {b}' for a, b in stops) or '–'} |")
     return lines
 
 
@@ -201,7 +259,9 @@ def main() -> int:
            "#### What each controller did", "", *motion]
     goto = goto_table(args.runs, args.run_id) if not args.tasks or "goto" in args.tasks else []
     if len(goto) > 2:
-        out += ["#### goto: success within the radius, final distance, odometry drift", "", *goto, ""]
+        out += ["#### goto: the goal per terrain and goal", "", *goto_goals(args.runs, args.run_id), "",
+                "#### goto: success within the radius, final distance, odometry drift", "", *goto, ""]
+    out += ["#### The control settings of each task's scenarios (as run)", "", *settings_table(args.runs, args.run_id), ""]
     out += ["#### The task gaits (the gait stage's verification episodes: no noise, no randomization)", "", *gait_table(args.runs, args.run_id, goto=not args.tasks or "goto" in args.tasks), ""]
     print("\n".join(out))
     return 0

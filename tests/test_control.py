@@ -199,6 +199,61 @@ def test_multi_step_scores_predict_all_steps_in_one_batch():
     np.testing.assert_allclose(r, 2.0 * seqs[:, :, 0].sum(axis=1))
 
 
+def test_tilt_cost_subtracts_the_predicted_tilt_of_every_step():
+    from egoframe.control import tilt
+    from egoframe_tasks.tasks import TurnLeft
+
+    class TippingModel:  # yaw from joint 0, roll from joint 1, pitch from joint 2
+        def predict(self, candidates):
+            m = np.zeros((len(candidates), 6))
+            m[:, 5], m[:, 3], m[:, 4] = candidates[:, 0], candidates[:, 1], candidates[:, 2]
+            return m
+
+    seqs = np.zeros((3, 2, 12))
+    seqs[:, :, 0] = 0.2
+    seqs[1, :, 1] = -0.05  # a candidate that rolls the torso
+    seqs[2, :, 2] = 0.05  # one that pitches it
+    task = TurnLeft()
+    plain = make_score_fn(TippingModel(), task, TaskState())(seqs)
+    np.testing.assert_allclose(plain, [0.4, 0.4, 0.4])  # the turn's reward is blind to tilt
+    costly = make_score_fn(TippingModel(), task, TaskState(), tilt_cost=2.0)(seqs)
+    np.testing.assert_allclose(costly, [0.4, 0.4 - 2 * 0.1, 0.4 - 2 * 0.1])
+    np.testing.assert_allclose(tilt(np.array([[0, 0, 9, -0.1, 0.2, 5]])), [0.3])
+    with pytest.raises(ValueError, match="tilt_cost"):
+        make_score_fn(TippingModel(), task, TaskState(), tilt_cost=-1.0)
+    with pytest.raises(ValueError, match="tilt_cost"):
+        MPCController(TippingModel(), None, task, tilt_cost=float("nan"))
+
+
+def test_a_tilt_cost_makes_mpc_choose_the_level_candidate(registry):
+    """Among candidates the model predicts turn alike, the costed controller picks one that keeps
+    the torso level; without the cost, the one that turns a little more even though it tips."""
+
+    class Model:
+        span = 1
+
+        def start_episode(self):
+            pass
+
+        def observe(self, obs, action):
+            pass
+
+        def predict(self, candidates):
+            m = np.zeros((len(candidates), 6))
+            m[:, 5] = 0.05 + 0.01 * candidates[:, 0]  # a little more yaw for joint 0 up …
+            m[:, 3] = 0.2 * np.abs(candidates[:, 0])  # … at the price of rolling the torso
+            return m
+
+    nominal = np.zeros((1, 12))
+    chosen = {}
+    for cost in (0.0, 1.0):
+        ctrl = MPCController(Model(), registry.build("planner", "mpc", {"candidates": 64, "sigma": 0.5}),
+                             registry.build("task", "turn_left"), tilt_cost=cost)
+        ctrl.start_episode()
+        chosen[cost] = abs(ctrl.act(0, nominal, np.random.default_rng(3))[0])
+    assert chosen[0.0] > 0.5 and chosen[1.0] < 0.1
+
+
 # ----------------------------------------------------------------- scoring
 def test_net_motion_counts_turns_beyond_half_a_circle():
     yaws = np.arange(21) * 0.3 + 2.0

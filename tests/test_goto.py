@@ -109,11 +109,42 @@ class ArrivesAsNumber(Goto):
         return float(self._distance(state.x, state.y))
 
 
+class SettledAtStart(Goto):
+    """A goto that settles wherever the robot is."""
+
+    def settled(self, state, planned):
+        return True
+
+
+class SettlesAsNumber(Goto):
+    """A goto whose settling answer is a distance, not a bool."""
+
+    def settled(self, state, planned):
+        return float(self._distance(planned.x, planned.y))
+
+
 def test_the_contract_catches_a_broken_arrival(registry):
     with pytest.raises(AssertionError, match="start"):
         check_task(lambda: ArrivedAtStart(goto(registry).config))
     with pytest.raises(AssertionError, match="not a bool"):
         check_task(lambda: ArrivesAsNumber(goto(registry).config))
+    with pytest.raises(AssertionError, match="settled at the episode's start"):
+        check_task(lambda: SettledAtStart(goto(registry).config))
+    with pytest.raises(AssertionError, match="not a bool"):
+        check_task(lambda: SettlesAsNumber(goto(registry).config))
+    check_task(lambda: goto(registry, settle_distance=0.25))
+
+
+def test_settling_at_the_closest_approach(registry):
+    """Within settle_distance, the task settles when the planned step leads away from the goal, not
+    when it still leads closer; beyond settle_distance (or with 0) it never settles."""
+    t = goto(registry, goal=[1.0, 0.0], settle_distance=0.2)
+    at, closer, past = TaskState(0.0, 0.85, 0.0), TaskState(0.0, 0.95, 0.0), TaskState(0.0, 1.16, 0.0)
+    assert not t.settled(at, closer) and t.settled(at, past)
+    assert not t.settled(TaskState(0.0, 0.7, 0.0), TaskState(0.0, 0.6, 0.0))  # 0.3 m away: beyond settle_distance
+    assert not goto(registry, goal=[1.0, 0.0]).settled(at, past)  # the default: off
+    with pytest.raises(ConfigError, match="settle_distance"):
+        goto(registry, distance=1.0, settle_distance=1.0)
 
 
 def test_arrival_and_its_settings(registry):
@@ -174,6 +205,35 @@ def test_mpc_stands_once_its_own_estimate_has_arrived(registry):
     assert not np.any(np.all(ol.actions == 0.0, axis=1))
     never = MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake", stop_on_arrival=False)
     assert not np.any(np.all(run(registry, never, task, 1, steps=40).actions == 0.0, axis=1))  # the damage monitor's way
+
+
+def test_mpc_stops_at_its_closest_approach(registry):
+    """With settle_distance, a controller whose estimate passes the goal without coming within
+    stop_distance stops where the planned step would first lead away from it."""
+    task = goto(registry, goal=[0.6, 0.05], stop_distance=0.0, settle_distance=0.25)
+    e = run(registry, mpc(registry, task), task, 1, steps=40)
+    stood = np.all(e.actions == 0.0, axis=1)
+    assert stood.any() and np.all(stood[int(np.argmax(stood)):])  # once it stops, it stands to the end
+    first = int(np.argmax(stood))
+    est_d = np.hypot(task.goal[0] - e.estimates[:, 0], task.goal[1] - e.estimates[:, 1])
+    assert est_d[first] <= 0.25 and est_d[first] == pytest.approx(est_d[: first + 1].min())
+    assert e.metrics["success"] == 1.0
+    plain = run(registry, mpc(registry, goto(registry, goal=[0.6, 0.05], stop_distance=0.0)), task, 1, steps=40)
+    assert not np.any(np.all(plain.actions == 0.0, axis=1))
+
+
+def test_mpc_plans_around_alternative_gaits(registry):
+    """Given other gaits, the controller plans around each and takes the step the model scores best:
+    with a gait that veers the wrong way, the alternative that veers the right way is mixed in, and the goal is reached where planning around the one wrong gait alone misses it."""
+    task = goto(registry, distance=0.6, bearing=30.0, stop_distance=0.05)
+    wrong, right = FakeGait().with_params(np.array([0.3, -0.9])), FakeGait().with_params(np.array([0.3, 0.9]))
+    one = MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake")
+    two = MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake", alternatives=[right])
+    e1 = run_control_episode(FakeSim(), None, one, wrong, seed=2, steps=40, task=task)
+    e2 = run_control_episode(FakeSim(), None, two, wrong, seed=2, steps=40, task=task)
+    assert e1.gait_choices is None and e2.gait_choices is not None and len(e2.gait_choices) > 0
+    assert 0.2 < np.mean(e2.gait_choices == 1) < 1.0
+    assert e2.metrics["success"] == 1.0 and e1.metrics["success"] == 0.0
 
 
 def test_a_biased_self_model_drifts(registry):
@@ -293,3 +353,32 @@ def test_report_metrics_of_every_tasks_gait(tmp_path):
     assert m["gait.task.goto_ahead.reward"] == 5.0 and m["gait.task.goto_left30.verify.yaw_rad_mean"] == 0.4
     (g / "gait.json").write_text(json.dumps({"name": "forward", "reward": 5.0, "gaits": {"forward": "gait.json"}}))
     assert not any(k.startswith("gait.task.") for k in collect_metrics({"gait": g}, {}))
+
+
+def test_control_stage_plans_around_every_gait_when_asked(registry, tmp_path, monkeypatch):
+    """plan_gaits: all — the MPC of each task plans around the other tasks' gaits too, and the stage
+    reports how often the step taken came from another gait; the open loop stays the task's own."""
+    import attrs
+
+    import egoframe.stages.control as stage
+    from egoframe.pipeline_context import StageContext
+
+    monkeypatch.setattr(stage, "load_model_from", lambda ctx, key: registry.build(
+        "self_model", "fakemodel", ctx.scenario.models[key].config))
+    gdir = tmp_path / "gait"
+    gdir.mkdir()
+    fwd, gto = [0.3, -0.9], [0.3, 0.9]  # the forward gait veers right, goto_left30's left
+    (gdir / "gait.json").write_text(json.dumps({"plugin": "fakegait", "name": "forward", "params": fwd,
+                                                "gaits": {"forward": "gait.json", "goto_left30": "gait_goto_left30.json"}}))
+    (gdir / "gait_goto_left30.json").write_text(json.dumps({"plugin": "fakegait", "name": "goto_left30", "params": gto}))
+    scn = goto_scenario()
+    scn = attrs.evolve(scn, stages=attrs.evolve(scn.stages, control=attrs.evolve(scn.stages.control, plan_gaits="all")))
+    out = tmp_path / "out"
+    stage.run(StageContext(scn, registry, out, {"gait": gdir, "train": tmp_path}, seed=9, log=logging.getLogger("test")))
+    data = json.loads((out / "control.json").read_text())
+    # forward's planner takes goto's left-veering gait for part of the way, to cancel its own gait's veer
+    assert 0.2 < data["control.forward.mpc+good.alternative_gait_share"] < 1.0
+    assert "control.forward.open_loop.alternative_gait_share" not in data
+    traj = np.load(out / "trajectories.npz")
+    acts = traj["forward/open_loop/0/actions"]
+    np.testing.assert_array_equal(acts, np.stack([FakeGait().with_params(np.array(fwd)).action(t) for t in range(len(acts))]))

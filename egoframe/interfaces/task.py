@@ -68,6 +68,11 @@ class Task(abc.ABC):
     stance (the zero action) for the rest of the episode; a task that is never accomplished
     before the episode ends (walking, turning: the default) never stops the robot.
 
+    Optional: :meth:`settled` — whether, at a pose, the planned step (to the pose the self-model
+    predicts it leads to) no longer serves the task: an MPC controller then stops as on arrival
+    instead of taking it (``goto``: within its ``settle_distance`` of the goal, the best step found
+    leads away from it — the closest approach by the robot's own account). Default: never.
+
     Optional: :meth:`episode_metrics` — task-specific measures of an episode beyond the score
     (``goto``: the final distance to the goal and success), reported by the control stage per
     controller as ``control.<task>.<controller>.<name>_mean`` (and the per-episode list).
@@ -92,6 +97,12 @@ class Task(abc.ABC):
     def arrived(self, state: TaskState) -> bool:
         """Whether the task is accomplished at ``state`` (a scalar pose: the controller's own
         estimate): the controller then holds the neutral stance. Default: never."""
+        return False
+
+    def settled(self, state: TaskState, planned: TaskState) -> bool:
+        """Whether the controller should stop at ``state`` (its own estimate) rather than take the
+        planned step to ``planned`` (the estimate after it, from the model's prediction): the
+        controller then holds the neutral stance as on :meth:`arrived`. Default: never."""
         return False
 
     def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:

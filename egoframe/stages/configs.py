@@ -137,6 +137,21 @@ class ControlStageConfig:
         choices=("span", "step"),
     )
 
+    plan_gaits: str = field(
+        "task",
+        "which gaits MPC plans around: 'task' — the task's own gait; 'all' — every gait of the scenario, the task's own "
+        "and the other tasks' (the planner plans around each and the step the model scores best is taken: it steers by "
+        "switching gaits; docs/control.md)",
+        choices=("task", "all"),
+    )
+    tilt_cost: float = field(
+        0.0,
+        "subtracted from each MPC candidate's score: tilt_cost × (|droll| + |dpitch|) of its predicted motion, rad "
+        "(0: the task's reward alone; > 0 prefers candidates the self-model predicts keep the torso level: a turn's "
+        "reward is its yaw alone; docs/tasks.md, 'Turns that stay up')",
+        ge=0, le=1e6,
+    )
+
     plan_precision: str = field(
         "fp32",
         "arithmetic of the MPC models' candidate predictions in this stage (the self-model ability `plan_precision`): "

@@ -95,6 +95,31 @@ def build_world(ctx: StageContext):
     return world.sim, world.schedule, texture, terrain
 
 
+def gait_library(ctx: StageContext) -> dict[str, tuple[str, Any]]:
+    """``{gait file: (gait name, generator)}`` of every distinct gait of the gait artifact."""
+    from ..stage_artifacts import gait_files, load_gait
+
+    folder = Path(ctx.inputs["gait"])
+    return {file: (name, load_gait(folder / file, ctx.registry, ctx.scenario.gait)) for name, file in gait_files(folder).items()}
+
+
+def alternative_gaits(ctx: StageContext, library: dict[str, tuple[str, Any]], task: str) -> list[Any]:
+    """The gaits of ``library`` other than ``task``'s own."""
+    from ..stage_artifacts import GAIT_FILE, gait_index
+
+    own = gait_index(Path(ctx.inputs["gait"])).get(task, GAIT_FILE)
+    return [g for file, (_, g) in library.items() if file != own]
+
+
+def build_controller(name: str, model, planner, task, cfg, alternatives=()) -> Controller:
+    """The controller ``name`` (``open_loop`` or ``mpc+<model>``) as the stage runs it, under the
+    control stage's settings ``cfg`` (:class:`~egoframe.stages.configs.ControlStageConfig`)."""
+    if parse_controller(name)[1] is None:
+        return OpenLoopController()
+    return MPCController(model, planner, task, name=name, score_on=cfg.score_on, tilt_cost=cfg.tilt_cost,
+                         alternatives=alternatives if cfg.plan_gaits == "all" else ())
+
+
 # ------------------------------------------------------------------ the stage
 def run(ctx: StageContext) -> None:
     scn = ctx.scenario
@@ -104,6 +129,7 @@ def run(ctx: StageContext) -> None:
     if not tasks:
         raise ConfigError("tasks: the control stage needs at least one task")
     gaits = {name: load_gait_from(ctx, name) for name, _ in tasks}  # every task walks around its own gait
+    library = gait_library(ctx) if cfg.plan_gaits == "all" else {}
     models = {}
     for n in names:
         _, key = parse_controller(n)
@@ -128,10 +154,8 @@ def run(ctx: StageContext) -> None:
                 goals[task_name] = (*(float(v) for v in task.goal), float(getattr(task.config, "radius", 0.0)))
             for cname in names:
                 _, key = parse_controller(cname)
-                if key is None:
-                    controller: Controller = OpenLoopController()
-                else:
-                    controller = MPCController(models[key], ctx.build(scn.planner), task, name=cname, score_on=cfg.score_on)
+                controller = build_controller(cname, models.get(key), ctx.build(scn.planner) if key else None, task, cfg,
+                                              alternative_gaits(ctx, library, task_name))
                 eps = []
                 for k, seed in enumerate(seeds):
                     record = (not video_done) and key is not None and k == 0
@@ -189,6 +213,10 @@ def summarise(results: dict[tuple[str, str], list[EpisodeResult]], terrain: str,
             out[f"{p}.drift_m_max"] = float(drift[:, 0].max())
             out[f"{p}.drift_yaw_abs_mean"] = float(np.abs(drift[:, 1]).mean())
             out[f"{p}.drift_m_episodes"] = [float(v) for v in drift[:, 0]]
+        choices = [e.gait_choices for e in eps if e.gait_choices is not None]
+        if choices:  # planned around several gaits: how often the step taken was another task's gait's
+            c = np.concatenate(choices)
+            out[f"{p}.alternative_gait_share"] = float(np.mean(c > 0)) if c.size else 0.0
         # the task's own measures (goto: final distance, success, …): mean, median, range and every episode
         for name in dict.fromkeys(k for e in eps for k in e.metrics):
             v = np.array([e.metrics.get(name, np.nan) for e in eps], dtype=np.float64)

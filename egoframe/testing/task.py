@@ -37,6 +37,9 @@ What :func:`check_task` tests, and why:
 * **Arrival** — :meth:`~egoframe.interfaces.Task.arrived`, when given, answers a bool, the same
   on a fresh instance, for ordinary and extreme states, and is False at the episode's start (a
   task accomplished before the first step would make the controller stand for the whole episode).
+* **Settling** — :meth:`~egoframe.interfaces.Task.settled`, when given, answers a bool, the same on
+  a fresh instance, and is False at the episode's start, whether the planned step goes nowhere or
+  one step along the task's declared direction (a task settled at the start would stand throughout).
 """
 
 from __future__ import annotations
@@ -203,6 +206,7 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
     _check_vectorised_state(task, probes, labels)
     _check_episode_metrics(task, factory)
     _check_arrived(task, factory)
+    _check_settled(task, factory)
     reward_signs, score_signs = declared_signs(task, expect)
     reward_dirs, score_dirs = declared_directions(task, expect)
     label = expect if isinstance(expect, str) else (getattr(task, "name", "") or type(task).__name__)
@@ -273,6 +277,21 @@ def _check_arrived(task: Task, factory: Callable[[], Task]) -> None:
         assert a == factory().arrived(st), "arrived is not deterministic"
     assert not fn(TaskState()), ("arrived(TaskState()) is True: the task is accomplished at the episode's start, so a "
                                  "controller would stand for the whole episode")
+
+
+def _check_settled(task: Task, factory: Callable[[], Task]) -> None:
+    fn = getattr(task, "settled", None)
+    if fn is None:
+        return
+    steps = [TaskState(0.05, 0.05, 0.0), TaskState(-0.05, 0.05, 0.1), TaskState(0.0, -0.05, -0.1)]
+    for st in PROBE_STATES:
+        for planned in steps:
+            a = fn(st, planned)
+            assert isinstance(a, bool | np.bool_), f"settled({st}, {planned}) returned {type(a).__name__}, not a bool"
+            assert a == factory().settled(st, planned), "settled is not deterministic"
+    for planned in [TaskState(), *steps]:
+        assert not fn(TaskState(), planned), (f"settled(TaskState(), {planned}) is True: the task is settled at the episode's "
+                                              "start, so a controller would stand for the whole episode")
 
 
 def _check_episode_metrics(task: Task, factory: Callable[[], Task]) -> None:

@@ -58,6 +58,10 @@ class GotoConfig:
     radius: float = field(0.3, "success radius around the goal, m", gt=0)
     stop_distance: float = field(
         0.1, "the controller stops and stands once its own estimate is this close to the goal, m (0: it never stops)", ge=0)
+    settle_distance: float = field(
+        0.0, "the controller also stops once its own estimate is this close to the goal and the best step its planner "
+        "finds would take it farther away (the closest approach by its own account), m (0: only stop_distance stops it)",
+        ge=0)
     progress_weight: float = field(2.0, "weight of the step's progress toward the goal in the reward (2: as forward's 2·δy)", gt=0)
     a: float = field(10.0, "score weight of the progress toward the goal over the episode (10: as forward's a·y)", gt=0)
     label: str | None = field(
@@ -80,6 +84,9 @@ class GotoConfig:
             if self.stop_distance >= d:
                 problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot at the start: use less than "
                                                   f"the goal's distance ({d:.3g} m)"))
+        if self.settle_distance >= (math.hypot(*g) if g is not None and len(g) == 2 else self.distance):
+            problems.append(("settle_distance", f"{self.settle_distance} m would let the robot stop at the start: use less "
+                                                "than the goal's distance"))
         if self.stop_distance >= self.radius:
             problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot outside the success radius "
                                               f"({self.radius} m): use less than the radius"))

@@ -162,6 +162,12 @@ class Goto(Task):
         past the goal only loses what was gained)."""
         return bool(self._distance(float(state.x), float(state.y)) <= self.config.stop_distance)
 
+    def settled(self, state: TaskState, planned: TaskState) -> bool:
+        """Within ``settle_distance`` of the goal by the estimate, and the planned step leads away
+        from it: the estimate has made its closest approach (walking on only loses what was gained)."""
+        d = float(self._distance(float(state.x), float(state.y)))
+        return bool(d <= self.config.settle_distance and float(self._distance(float(planned.x), float(planned.y))) >= d)
+
     def episode_metrics(self, x: float, y: float, yaw: float, path: np.ndarray | None = None) -> dict[str, float]:
         final = float(self._distance(x, y))
         closest = final

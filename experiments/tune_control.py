@@ -1,0 +1,231 @@
+"""Choose a control-stage setting on tuning seeds: each setting's episodes, as the control stage
+runs them, on seeds the stage never reports.
+
+    egoframe run scenarios/turn_left_grass.yaml --out runs --run-id t20 --until train
+    python experiments/tune_control.py runs/turn_left_grass/t20 --out runs/tune/turn_left.json \\
+        --grid stages.control.tilt_cost=0,1,2,4
+    python experiments/tune_control.py --table runs/tune/turn_left.json
+
+Each ``--grid KEY=V1,V2,…`` is a scenario override (``egoframe run --set`` syntax; ``tasks.*.KEY``
+sets KEY on every task); their product is tried. The run folder gives the gait and the trained models (the train stage's; a setting that
+would change them is refused, since it would need another run), its ``scenario.yaml`` the rest.
+The episodes are the control stage's (:func:`egoframe.stages.control.build_controller`,
+:func:`egoframe.control.run_control_episode`, the scenario's planner, world, randomization and
+control terrain), but their seeds come from the **tuning** seed space
+(:func:`egoframe.seeding.tuning_seeds`), disjoint from the confirmation seeds the control stage
+reports on, and so does the terrain's texture seed. Every setting and controller meets the same
+seeds.
+
+The rule that chooses (``--table``), per task: among the settings under which **every** MPC
+controller falls in fewer than ``--max-fall-rate`` of its episodes (which controller ends up best
+on the confirmation seeds is not known in advance), the one whose best MPC controller has the
+highest mean score. A goto task is judged on what its goal asks, success: the setting whose best
+controller succeeds most often, then the mean success over the controllers, then the best score. The chosen setting's
+figures are then measured by the scenario itself, on confirmation seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+#: scenario sections the control episodes read; a grid key elsewhere would need other models or gaits
+CONTROL_KEYS = ("stages.control.", "planner.", "tasks.")
+
+
+def _settings(grid: list[str]) -> list[list[str]]:
+    axes = []
+    for g in grid:
+        key, eq, values = g.partition("=")
+        if not eq or not values:
+            raise SystemExit(f"--grid {g!r}: use KEY=V1,V2,… (e.g. stages.control.tilt_cost=0,1,2)")
+        if not key.startswith(CONTROL_KEYS):
+            raise SystemExit(f"--grid {key}: only control settings can be tuned on a run's models ({', '.join(CONTROL_KEYS)}…)")
+        axes.append([f"{key}={v}" for v in values.split(",")])
+    return [list(c) for c in itertools.product(*axes)] if axes else [[]]
+
+
+def _expand(setting: list[str], n_tasks: int) -> list[str]:
+    """``tasks.*.KEY=V`` → the same override for every task of the scenario."""
+    out = []
+    for item in setting:
+        if item.startswith("tasks.*."):
+            out += [f"tasks.{i}.{item[len('tasks.*.'):]}" for i in range(n_tasks)]
+        else:
+            out.append(item)
+    return out
+
+
+def run(args) -> None:
+    from egoframe.control import run_control_episode
+    from egoframe.control_setup import offline_only, task_names, terrain_label
+    from egoframe.progress import progress_bar
+    from egoframe.registry import default_registry
+    from egoframe.scenario import load_scenario
+    from egoframe.seeding import derive_seed, tuning_seeds
+    from egoframe.stage_artifacts import GAIT_FILE, gait_files, gait_index, load_gait, load_model
+    from egoframe.stages.control import build_controller
+    from egoframe.stats import mean_interval
+    from egoframe.world import WorldSpec
+
+    run_dir = args.run
+    for part in ("scenario.yaml", "gait", "train"):
+        if not (run_dir / part).exists():
+            sys.exit(f"{run_dir / part} does not exist: run `egoframe run <scenario> --run-id <id> --until train` first")
+    reg = default_registry()
+    settings = _settings(args.grid)
+    base = load_scenario(run_dir / "scenario.yaml", registry=reg)
+    controllers = args.controllers or ["open_loop"] + [f"mpc+{k}" for k, spec in base.models.items() if not offline_only(spec)]
+    models = {c: load_model(reg, base, run_dir / "train", c.split("+", 1)[1]) for c in controllers if c != "open_loop"}
+    folder = run_dir / "gait"
+    library = {file: load_gait(folder / file, reg, base.gait) for file in gait_files(folder).values()}
+    world = WorldSpec.from_scenario(base, reg).build()
+    label = terrain_label(base)
+    seeds = tuning_seeds(base.seed, f"tune_control.{base.name}", args.episodes + 1)
+    texture = world.texture_image(label, derive_seed(seeds[-1], "texture") % 2**31) if label else None
+    seeds = seeds[:-1]
+    tasks = task_names(base)
+    if args.task:
+        tasks = [t for t in tasks if t[0] in args.task]
+        if not tasks:
+            sys.exit(f"--task {args.task}: the scenario's tasks are {', '.join(t for t, _ in task_names(base))}")
+    steps = args.steps or base.stages.control.steps
+    # the open loop does not depend on a control setting: run once
+    plan = [(s, c, t) for t in tasks for s in settings for c in controllers if c != "open_loop"]
+    plan = [([], "open_loop", t) for t in tasks if "open_loop" in controllers] + plan
+    rows = []
+    bar = progress_bar(len(plan) * len(seeds) * steps, "tune_control", unit="step")
+    try:
+        for setting, cname, (task_name, _) in plan:
+            scn = load_scenario(run_dir / "scenario.yaml", _expand(setting, len(base.tasks)), registry=reg)
+            spec = dict(task_names(scn))[task_name]
+            task = spec.build(reg)
+            own = gait_index(folder).get(task_name, GAIT_FILE)
+            ctrl = build_controller(cname, models.get(cname), scn.planner.build(reg) if cname in models else None, task,
+                                    scn.stages.control, [g for f, g in library.items() if f != own])
+            eps = []
+            for seed in seeds:
+                res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,
+                                          texture=texture, on_step=lambda _t: bar.update(1))
+                bar.update(steps - res.steps)
+                eps.append(res)
+            scores = np.array([e.score for e in eps])
+            m, lo, hi = mean_interval(scores)
+            row = {"task": task_name, "setting": setting, "controller": cname, "score_mean": float(m), "score_lo": float(lo),
+                   "score_hi": float(hi), "falls": int(sum(e.fell or e.unstable for e in eps)), "episodes": len(eps),
+                   "x_mean": float(np.mean([e.x for e in eps])), "y_mean": float(np.mean([e.y for e in eps])),
+                   "yaw_mean": float(np.mean([e.yaw for e in eps]))}
+            for name in dict.fromkeys(k for e in eps for k in e.metrics):
+                row[f"{name}_mean"] = float(np.mean([e.metrics.get(name, np.nan) for e in eps]))
+            rows.append(row)
+            extra = f", success {row['success_mean']:.0%}" if "success_mean" in row else ""
+            bar.write(f"{task_name} {' '.join(setting) or '(scenario)'} {cname}: score {m:.2f} [{lo:.2f}, {hi:.2f}], "
+                      f"falls {row['falls']}/{len(eps)}{extra}")
+    finally:
+        bar.close()
+        world.sim.close()
+    out = {"run": str(run_dir), "scenario": base.name, "terrain": label, "steps": steps, "seed_space": "tuning",
+           "grid": args.grid, "seeds": [int(s) for s in seeds], "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(args.out)
+
+
+def choose(rows: list[dict], max_fall_rate: float) -> tuple[list[str], dict] | None:
+    """(the chosen setting, its best MPC row) by the module docstring's rule; None when no setting qualifies."""
+    mpc = [r for r in rows if r["controller"] != "open_loop"]
+    settings = list(dict.fromkeys(tuple(r["setting"]) for r in mpc))
+    goto = any("success_mean" in r for r in mpc)
+
+    def rank(k):
+        rs = [r for r in mpc if tuple(r["setting"]) == k]
+        best = max(rs, key=lambda r: (r.get("success_mean", 0.0), r["score_mean"]))
+        if goto:  # the best success, then the mean success over the controllers, then the best score
+            return (best["success_mean"], float(np.mean([r["success_mean"] for r in rs])), best["score_mean"]), best
+        return (best["score_mean"],), best
+
+    if not goto:
+        settings = [k for k in settings if all(r["falls"] < max_fall_rate * r["episodes"] for r in mpc if tuple(r["setting"]) == k)]
+    if not settings:
+        return None
+    k = max(settings, key=lambda k: rank(k)[0])
+    return list(k), rank(k)[1]
+
+
+def choose_overall(rows: list[dict], max_fall_rate: float) -> list[str] | None:
+    """One setting for all the tasks of a scenario (a control-stage setting applies to all): among
+    the settings that qualify for every task (falls, as in :func:`choose`; goto tasks: any), the
+    one with the highest sum over tasks of its best MPC controller's success (or score)."""
+    mpc = [r for r in rows if r["controller"] != "open_loop"]
+    settings = list(dict.fromkeys(tuple(r["setting"]) for r in mpc))
+    total = {}
+    for k in settings:
+        parts = []
+        for task in dict.fromkeys(r["task"] for r in mpc):
+            rs = [r for r in mpc if r["task"] == task and tuple(r["setting"]) == k]
+            if not rs or choose(rs, max_fall_rate) is None:
+                break
+            best = max(rs, key=lambda r: (r.get("success_mean", 0.0), r["score_mean"]))
+            parts.append(best.get("success_mean", best["score_mean"]))
+        else:
+            total[k] = sum(parts)
+    return list(max(total, key=total.get)) if total else None
+
+
+def table(paths: list[Path], max_fall_rate: float) -> None:
+    for p in paths:
+        data = json.loads(p.read_text())
+        print(f"\n{data['scenario']} (terrain {data['terrain']}, {len(data['seeds'])} tuning episodes × {data['steps']} steps; "
+              "score mean [95 % CI over episodes])\n")
+        has_success = any("success_mean" in r for r in data["rows"])
+        head = "| task | setting | controller | score [95 % CI] | falls | x, m | y, m | yaw, rad |" + (" success |" if has_success else "")
+        print(head)
+        print("|" + "---|" * (head.count("|") - 1))
+        for r in data["rows"]:
+            line = (f"| {r['task']} | {' '.join(r['setting']) or '–'} | {r['controller']} | {r['score_mean']:+.2f} "
+                    f"[{r['score_lo']:+.2f}, {r['score_hi']:+.2f}] | {r['falls']}/{r['episodes']} | {r['x_mean']:+.2f} | "
+                    f"{r['y_mean']:+.2f} | {r['yaw_mean']:+.2f} |")
+            if has_success:
+                line += f" {r.get('success_mean', float('nan')):.0%} |"
+            print(line)
+        tasks = list(dict.fromkeys(r["task"] for r in data["rows"]))
+        for task in tasks:
+            got = choose([r for r in data["rows"] if r["task"] == task], max_fall_rate)
+            print(f"\n{task}: chosen (the module docstring's rule): "
+                  + (f"{' '.join(got[0]) or '(the scenario as it is)'} — {got[1]['controller']}" if got else "no setting tried qualifies"))
+        if len(tasks) > 1:
+            overall = choose_overall(data["rows"], max_fall_rate)
+            print("\nall tasks together (one setting for the scenario: the highest sum over its tasks of the best controller's "
+                  "success, or score where no task has one): " + (' '.join(overall) if overall is not None else "no setting qualifies"))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("run", nargs="?", type=Path, help="a run folder with the scenario's gait and train stages (runs/<scenario>/<id>)")
+    ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                    help="a control setting and the values to try (repeatable: the product is tried)")
+    ap.add_argument("--controllers", nargs="+", default=None, help="controllers (default: open_loop and mpc+<every model>)")
+    ap.add_argument("--task", nargs="+", default=None, help="only these tasks of the scenario (default: all)")
+    ap.add_argument("--episodes", type=int, default=20, help="tuning episodes per setting and controller")
+    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the scenario's stages.control.steps)")
+    ap.add_argument("--out", type=Path, help="where the JSON results go")
+    ap.add_argument("--table", type=Path, nargs="+", help="print these results' table and choice instead of running")
+    ap.add_argument("--max-fall-rate", type=float, default=0.1, help="the choice rule's fall rate (issue 18: below 10 %%)")
+    args = ap.parse_args(argv)
+    if args.table:
+        table(args.table, args.max_fall_rate)
+        return
+    if args.run is None or args.out is None:
+        ap.error("give a run folder and --out (or --table)")
+    run(args)
+
+
+if __name__ == "__main__":
+    main()
