@@ -85,7 +85,7 @@ class SensedObservation:
 SCORE_ON = ("span", "step")
 
 
-def tilt(motions: np.ndarray) -> np.ndarray:
+def tipping(motions: np.ndarray) -> np.ndarray:
     """|droll| + |dpitch| (rad) of predicted motions (..., 6): how far a step tips the torso."""
     return np.abs(motions[..., 3]) + np.abs(motions[..., 4])
 
@@ -97,7 +97,7 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
     from the model's own predictions). See the module docstring for the H > 1 approximation and
     for ``score_on="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1).
 
-    ``tilt_cost`` > 0 subtracts ``tilt_cost`` × :func:`tilt` of every predicted step (or span)
+    ``tilt_cost`` > 0 subtracts ``tilt_cost`` × :func:`tipping` of every predicted step (or span)
     from its reward: the controller's own preference for keeping the torso level, which no task
     reward expresses (a turn's reward is the yaw alone, so the planner may tip the robot over for
     a little more of it). 0: the task's reward alone."""
@@ -108,7 +108,7 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
 
     def reward(motions: np.ndarray, st: TaskState) -> np.ndarray:
         r = np.asarray(task.reward(motions, st), dtype=np.float64)
-        return r - tilt_cost * tilt(motions) if tilt_cost else r
+        return r - tilt_cost * tipping(motions) if tilt_cost else r
 
     def score(seqs: np.ndarray) -> np.ndarray:
         seqs = np.asarray(seqs, dtype=np.float64)

@@ -1,4 +1,5 @@
-"""Two planners on the same scenario, controller by controller: what the bigger planner buys.
+"""Two planners on the same scenario, controller by controller: what the bigger planner buys
+(or any two control settings: tilt_cost, plan_gaits — the label names those that differ from the default).
 
     egoframe run scenarios/forward_grass.yaml --out runs --run-id t19                # greedy-50 (base.yaml)
     egoframe run scenarios/forward_grass.yaml --out runs --run-id t19mppi \\
@@ -41,8 +42,11 @@ def _planner(run: Path) -> str:
     p = dict(scn.get("planner") or {})
     cfg = p.get("config", p)
     mode = cfg.get("mode", "greedy")
-    precision = ((scn.get("stages") or {}).get("control") or {}).get("plan_precision", "fp32")
-    return f"{mode} N={cfg.get('candidates', '?')} H={cfg.get('horizon', '?')} it={cfg.get('iterations', '?')} {precision}"
+    control = (scn.get("stages") or {}).get("control") or {}
+    precision = control.get("plan_precision", "fp32")
+    extra = "".join(f" {k}={control[k]}" for k, default in (("tilt_cost", 0.0), ("plan_gaits", "task"))
+                    if k in control and control[k] != default)
+    return f"{mode} N={cfg.get('candidates', '?')} H={cfg.get('horizon', '?')} it={cfg.get('iterations', '?')} {precision}{extra}"
 
 
 def table(run_a: Path, run_b: Path) -> list[str]:
@@ -64,8 +68,11 @@ def table(run_a: Path, run_b: Path) -> list[str]:
         ma, la, ha = mean_interval(sa)
         mb, lb, hb = mean_interval(sb)
         ms = lambda d: f"{d[f'{p}.plan_ms_mean']:.1f}" if f"{p}.plan_ms_mean" in d else "–"  # noqa: E731
+        falls = f"{a[f'{p}.falls']}; {b[f'{p}.falls']}"
+        if f"{p}.success_mean" in a and f"{p}.success_mean" in b:  # goto: the success rates too
+            falls += f" (success {a[f'{p}.success_mean']:.0%}; {b[f'{p}.success_mean']:.0%})"
         lines.append(f"| {task} | {name} | {ma:+.2f} [{la:+.2f}, {ha:+.2f}] | {mb:+.2f} [{lb:+.2f}, {hb:+.2f}] | "
-                     f"{c.diff:+.2f} [{c.lo:+.2f}, {c.hi:+.2f}] | {c.verdict} | {a[f'{p}.falls']}; {b[f'{p}.falls']} | {ms(a)}; {ms(b)} |")
+                     f"{c.diff:+.2f} [{c.lo:+.2f}, {c.hi:+.2f}] | {c.verdict} | {falls} | {ms(a)}; {ms(b)} |")
     return lines
 
 

@@ -16,3 +16,4 @@ stages:
   control:
     terrain: grass
     steps: 80                 # 20 s
+    plan_gaits: all           # MPC plans around all three goal gaits and steers by switching: chosen on tuning seeds (docs/tasks.md)

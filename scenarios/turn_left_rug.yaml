@@ -9,3 +9,4 @@ tasks:
 stages:
   control:
     terrain: rug
+    tilt_cost: 2   # the planner's preference for a level torso, chosen on tuning seeds (docs/tasks.md, "Turns that stay up")

@@ -18,3 +18,4 @@ stages:
       turn_right: {params: [-0.4865927668310962, 0.16212149680463517, 0.1496688754325135, 0.9359633259185608, 0.43968795444007924, 0.7343756079605197, 0.9359284751546547, 4.8644858976854, 3.3133353614661085, 0.3752668136424516]}
   control:
     terrain: rug
+    tilt_cost: 2   # as turn_left, its mirror: no cost tried kept every controller under 10 % falls on turn_right's own tuning seeds (docs/tasks.md)

@@ -200,7 +200,7 @@ def test_multi_step_scores_predict_all_steps_in_one_batch():
 
 
 def test_tilt_cost_subtracts_the_predicted_tilt_of_every_step():
-    from egoframe.control import tilt
+    from egoframe.control import tipping
     from egoframe_tasks.tasks import TurnLeft
 
     class TippingModel:  # yaw from joint 0, roll from joint 1, pitch from joint 2
@@ -218,7 +218,7 @@ def test_tilt_cost_subtracts_the_predicted_tilt_of_every_step():
     np.testing.assert_allclose(plain, [0.4, 0.4, 0.4])  # the turn's reward is blind to tilt
     costly = make_score_fn(TippingModel(), task, TaskState(), tilt_cost=2.0)(seqs)
     np.testing.assert_allclose(costly, [0.4, 0.4 - 2 * 0.1, 0.4 - 2 * 0.1])
-    np.testing.assert_allclose(tilt(np.array([[0, 0, 9, -0.1, 0.2, 5]])), [0.3])
+    np.testing.assert_allclose(tipping(np.array([[0, 0, 9, -0.1, 0.2, 5]])), [0.3])
     with pytest.raises(ValueError, match="tilt_cost"):
         make_score_fn(TippingModel(), task, TaskState(), tilt_cost=-1.0)
     with pytest.raises(ValueError, match="tilt_cost"):
