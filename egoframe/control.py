@@ -27,6 +27,7 @@ part of an action's effect, and choosing on it alone is harmful even with perfec
 from __future__ import annotations
 
 import abc
+import copy
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -186,12 +187,18 @@ class MPCController(Controller):
 
     ``alternatives``: further gait generators to plan around (``stages.control.plan_gaits: all``).
     The planner then plans once around each gait's nominal actions of the step (the task's own
-    gait first) and the plan whose action the model scores best is executed: the planner can
-    steer by switching gaits where noise around one gait cannot. Without alternatives the planner
+    gait first; each alternative with a copy of the planner of its own, so a planner that keeps a
+    plan between steps keeps its own gait's) and the plan whose action the score function rates
+    best is executed: the planner can steer by switching gaits where noise around one gait cannot.
+    The plans are compared on the score function the planner sees (the model's predicted task
+    reward less the tilt cost), not on a planner's internal regularisers (the ``mpc`` planner's
+    ``action_cost`` ranks candidates around one gait only). Alternatives need a one-step planner
+    (horizon 1): the plans are compared on their first action. Without alternatives the planner
     is called exactly as before (once, with the loop's nominal).
 
     After planning, a task that is :meth:`~egoframe.interfaces.Task.settled` at the estimate,
-    given the pose the planned step is predicted to reach, stops the robot as on arrival.
+    given the pose the planned step is predicted to reach (the model's one-step prediction, as
+    for the estimate itself), stops the robot as on arrival.
     """
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step",
@@ -203,10 +210,13 @@ class MPCController(Controller):
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
         self.tilt_cost = float(tilt_cost)
         self.alternatives = tuple(alternatives)
-        #: per executed step, which nominal its action was planned around: 0 the task's gait, k the k-th alternative
-        self.chosen: list[int] = []
-        self.stop_on_arrival = bool(stop_on_arrival)
         self.horizon = int(getattr(planner, "horizon", 1))
+        if self.alternatives and self.horizon != 1:
+            raise ValueError(f"planning around alternative gaits needs a one-step planner (horizon 1), got horizon {self.horizon}")
+        self._alternative_planners = [copy.deepcopy(planner) for _ in self.alternatives]
+        #: per executed step, which nominal its action was planned around: 0 the task's gait, k the k-th alternative
+        self.gait_choices: list[int] = []
+        self.stop_on_arrival = bool(stop_on_arrival)
         self.state = TaskState()
         self.holding = False
 
@@ -217,9 +227,11 @@ class MPCController(Controller):
     def start_episode(self) -> None:
         self.model.start_episode()
         self.planner.reset()
+        for p in self._alternative_planners:
+            p.reset()
         self.state = TaskState()
         self.holding = False  # the task has arrived (by the controller's own estimate): stand
-        self.chosen = []
+        self.gait_choices = []
 
     def observe(self, obs, action):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
@@ -234,11 +246,9 @@ class MPCController(Controller):
         action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
         chosen = 0
         if self.alternatives:
-            horizon = np.shape(nominal)[0]
             plans = [action] + [
-                np.clip(np.asarray(self.planner.plan(score, np.stack([np.asarray(g.action(t + h), np.float64) for h in range(horizon)]),
-                                                     rng), dtype=np.float64), -1.0, 1.0)
-                for g in self.alternatives
+                np.clip(np.asarray(p.plan(score, np.asarray(g.action(t), np.float64)[None], rng), dtype=np.float64), -1.0, 1.0)
+                for p, g in zip(self._alternative_planners, self.alternatives, strict=True)
             ]
             chosen = int(np.argmax(score(np.stack(plans)[:, None, :])))
             action = plans[chosen]
@@ -249,7 +259,7 @@ class MPCController(Controller):
         if settled is not None and bool(settled(self.state, planned)):
             self.holding = True
             return np.zeros(np.shape(nominal)[-1])
-        self.chosen.append(chosen)
+        self.gait_choices.append(chosen)
         self.state = planned
         return action
 
@@ -413,5 +423,5 @@ def run_control_episode(
         plan_seconds=np.asarray(loop.plan_s, dtype=np.float64),
         frames=np.stack(loop.frames) if record_frames else None,
         metrics=metrics,
-        gait_choices=np.asarray(controller.chosen, np.int64) if getattr(controller, "alternatives", ()) else None,
+        gait_choices=np.asarray(controller.gait_choices, np.int64) if getattr(controller, "alternatives", ()) else None,
     )

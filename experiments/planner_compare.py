@@ -56,7 +56,7 @@ def table(run_a: Path, run_b: Path) -> list[str]:
         raise SystemExit(f"no MPC controller appears in both {run_a} and {run_b}")
     pa, pb = _planner(run_a), _planner(run_b)
     lines = [f"A = {pa} (`{run_a}`), B = {pb} (`{run_b}`)", "",
-             "| task | controller | score A [95 % CI] | score B [95 % CI] | A − B [95 % CI] | verdict | falls A; B | plan ms/step A; B |",
+             "| task | controller | score A [95 % CI] | score B [95 % CI] | A − B [95 % CI] | verdict | falls A; B (goto: success A; B) | plan ms/step A; B |",
              "|---|---|---|---|---|---|---|---|"]
     for k in keys:
         task, name = k[len("control."): -len(".scores")].split(".", 1)

@@ -19,8 +19,9 @@ seeds.
 The rule that chooses (``--table``), per task: among the settings under which **every** MPC
 controller falls in fewer than ``--max-fall-rate`` of its episodes (which controller ends up best
 on the confirmation seeds is not known in advance), the one whose best MPC controller has the
-highest mean score. A goto task is judged on what its goal asks, success: the setting whose best
-controller succeeds most often, then the mean success over the controllers, then the best score. The chosen setting's
+highest mean score. A goto task is judged on what its goal asks, success, and without the falls
+filter (its goal counts a fall as a miss): the setting whose best controller succeeds most often,
+then the mean success over the controllers, then the best score. The chosen setting's
 figures are then measured by the scenario itself, on confirmation seeds.
 """
 
@@ -34,8 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-#: scenario sections the control episodes read; a grid key elsewhere would need other models or gaits
-CONTROL_KEYS = ("stages.control.", "planner.", "tasks.")
+#: what a grid may vary: settings the episodes below read (the planner, the tasks' configs and these
+#: control-stage keys); anything else would need other models or gaits, or is fixed by this script
+#: (episodes, steps, controllers and terrain are its own options)
+CONTROL_KEYS = ("stages.control.tilt_cost", "stages.control.plan_gaits", "stages.control.score_on",
+                "stages.control.plan_precision", "planner.", "tasks.")
 
 
 def _settings(grid: list[str]) -> list[list[str]]:
@@ -45,7 +49,8 @@ def _settings(grid: list[str]) -> list[list[str]]:
         if not eq or not values:
             raise SystemExit(f"--grid {g!r}: use KEY=V1,V2,… (e.g. stages.control.tilt_cost=0,1,2)")
         if not key.startswith(CONTROL_KEYS):
-            raise SystemExit(f"--grid {key}: only control settings can be tuned on a run's models ({', '.join(CONTROL_KEYS)}…)")
+            raise SystemExit(f"--grid {key}: this script can vary only {', '.join(CONTROL_KEYS)} (planner.… and tasks.… any key): "
+                             "others would need other models or gaits, or are the script's own options")
         axes.append([f"{key}={v}" for v in values.split(",")])
     return [list(c) for c in itertools.product(*axes)] if axes else [[]]
 
@@ -68,8 +73,8 @@ def run(args) -> None:
     from egoframe.registry import default_registry
     from egoframe.scenario import load_scenario
     from egoframe.seeding import derive_seed, tuning_seeds
-    from egoframe.stage_artifacts import GAIT_FILE, gait_files, gait_index, load_gait, load_model
-    from egoframe.stages.control import build_controller
+    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
+    from egoframe.stages.control import alternative_gaits, build_controller, check_plan_gaits, gait_library
     from egoframe.stats import mean_interval
     from egoframe.world import WorldSpec
 
@@ -83,7 +88,7 @@ def run(args) -> None:
     controllers = args.controllers or ["open_loop"] + [f"mpc+{k}" for k, spec in base.models.items() if not offline_only(spec)]
     models = {c: load_model(reg, base, run_dir / "train", c.split("+", 1)[1]) for c in controllers if c != "open_loop"}
     folder = run_dir / "gait"
-    library = {file: load_gait(folder / file, reg, base.gait) for file in gait_files(folder).values()}
+    library = gait_library(folder, reg, base.gait)
     world = WorldSpec.from_scenario(base, reg).build()
     label = terrain_label(base)
     seeds = tuning_seeds(base.seed, f"tune_control.{base.name}", args.episodes + 1)
@@ -106,8 +111,16 @@ def run(args) -> None:
             spec = dict(task_names(scn))[task_name]
             task = spec.build(reg)
             own = gait_index(folder).get(task_name, GAIT_FILE)
-            ctrl = build_controller(cname, models.get(cname), scn.planner.build(reg) if cname in models else None, task,
-                                    scn.stages.control, [g for f, g in library.items() if f != own])
+            cfg = scn.stages.control
+            planner = scn.planner.build(reg) if cname in models else None
+            if planner is not None:
+                import logging
+
+                check_plan_gaits(cfg, planner, library, logging.getLogger("tune_control"))
+                m = models[cname]
+                if m.supports("plan_precision"):  # as the control stage does
+                    m.set_plan_precision(cfg.plan_precision)
+            ctrl = build_controller(cname, models.get(cname), planner, task, cfg, alternative_gaits(folder, library, task_name))
             eps = []
             for seed in seeds:
                 res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,

@@ -116,6 +116,13 @@ class SettledAtStart(Goto):
         return True
 
 
+class SettlesAtRandom(Goto):
+    """A goto whose settling answer is a coin flip near the goal."""
+
+    def settled(self, state, planned):
+        return bool(self._distance(state.x, state.y) < 0.5 and np.random.random() < 0.5)
+
+
 class SettlesAsNumber(Goto):
     """A goto whose settling answer is a distance, not a bool."""
 
@@ -132,6 +139,9 @@ def test_the_contract_catches_a_broken_arrival(registry):
         check_task(lambda: SettledAtStart(goto(registry).config))
     with pytest.raises(AssertionError, match="not a bool"):
         check_task(lambda: SettlesAsNumber(goto(registry).config))
+    np.random.seed(0)
+    with pytest.raises(AssertionError, match="settled is not deterministic"):
+        check_task(lambda: SettlesAtRandom(goto(registry).config))
     check_task(lambda: goto(registry, settle_distance=0.25))
 
 
@@ -234,6 +244,54 @@ def test_mpc_plans_around_alternative_gaits(registry):
     assert e1.gait_choices is None and e2.gait_choices is not None and len(e2.gait_choices) > 0
     assert 0.2 < np.mean(e2.gait_choices == 1) < 1.0
     assert e2.metrics["success"] == 1.0 and e1.metrics["success"] == 0.0
+
+
+def test_without_alternatives_the_planner_is_called_once_per_step_with_the_loops_nominal(registry):
+    calls = []
+
+    class Spy:
+        horizon = 1
+
+        def reset(self):
+            pass
+
+        def plan(self, score, nominal, rng):
+            calls.append(np.array(nominal))
+            return np.asarray(nominal)[0]
+
+    task = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
+    gait = FakeGait().with_params(np.array([0.3, 0.0]))
+    e = run_control_episode(FakeSim(), None, MPCController(FakeModel(), Spy(), task, name="mpc+fake"), gait, seed=1, steps=6, task=task)
+    assert len(calls) == e.steps == 6 and e.gait_choices is None
+    for t, nominal in enumerate(calls):
+        np.testing.assert_array_equal(nominal, gait.action(t)[None])
+
+
+def test_alternative_gaits_need_a_one_step_planner(registry, tmp_path):
+    """The controller refuses alternatives with a multi-step planner; the stage says which keys to change."""
+    import egoframe.stages.control as stage
+    from egoframe.stages.configs import ControlStageConfig
+
+    task = goto(registry)
+    cem = registry.build("planner", "mpc", {"mode": "cem", "horizon": 3})
+    with pytest.raises(ValueError, match="one-step planner"):
+        MPCController(FakeModel(), cem, task, alternatives=[FakeGait()])
+    MPCController(FakeModel(), cem, task)  # without alternatives a multi-step planner is fine
+    with pytest.raises(ConfigError, match="planner.horizon is 3"):
+        stage.check_plan_gaits(ControlStageConfig(plan_gaits="all"), cem, {"a": 1, "b": 2}, logging.getLogger("t"))
+    stage.check_plan_gaits(ControlStageConfig(), cem, {}, logging.getLogger("t"))  # plan_gaits: task — anything goes
+
+
+def test_each_alternative_gait_has_a_planner_of_its_own(registry):
+    """A planner that keeps its plan between steps (CEM with warm start) keeps its own gait's: the
+    controller's copies are separate objects, reset with every episode."""
+    task = goto(registry)
+    planner = registry.build("planner", "mpc", {"mode": "cem", "horizon": 1})
+    ctrl = MPCController(FakeModel(), planner, task, alternatives=[FakeGait(), FakeGait()])
+    planners = [ctrl.planner, *ctrl._alternative_planners]
+    assert len({id(p) for p in planners}) == 3
+    e = run_control_episode(FakeSim(), None, ctrl, FakeGait(), seed=1, steps=5, task=task)
+    assert len(e.gait_choices) == 5
 
 
 def test_a_biased_self_model_drifts(registry):
@@ -379,6 +437,9 @@ def test_control_stage_plans_around_every_gait_when_asked(registry, tmp_path, mo
     # forward's planner takes goto's left-veering gait for part of the way, to cancel its own gait's veer
     assert 0.2 < data["control.forward.mpc+good.alternative_gait_share"] < 1.0
     assert "control.forward.open_loop.alternative_gait_share" not in data
+    default = tmp_path / "default"  # plan_gaits: task — no share is reported
+    stage.run(StageContext(goto_scenario(), registry, default, {"gait": gdir, "train": tmp_path}, seed=9, log=logging.getLogger("test")))
+    assert not any(k.endswith("alternative_gait_share") for k in json.loads((default / "control.json").read_text()))
     traj = np.load(out / "trajectories.npz")
     acts = traj["forward/open_loop/0/actions"]
     np.testing.assert_array_equal(acts, np.stack([FakeGait().with_params(np.array(fwd)).action(t) for t in range(len(acts))]))

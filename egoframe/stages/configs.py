@@ -146,9 +146,9 @@ class ControlStageConfig:
     )
     tilt_cost: float = field(
         0.0,
-        "subtracted from each MPC candidate's score: tilt_cost × (|droll| + |dpitch|) of its predicted motion, rad "
-        "(0: the task's reward alone; > 0 prefers candidates the self-model predicts keep the torso level: a turn's "
-        "reward is its yaw alone; docs/tasks.md, 'Turns that stay up')",
+        "subtracted from each MPC candidate's score: tilt_cost × (|droll| + |dpitch|) of its predicted motion, rad: how "
+        "far the step (or span) is predicted to tip the torso, not its absolute tilt (0: the task's reward alone; > 0 "
+        "prefers candidates that tip it least: a turn's reward is its yaw alone; docs/tasks.md, 'Turns that stay up')",
         ge=0, le=1e6,
     )
 

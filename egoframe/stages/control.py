@@ -8,6 +8,8 @@ baseline of a task is that gait, and the MPC samples around it. Outputs in ``ctx
   falls|plan_ms_mean|x_mean|y_mean|yaw_mean>`` plus lists ``….scores`` (one per episode), the terrain
   and the episode seeds; for controllers that keep an odometry estimate ``….drift_m_mean|drift_m_max|
   drift_yaw_abs_mean`` (its distance from the true position at the end) and ``….drift_m_episodes``;
+  under ``stages.control.plan_gaits: all`` ``….alternative_gait_share`` (the share of planned steps whose action
+  was planned around another task's gait);
   for tasks with :meth:`~egoframe.interfaces.Task.episode_metrics` (goto: ``final_distance``,
   ``success``, ``closest_distance``, ``reached``) ``….<name>_mean|_median|_min|_max`` and ``….<name>_episodes``;
 * ``trajectories.npz`` — per (task, controller, episode): true torso poses, executed actions
@@ -95,20 +97,32 @@ def build_world(ctx: StageContext):
     return world.sim, world.schedule, texture, terrain
 
 
-def gait_library(ctx: StageContext) -> dict[str, tuple[str, Any]]:
-    """``{gait file: (gait name, generator)}`` of every distinct gait of the gait artifact."""
+def gait_library(folder: Path, registry, spec) -> dict[str, Any]:
+    """``{gait file: generator}`` of every distinct gait of a gait-stage folder."""
     from ..stage_artifacts import gait_files, load_gait
 
-    folder = Path(ctx.inputs["gait"])
-    return {file: (name, load_gait(folder / file, ctx.registry, ctx.scenario.gait)) for name, file in gait_files(folder).items()}
+    return {file: load_gait(Path(folder) / file, registry, spec) for file in gait_files(Path(folder)).values()}
 
 
-def alternative_gaits(ctx: StageContext, library: dict[str, tuple[str, Any]], task: str) -> list[Any]:
-    """The gaits of ``library`` other than ``task``'s own."""
+def alternative_gaits(folder: Path, library: dict[str, Any], task: str) -> list[Any]:
+    """The gaits of ``library`` (:func:`gait_library`) other than ``task``'s own."""
     from ..stage_artifacts import GAIT_FILE, gait_index
 
-    own = gait_index(Path(ctx.inputs["gait"])).get(task, GAIT_FILE)
-    return [g for file, (_, g) in library.items() if file != own]
+    own = gait_index(Path(folder)).get(task, GAIT_FILE)
+    return [g for file, g in library.items() if file != own]
+
+
+def check_plan_gaits(cfg, planner, library: dict[str, Any], log) -> None:
+    """``plan_gaits: all`` needs a one-step planner; with a single gait it changes nothing (logged)."""
+    if cfg.plan_gaits != "all":
+        return
+    horizon = int(getattr(planner, "horizon", 1))
+    if horizon != 1:
+        raise ConfigError(f"stages.control.plan_gaits: 'all' compares the plans made around each gait on their first action and "
+                          f"needs a one-step planner, but planner.horizon is {horizon}: use planner.mode greedy (horizon 1) or "
+                          "plan_gaits: task")
+    if len(library) < 2:
+        log.warning("stages.control.plan_gaits is 'all' but the gait stage made a single gait: MPC plans around it alone")
 
 
 def build_controller(name: str, model, planner, task, cfg, alternatives=()) -> Controller:
@@ -129,7 +143,8 @@ def run(ctx: StageContext) -> None:
     if not tasks:
         raise ConfigError("tasks: the control stage needs at least one task")
     gaits = {name: load_gait_from(ctx, name) for name, _ in tasks}  # every task walks around its own gait
-    library = gait_library(ctx) if cfg.plan_gaits == "all" else {}
+    library = gait_library(ctx.inputs["gait"], ctx.registry, scn.gait) if cfg.plan_gaits == "all" else {}
+    check_plan_gaits(cfg, ctx.build(scn.planner), library, ctx.log)
     models = {}
     for n in names:
         _, key = parse_controller(n)
@@ -155,7 +170,7 @@ def run(ctx: StageContext) -> None:
             for cname in names:
                 _, key = parse_controller(cname)
                 controller = build_controller(cname, models.get(key), ctx.build(scn.planner) if key else None, task, cfg,
-                                              alternative_gaits(ctx, library, task_name))
+                                              alternative_gaits(ctx.inputs["gait"], library, task_name))
                 eps = []
                 for k, seed in enumerate(seeds):
                     record = (not video_done) and key is not None and k == 0
@@ -214,9 +229,9 @@ def summarise(results: dict[tuple[str, str], list[EpisodeResult]], terrain: str,
             out[f"{p}.drift_yaw_abs_mean"] = float(np.abs(drift[:, 1]).mean())
             out[f"{p}.drift_m_episodes"] = [float(v) for v in drift[:, 0]]
         choices = [e.gait_choices for e in eps if e.gait_choices is not None]
-        if choices:  # planned around several gaits: how often the step taken was another task's gait's
-            c = np.concatenate(choices)
-            out[f"{p}.alternative_gait_share"] = float(np.mean(c > 0)) if c.size else 0.0
+        c = np.concatenate(choices) if choices else np.zeros(0)
+        if c.size:  # planned around several gaits: how often the step taken was another task's gait's
+            out[f"{p}.alternative_gait_share"] = float(np.mean(c > 0))
         # the task's own measures (goto: final distance, success, …): mean, median, range and every episode
         for name in dict.fromkeys(k for e in eps for k in e.metrics):
             v = np.array([e.metrics.get(name, np.nan) for e in eps], dtype=np.float64)

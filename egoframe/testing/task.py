@@ -38,8 +38,9 @@ What :func:`check_task` tests, and why:
   on a fresh instance, for ordinary and extreme states, and is False at the episode's start (a
   task accomplished before the first step would make the controller stand for the whole episode).
 * **Settling** — :meth:`~egoframe.interfaces.Task.settled`, when given, answers a bool, the same on
-  a fresh instance, and is False at the episode's start, whether the planned step goes nowhere or
-  one step along the task's declared direction (a task settled at the start would stand throughout).
+  a fresh instance (for ordinary and extreme states, and around the goal of a task that has a
+  ``goal``), and is False at the episode's start whether the planned step goes nowhere or a few
+  centimetres any way (a task settled at the start would stand throughout).
 """
 
 from __future__ import annotations
@@ -283,13 +284,18 @@ def _check_settled(task: Task, factory: Callable[[], Task]) -> None:
     fn = getattr(task, "settled", None)
     if fn is None:
         return
-    steps = [TaskState(0.05, 0.05, 0.0), TaskState(-0.05, 0.05, 0.1), TaskState(0.0, -0.05, -0.1)]
-    for st in PROBE_STATES:
-        for planned in steps:
+    moves = [TaskState(0.05, 0.05, 0.0), TaskState(-0.05, 0.05, 0.1), TaskState(0.0, -0.05, -0.1)]
+    near = []
+    goal = getattr(task, "goal", None)  # a task with a place to reach: probe around it too (where settling may answer True)
+    if goal is not None and len(goal) == 2:
+        gx, gy = (float(v) for v in goal)
+        near = [TaskState(gx + dx, gy + dy, 0.0) for dx, dy in ((0.0, 0.0), (0.05, -0.05), (-0.1, 0.1))]
+    for st in (*PROBE_STATES, *near):
+        for planned in (*moves, *near):
             a = fn(st, planned)
             assert isinstance(a, bool | np.bool_), f"settled({st}, {planned}) returned {type(a).__name__}, not a bool"
             assert a == factory().settled(st, planned), "settled is not deterministic"
-    for planned in [TaskState(), *steps]:
+    for planned in [TaskState(), *moves]:
         assert not fn(TaskState(), planned), (f"settled(TaskState(), {planned}) is True: the task is settled at the episode's "
                                               "start, so a controller would stand for the whole episode")
 

@@ -48,7 +48,9 @@ class GotoConfig:
     state — in a control episode the controller's own odometry, integrated from its self-model's
     predictions, never the simulator's pose. Episode score on the true final position:
     ``a·(d_start − d_end)``; success when the final true distance is within ``radius``. An MPC
-    controller whose own estimate comes within ``stop_distance`` of the goal stops and stands.
+    controller whose own estimate comes within ``stop_distance`` of the goal stops and stands; with
+    ``settle_distance`` it also stops within that distance once the best step it plans would lead
+    away from the goal (its closest approach by its own account).
     """
 
     distance: float = field(1.5, "distance of the goal from the start, m", gt=0, le=100)
@@ -84,9 +86,9 @@ class GotoConfig:
             if self.stop_distance >= d:
                 problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot at the start: use less than "
                                                   f"the goal's distance ({d:.3g} m)"))
-        if self.settle_distance >= (math.hypot(*g) if g is not None and len(g) == 2 else self.distance):
-            problems.append(("settle_distance", f"{self.settle_distance} m would let the robot stop at the start: use less "
-                                                "than the goal's distance"))
+            if self.settle_distance >= d:
+                problems.append(("settle_distance", f"{self.settle_distance} m would let the robot stop at the start: use less "
+                                                    f"than the goal's distance ({d:.3g} m)"))
         if self.stop_distance >= self.radius:
             problems.append(("stop_distance", f"{self.stop_distance} m would stop the robot outside the success radius "
                                               f"({self.radius} m): use less than the radius"))
