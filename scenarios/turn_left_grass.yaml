@@ -9,4 +9,4 @@ tasks:
 stages:
   control:
     terrain: grass
-    tilt_cost: 2   # the planner's preference for a level torso, chosen on tuning seeds (docs/tasks.md, "Turns that stay up")
+    tilt_cost: 2   # the planner's cost on tipping the torso, chosen on tuning seeds (docs/tasks.md, "Turns that stay up")
