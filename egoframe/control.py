@@ -91,6 +91,11 @@ def tipping(motions: np.ndarray) -> np.ndarray:
     return np.abs(motions[..., 3]) + np.abs(motions[..., 4])
 
 
+def _check_tilt_cost(tilt_cost: float) -> None:
+    if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
+        raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
+
+
 def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step",
                   tilt_cost: float = 0.0) -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
@@ -104,8 +109,7 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
     a little more of it). 0: the task's reward alone."""
     if score_on not in SCORE_ON:
         raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
-    if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
-        raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
+    _check_tilt_cost(tilt_cost)
 
     def reward(motions: np.ndarray, st: TaskState) -> np.ndarray:
         r = np.asarray(task.reward(motions, st), dtype=np.float64)
@@ -205,8 +209,7 @@ class MPCController(Controller):
                  stop_on_arrival: bool = True, tilt_cost: float = 0.0, alternatives: Sequence[Any] = ()):
         if score_on not in SCORE_ON:
             raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
-        if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
-            raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
+        _check_tilt_cost(tilt_cost)
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
         self.tilt_cost = float(tilt_cost)
         self.alternatives = tuple(alternatives)

@@ -213,9 +213,8 @@ def settings_table(runs: Path, run_id: str) -> list[str]:
         for k, default in SETTINGS.items():
             v = get(doc, k)
             cells.append(f"{default if v is None else v}")
-        gotos = [t for t in doc.get("tasks") or [] if isinstance(t, dict) and t.get("plugin") == "goto"]
-        stops = sorted({(t.get("stop_distance", t.get("config", {}).get("stop_distance", 0.1)) if isinstance(t, dict) else 0.1,
-                         t.get("settle_distance", (t.get("config") or {}).get("settle_distance", 0.0))) for t in gotos})
+        # a run's scenario.yaml is resolved: every task lists its whole config, defaults included
+        stops = sorted({(t["stop_distance"], t["settle_distance"]) for t in doc.get("tasks") or [] if t.get("plugin") == "goto"})
         lines.append(f"| {scen} | " + " | ".join(cells) + f" | {'; '.join(f'{a} / {b}' for a, b in stops) or '–'} |")
     return lines
 

@@ -103,11 +103,14 @@ def run(args) -> None:
     # the open loop does not depend on a control setting: run once
     plan = [(s, c, t) for t in tasks for s in settings for c in controllers if c != "open_loop"]
     plan = [([], "open_loop", t) for t in tasks if "open_loop" in controllers] + plan
-    rows = []
+    rows, scenarios = [], {}
     bar = progress_bar(len(plan) * len(seeds) * steps, "tune_control", unit="step")
     try:
         for setting, cname, (task_name, _) in plan:
-            scn = load_scenario(run_dir / "scenario.yaml", _expand(setting, len(base.tasks)), registry=reg)
+            key = tuple(setting)
+            if key not in scenarios:  # one load per setting, not per controller
+                scenarios[key] = load_scenario(run_dir / "scenario.yaml", _expand(setting, len(base.tasks)), registry=reg)
+            scn = scenarios[key]
             spec = dict(task_names(scn))[task_name]
             task = spec.build(reg)
             own = gait_index(folder).get(task_name, GAIT_FILE)
