@@ -67,8 +67,31 @@ def test_goal_reward_score_and_metrics(registry):
         goto(registry, label="goto left")
 
 
+def test_the_heading_term_rewards_turning_toward_the_goal(registry):
+    left, ahead = goto(registry, bearing=30.0, heading_weight=1.0), goto(registry, heading_weight=1.0)
+    turn = np.zeros((3, 6))
+    turn[:, 5] = [-0.1, 0.0, 0.1]  # turns on the spot: no progress, only the heading term
+    assert left.reward(turn, TaskState()) == pytest.approx([-0.1, 0.0, 0.1])  # the goal is 30° to the left
+    assert ahead.reward(turn, TaskState()) == pytest.approx([-0.1, 0.0, -0.1])  # facing it: any turn costs
+    # from where the step starts: facing 90° left of a goal straight ahead, turning right is rewarded
+    assert ahead.reward(turn, TaskState(yaw=math.pi / 2)) == pytest.approx([0.1, 0.0, -0.1])
+    # the step's translation does not count, so walking toward the goal is rewarded as without the term
+    step = np.array([[0.0, 0.1, 0, 0, 0, 0.0]])
+    assert ahead.reward(step, TaskState())[0] == pytest.approx(goto(registry).reward(step, TaskState())[0])
+    # faded inside the success radius (0.3 m): at 0.15 m from the goal it counts half
+    near = TaskState(0.0, 1.35, math.pi / 2)
+    assert ahead.reward(turn, near)[0] - goto(registry).reward(turn[:1], near)[0] == pytest.approx(0.5 * 0.1)
+    # the error is wrapped: facing 0.1 rad short of away from the goal, a turn of 0.2 rad through "away" leaves
+    # |error| at π − 0.1 (an unwrapped angle would count a loss of 0.2)
+    behind = TaskState(0.0, 0.0, math.pi - 0.1)
+    assert ahead.reward(np.array([[0, 0, 0, 0, 0, 0.2]]), behind)[0] == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ConfigError, match="heading_weight"):
+        goto(registry, heading_weight=-1.0)
+
+
 @pytest.mark.parametrize("cfg", [{}, {"bearing": 30.0}, {"bearing": -30.0}, {"goal": [1.5, 0.5]}, {"goal": [-1.0, 0.0]},
-                                 {"distance": 0.4, "bearing": 120.0}])
+                                 {"distance": 0.4, "bearing": 120.0}, {"bearing": 30.0, "heading_weight": 1.0},
+                                 {"bearing": -150.0, "heading_weight": 2.0}, {"heading_weight": 0.5}])
 def test_goto_passes_the_task_contract_in_any_direction(registry, cfg):
     check_task(lambda: goto(registry, **cfg))
 
