@@ -1,0 +1,185 @@
+"""How much of goto's miss is the odometry? The same MPC controllers, seeds and models, steering
+once with their own estimate (as the control stage does) and once with part or all of it replaced
+by the truth.
+
+    egoframe run scenarios/goto_grass.yaml --out runs --run-id t20 --until train
+    python experiments/goto_oracle_pose.py runs/goto_grass/t20 --out runs/tune/goto_oracle.json
+    python experiments/goto_oracle_pose.py --table runs/tune/goto_oracle.json
+
+A diagnostic, privileged by design (never a controller the pipeline runs). After every executed
+step the controller's pose estimate — the state its task reward, ``Task.arrived`` and
+``Task.settled`` read — is overwritten according to the mode:
+
+* ``prediction``: nothing is overwritten: the controller of the control stage;
+* ``true_yaw``: the heading is the true one; the position is still integrated from the model's
+  predicted steps (a robot with a perfect compass);
+* ``true_pose``: position and heading are the true ones (perfect odometry).
+
+The planner still chooses with the model's predicted motion in every mode. Where ``true_pose``
+succeeds and ``prediction`` does not, the odometry decides the miss; where both miss, the
+planner, the gaits or the time do. Episodes come from the **tuning** seed space (a namespace of
+their own) and the scenario's world, randomization, planner and control terrain, as
+``tune_control.py``'s do; every mode and controller meets the same seeds. Success differences are
+paired per seed, with a 95 % bootstrap interval over the episodes (``egoframe.stats``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+MODES = ("prediction", "true_yaw", "true_pose")
+
+
+class _Overwritten:
+    """Wraps a stage-built :class:`~egoframe.control.MPCController`; after each step it replaces
+    the controller's estimate by the truth as ``mode`` says (reading the privileged pose on purpose)."""
+
+    def __init__(self, inner, mode: str):
+        self.inner, self.mode, self._poses = inner, mode, []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def start_episode(self):
+        self._poses = []
+        self.inner.start_episode()
+
+    def observe(self, obs, action):
+        from egoframe.control import true_path
+        from egoframe.interfaces import TaskState
+
+        self.inner.observe(obs, action)
+        if self.mode == "prediction":
+            return
+        self._poses.append(np.array(obs._obs.base_pose, dtype=np.float64))  # privileged: the diagnostic's point
+        if len(self._poses) == 1 or self.inner.holding:
+            return
+        x, y, yaw = true_path(np.stack(self._poses))[-1]
+        s = self.inner.state
+        self.inner.state = TaskState(x, y, yaw) if self.mode == "true_pose" else TaskState(s.x, s.y, yaw)
+
+    def act(self, t, nominal, rng):
+        return self.inner.act(t, nominal, rng)
+
+    @property
+    def estimate(self):
+        return self.inner.estimate
+
+
+def run(args) -> None:
+    from egoframe.control import run_control_episode
+    from egoframe.control_setup import offline_only, task_names, terrain_label
+    from egoframe.progress import progress_bar
+    from egoframe.registry import default_registry
+    from egoframe.scenario import load_scenario
+    from egoframe.seeding import derive_seed, tuning_seeds
+    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
+    from egoframe.stages.control import alternative_gaits, build_controller, gait_library
+    from egoframe.world import WorldSpec
+
+    run_dir = args.run
+    for part in ("scenario.yaml", "gait", "train"):
+        if not (run_dir / part).exists():
+            sys.exit(f"{run_dir / part} does not exist: run `egoframe run <scenario> --run-id <id> --until train` first")
+    reg = default_registry()
+    scn = load_scenario(run_dir / "scenario.yaml", registry=reg)
+    tasks = [(n, s) for n, s in task_names(scn) if s.plugin == "goto"]
+    if not tasks:
+        sys.exit(f"{run_dir / 'scenario.yaml'} has no goto task")
+    controllers = args.controllers or [f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec)]
+    models = {c: load_model(reg, scn, run_dir / "train", c.split("+", 1)[1]) for c in controllers}
+    folder = run_dir / "gait"
+    library = gait_library(folder, reg, scn.gait)
+    world = WorldSpec.from_scenario(scn, reg).build()
+    label = terrain_label(scn)
+    seeds = tuning_seeds(scn.seed, f"goto_oracle_pose.{scn.name}", args.episodes + 1)
+    texture = world.texture_image(label, derive_seed(seeds[-1], "texture") % 2**31) if label else None
+    seeds = seeds[:-1]
+    cfg = scn.stages.control
+    steps = args.steps or cfg.steps
+    rows = []
+    plan = [(t, c, m) for t in tasks for c in controllers for m in args.modes]
+    bar = progress_bar(len(plan) * len(seeds) * steps, "goto_oracle_pose", unit="step")
+    try:
+        for (task_name, spec), cname, mode in plan:
+            task = spec.build(reg)
+            own = gait_index(folder).get(task_name, GAIT_FILE)
+            model = models[cname]
+            if model.supports("plan_precision"):
+                model.set_plan_precision(cfg.plan_precision)
+            inner = build_controller(cname, model, scn.planner.build(reg), task, cfg, alternative_gaits(folder, library, task_name))
+            ctrl = _Overwritten(inner, mode)
+            eps = []
+            for seed in seeds:
+                res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,
+                                          texture=texture, on_step=lambda _t: bar.update(1))
+                bar.update(steps - res.steps)
+                eps.append({"seed": int(seed), "success": res.metrics["success"], "final_distance": res.metrics["final_distance"],
+                            "fell": bool(res.fell or res.unstable), "drift": res.drift[0]})
+            rows.append({"task": task_name, "controller": cname, "mode": mode, "episodes": eps})
+            bar.write(f"{task_name} {cname} {mode}: success {np.mean([e['success'] for e in eps]):.0%}, final distance median "
+                      f"{np.median([e['final_distance'] for e in eps]):.2f} m")
+    finally:
+        bar.close()
+        world.sim.close()
+    out = {"run": str(run_dir), "scenario": scn.name, "terrain": label, "steps": steps, "seed_space": "tuning",
+           "seeds": [int(s) for s in seeds], "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(args.out)
+
+
+def table(paths: list[Path]) -> None:
+    from egoframe.stats import compare_scores, mean_interval
+
+    for p in paths:
+        data = json.loads(p.read_text())
+        print(f"\n{data['scenario']} (terrain {data['terrain']}, {len(data['seeds'])} tuning episodes × {data['steps']} steps; "
+              "success [95 % CI over episodes]; the change against `prediction`, paired by seed [95 % CI])\n")
+        print("| goal | controller | estimate | success | change | final distance, m: median (10–90 %) | drift at the end, m (median) | falls |")
+        print("|---|---|---|---|---|---|---|---|")
+        base = {(r["task"], r["controller"]): r for r in data["rows"] if r["mode"] == "prediction"}
+        for r in data["rows"]:
+            s = np.array([e["success"] for e in r["episodes"]])
+            m, lo, hi = mean_interval(s)
+            change = "–"
+            b = base.get((r["task"], r["controller"]))
+            if r["mode"] != "prediction" and b is not None:
+                c = compare_scores(r["mode"], "prediction", s, np.array([e["success"] for e in b["episodes"]]))
+                change = f"{c.diff:+.0%} [{c.lo:+.0%}, {c.hi:+.0%}]"
+            d = np.array([e["final_distance"] for e in r["episodes"]])
+            drift = np.median([e["drift"] for e in r["episodes"]])
+            falls = sum(e["fell"] for e in r["episodes"])
+            print(f"| {r['task']} | {r['controller']} | {r['mode']} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {change} | "
+                  f"{np.median(d):.2f} ({np.quantile(d, 0.1):.2f}–{np.quantile(d, 0.9):.2f}) | {drift:.2f} | {falls}/{len(s)} |")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("run", nargs="?", type=Path, help="a goto run folder with its gait and train stages (runs/<scenario>/<id>)")
+    ap.add_argument("--controllers", nargs="+", default=None, help="MPC controllers (default: mpc+<every online model>)")
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="which estimates to try (default: all)")
+    ap.add_argument("--episodes", type=int, default=10, help="tuning episodes per goal, controller and mode")
+    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the scenario's stages.control.steps)")
+    ap.add_argument("--out", type=Path, help="where the JSON results go")
+    ap.add_argument("--table", type=Path, nargs="+", help="print these results' table instead of running")
+    args = ap.parse_args(argv)
+    if args.table:
+        table(args.table)
+        return
+    if args.run is None or args.out is None:
+        ap.error("give a run folder and --out (or --table)")
+    if args.episodes < 2:
+        ap.error("--episodes: at least 2 (an interval needs them)")
+    run(args)
+
+
+if __name__ == "__main__":
+    main()
