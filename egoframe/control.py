@@ -91,13 +91,34 @@ def tipping(motions: np.ndarray) -> np.ndarray:
     return np.abs(motions[..., 3]) + np.abs(motions[..., 4])
 
 
-def _check_tilt_cost(tilt_cost: float) -> None:
-    if not (tilt_cost >= 0 and np.isfinite(tilt_cost)):
-        raise ValueError(f"tilt_cost must be a finite number >= 0, got {tilt_cost!r}")
+def _check_weight(name: str, value: float) -> None:
+    if not (value >= 0 and np.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+#: inside this distance of the goal the turn toward it counts less, linearly down to 0 at the goal: the
+#: bearing to a goal so near swings with every step (0.3 m: goto's default success radius)
+GOAL_TURN_FADE_M = 0.3
+
+
+def goal_turn(goal: Sequence[float], state: TaskState, dyaw: np.ndarray) -> np.ndarray:
+    """How far steps with heading changes ``dyaw``, taken from ``state``, turn the robot toward
+    ``goal`` (x lateral, y forward in the start heading frame): ``|e_before| − |e_after|`` (rad),
+    ``e`` the wrapped angle between the heading and the bearing to the goal seen from where the step
+    starts (the step's translation does not count), times ``min(1, d / GOAL_TURN_FADE_M)``."""
+    x0, y0 = np.asarray(state.x, np.float64), np.asarray(state.y, np.float64)
+    gx, gy = float(goal[0]), float(goal[1])
+    bearing = np.arctan2(-(gx - x0), gy - y0)  # heading 0 faces +y, positive turns left (toward −x)
+
+    def err(yaw):
+        return np.abs(np.angle(np.exp(1j * (bearing - yaw))))
+
+    fade = np.minimum(1.0, np.hypot(gx - x0, gy - y0) / GOAL_TURN_FADE_M)
+    return fade * (err(np.asarray(state.yaw, np.float64)) - err(state.yaw + np.asarray(dyaw, np.float64)))
 
 
 def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step",
-                  tilt_cost: float = 0.0) -> ScoreFn:
+                  tilt_cost: float = 0.0, goal_heading: float = 0.0) -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
     task reward of the model's predicted motion, starting from ``state`` (the heading integrated
     from the model's own predictions). See the module docstring for the H > 1 approximation and
@@ -106,14 +127,25 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
     ``tilt_cost`` > 0 subtracts ``tilt_cost`` × :func:`tipping` of every predicted step (or span)
     from its reward: the controller's own preference for keeping the torso level, which no task
     reward expresses (a turn's reward is the yaw alone, so the planner may tip the robot over for
-    a little more of it). 0: the task's reward alone."""
+    a little more of it). 0: the task's reward alone.
+
+    ``goal_heading`` > 0 adds ``goal_heading`` × :func:`goal_turn` of every predicted step (or span)
+    for a task with a ``goal`` (goto; a task without one is unaffected): a greedy planner that
+    values the heading only through the progress toward the goal walks on past a goal at an angle
+    instead of turning to it."""
     if score_on not in SCORE_ON:
         raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
-    _check_tilt_cost(tilt_cost)
+    _check_weight("tilt_cost", tilt_cost)
+    _check_weight("goal_heading", goal_heading)
+    goal = getattr(task, "goal", None) if goal_heading else None
 
     def reward(motions: np.ndarray, st: TaskState) -> np.ndarray:
         r = np.asarray(task.reward(motions, st), dtype=np.float64)
-        return r - tilt_cost * tipping(motions) if tilt_cost else r
+        if tilt_cost:
+            r = r - tilt_cost * tipping(motions)
+        if goal is not None:
+            r = r + goal_heading * goal_turn(goal, st, motions[:, 5])
+        return r
 
     def score(seqs: np.ndarray) -> np.ndarray:
         seqs = np.asarray(seqs, dtype=np.float64)
@@ -187,7 +219,7 @@ class MPCController(Controller):
     stops planning and holds the neutral stance (the zero action) to the episode's end, its
     estimate kept where it stopped (``stop_on_arrival=False``: it never stops, as the damage
     monitor needs: its episodes compare predictions of walking with what the robot sensed).
-    ``tilt_cost``: see :func:`make_score_fn`.
+    ``tilt_cost``, ``goal_heading``: see :func:`make_score_fn`.
 
     ``alternatives``: further gait generators to plan around (``stages.control.plan_gaits: all``).
     The planner then plans once around each gait's nominal actions of the step (the task's own
@@ -206,12 +238,14 @@ class MPCController(Controller):
     """
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step",
-                 stop_on_arrival: bool = True, tilt_cost: float = 0.0, alternatives: Sequence[Any] = ()):
+                 stop_on_arrival: bool = True, tilt_cost: float = 0.0, goal_heading: float = 0.0,
+                 alternatives: Sequence[Any] = ()):
         if score_on not in SCORE_ON:
             raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
-        _check_tilt_cost(tilt_cost)
+        _check_weight("tilt_cost", tilt_cost)
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
-        self.tilt_cost = float(tilt_cost)
+        _check_weight("goal_heading", goal_heading)
+        self.tilt_cost, self.goal_heading = float(tilt_cost), float(goal_heading)
         self.alternatives = tuple(alternatives)
         self.horizon = int(getattr(planner, "horizon", 1))
         if self.alternatives and self.horizon != 1:
@@ -244,7 +278,8 @@ class MPCController(Controller):
         self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
         if self.holding:  # the neutral stance; the estimate stays where the robot stopped (a self-model
             return np.zeros(np.shape(nominal)[-1])  # trained on walking never saw it stand)
-        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on, tilt_cost=self.tilt_cost)
+        score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on, tilt_cost=self.tilt_cost,
+                              goal_heading=self.goal_heading)
         t0 = time.perf_counter()
         action = np.clip(np.asarray(self.planner.plan(score, nominal, rng), dtype=np.float64), -1.0, 1.0)
         chosen = 0

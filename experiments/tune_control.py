@@ -38,7 +38,7 @@ import numpy as np
 #: what a grid may vary: settings the episodes below read (the planner, the tasks' configs and these
 #: control-stage keys); anything else would need other models or gaits, or is fixed by this script
 #: (episodes, steps, controllers and terrain are its own options)
-CONTROL_KEYS = ("stages.control.tilt_cost", "stages.control.plan_gaits", "stages.control.score_on",
+CONTROL_KEYS = ("stages.control.tilt_cost", "stages.control.goal_heading", "stages.control.plan_gaits", "stages.control.score_on",
                 "stages.control.plan_precision", "planner.", "tasks.")
 
 

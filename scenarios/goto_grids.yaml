@@ -7,14 +7,14 @@
 extends: base.yaml
 name: goto_grids
 description: "MPC goto task (goals 1.5 m at 0°, +30°, −30°) on the grids terrain; self-models trained on all four textures"
-# heading_weight 4: each step's turn toward the goal is rewarded besides its progress (chosen on tuning seeds, docs/tasks.md)
 tasks:
-  - {plugin: goto, distance: 1.5, bearing: 0, heading_weight: 4, label: goto_ahead}
-  - {plugin: goto, distance: 1.5, bearing: 30, heading_weight: 4, label: goto_left30}
-  - {plugin: goto, distance: 1.5, bearing: -30, heading_weight: 4, label: goto_right30}
+  - {plugin: goto, distance: 1.5, bearing: 0, label: goto_ahead}
+  - {plugin: goto, distance: 1.5, bearing: 30, label: goto_left30}
+  - {plugin: goto, distance: 1.5, bearing: -30, label: goto_right30}
 stages:
-  gait: {rollout_steps: 40}   # the progress telescopes to the distance gained by the rollout's end (plus the turns toward the goal): the gait that gains most in 10 s
+  gait: {rollout_steps: 40}   # the goto objective telescopes to the distance gained by the rollout's end: the gait that gains most in 10 s
   control:
     terrain: grids
     steps: 80                 # 20 s
     plan_gaits: all           # MPC plans around all three goal gaits and steers by switching: chosen on tuning seeds (docs/tasks.md)
+    goal_heading: 4           # each candidate's turn toward the goal counts besides its progress: chosen on tuning seeds (docs/tasks.md)

@@ -12,12 +12,13 @@ import attrs
 import numpy as np
 import pytest
 
-from egoframe.control import MPCController, OpenLoopController, run_control_episode
+from egoframe.control import MPCController, OpenLoopController, goal_turn, make_score_fn, run_control_episode
 from egoframe.errors import ConfigError
 from egoframe.interfaces import TaskState
 from egoframe.registry import Registry
 from egoframe.scenario_schema import ComponentSpec, Scenario
 from egoframe.stages.configs import ControlStageConfig, StagesConfig
+from egoframe.stages.control import build_controller
 from egoframe.testing.task import check_task
 from egoframe_tasks.tasks import Goto
 
@@ -67,31 +68,8 @@ def test_goal_reward_score_and_metrics(registry):
         goto(registry, label="goto left")
 
 
-def test_the_heading_term_rewards_turning_toward_the_goal(registry):
-    left, ahead = goto(registry, bearing=30.0, heading_weight=1.0), goto(registry, heading_weight=1.0)
-    turn = np.zeros((3, 6))
-    turn[:, 5] = [-0.1, 0.0, 0.1]  # turns on the spot: no progress, only the heading term
-    assert left.reward(turn, TaskState()) == pytest.approx([-0.1, 0.0, 0.1])  # the goal is 30° to the left
-    assert ahead.reward(turn, TaskState()) == pytest.approx([-0.1, 0.0, -0.1])  # facing it: any turn costs
-    # from where the step starts: facing 90° left of a goal straight ahead, turning right is rewarded
-    assert ahead.reward(turn, TaskState(yaw=math.pi / 2)) == pytest.approx([0.1, 0.0, -0.1])
-    # the step's translation does not count, so walking toward the goal is rewarded as without the term
-    step = np.array([[0.0, 0.1, 0, 0, 0, 0.0]])
-    assert ahead.reward(step, TaskState())[0] == pytest.approx(goto(registry).reward(step, TaskState())[0])
-    # faded inside the success radius (0.3 m): at 0.15 m from the goal it counts half
-    near = TaskState(0.0, 1.35, math.pi / 2)
-    assert ahead.reward(turn, near)[0] - goto(registry).reward(turn[:1], near)[0] == pytest.approx(0.5 * 0.1)
-    # the error is wrapped: facing 0.1 rad short of away from the goal, a turn of 0.2 rad through "away" leaves
-    # |error| at π − 0.1 (an unwrapped angle would count a loss of 0.2)
-    behind = TaskState(0.0, 0.0, math.pi - 0.1)
-    assert ahead.reward(np.array([[0, 0, 0, 0, 0, 0.2]]), behind)[0] == pytest.approx(0.0, abs=1e-9)
-    with pytest.raises(ConfigError, match="heading_weight"):
-        goto(registry, heading_weight=-1.0)
-
-
 @pytest.mark.parametrize("cfg", [{}, {"bearing": 30.0}, {"bearing": -30.0}, {"goal": [1.5, 0.5]}, {"goal": [-1.0, 0.0]},
-                                 {"distance": 0.4, "bearing": 120.0}, {"bearing": 30.0, "heading_weight": 1.0},
-                                 {"bearing": -150.0, "heading_weight": 2.0}, {"heading_weight": 0.5}])
+                                 {"distance": 0.4, "bearing": 120.0}])
 def test_goto_passes_the_task_contract_in_any_direction(registry, cfg):
     check_task(lambda: goto(registry, **cfg))
 
@@ -207,6 +185,48 @@ def run(registry, controller, task, seed, steps=30, sim=None, gait=(0.3, 0.0)):
 
 def mpc(registry, task, model=None):
     return MPCController(model or FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake")
+
+
+def test_goal_turn_is_the_turn_toward_the_goal_from_where_the_step_starts(registry):
+    left, ahead = goto(registry, bearing=30.0).goal, goto(registry).goal
+    turns = np.array([-0.1, 0.0, 0.1])  # heading changes; the goal 30° to the left, then straight ahead
+    assert goal_turn(left, TaskState(), turns) == pytest.approx([-0.1, 0.0, 0.1])
+    assert goal_turn(ahead, TaskState(), turns) == pytest.approx([-0.1, 0.0, -0.1])  # facing it: any turn costs
+    assert goal_turn(ahead, TaskState(yaw=math.pi / 2), turns) == pytest.approx([0.1, 0.0, -0.1])  # facing 90° left of it
+    # faded inside 0.3 m of the goal: at 0.15 m it counts half
+    assert goal_turn(ahead, TaskState(0.0, 1.35, math.pi / 2), turns[:1]) == pytest.approx([0.05])
+    # the error is wrapped: facing 0.1 rad short of away from the goal, a turn of 0.2 rad through "away" leaves
+    # |error| at π − 0.1 (an unwrapped angle would count a loss of 0.2)
+    assert goal_turn(ahead, TaskState(0.0, 0.0, math.pi - 0.1), np.array([0.2])) == pytest.approx([0.0], abs=1e-9)
+    # one pose per row (multi-step planning rolls every candidate's own pose)
+    rows = goal_turn(left, TaskState(np.zeros(3), np.zeros(3), np.array([0.0, 0.5, 1.0])), np.full(3, 0.1))
+    assert rows == pytest.approx([goal_turn(left, TaskState(0.0, 0.0, y), np.array([0.1]))[0] for y in (0.0, 0.5, 1.0)])
+
+
+def test_goal_heading_adds_the_turn_to_the_score_of_a_task_with_a_goal(registry):
+    task, model = goto(registry, bearing=30.0), FakeModel()
+    cands = np.random.default_rng(0).normal(0.0, 0.3, (8, 1, 12))
+    plain = make_score_fn(model, task, TaskState())(cands)
+    turned = make_score_fn(model, task, TaskState(), goal_heading=4.0)(cands)
+    dyaw = model.predict(cands[:, 0])[:, 5]
+    assert turned - plain == pytest.approx(4.0 * goal_turn(task.goal, TaskState(), dyaw))
+    assert np.any(turned != plain)
+    # a task without a goal is unaffected
+    fwd = registry.build("task", "forward")
+    assert make_score_fn(model, fwd, TaskState(), goal_heading=4.0)(cands) == pytest.approx(make_score_fn(model, fwd, TaskState())(cands))
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="goal_heading"):
+            make_score_fn(model, task, TaskState(), goal_heading=bad)
+        with pytest.raises(ValueError, match="goal_heading"):
+            MPCController(model, registry.build("planner", "mpc", {}), task, goal_heading=bad)
+
+
+def test_the_control_stage_hands_goal_heading_to_its_controllers(registry):
+    cfg = ControlStageConfig(goal_heading=2.5)
+    ctrl = build_controller("mpc+fake", FakeModel(), registry.build("planner", "mpc", {}), goto(registry), cfg)
+    assert ctrl.goal_heading == 2.5
+    with pytest.raises(ValueError, match="'goal_heading' must be >= 0"):  # (the scenario loader names the file and key)
+        ControlStageConfig(goal_heading=-1.0)
 
 
 @pytest.mark.parametrize("bearing", BEARINGS)

@@ -151,6 +151,14 @@ class ControlStageConfig:
         "prefers candidates that tip it least: a turn's reward is its yaw alone; docs/tasks.md, 'Turns that stay up')",
         ge=0, le=1e6,
     )
+    goal_heading: float = field(
+        0.0,
+        "added to each MPC candidate's score for a task with a goal (goto): goal_heading × its turn toward the goal, the "
+        "reduction (rad) of the angle between the heading and the bearing to the goal seen from where the step starts, "
+        "faded inside 0.3 m of the goal (0: the task's reward alone; > 0: a greedy planner that values the heading only "
+        "through the progress walks on past a goal at an angle instead of turning to it; docs/control.md)",
+        ge=0, le=1e6,
+    )
 
     plan_precision: str = field(
         "fp32",

@@ -130,7 +130,7 @@ def build_controller(name: str, model, planner, task, cfg, alternatives=()) -> C
     control stage's settings ``cfg`` (:class:`~egoframe.stages.configs.ControlStageConfig`)."""
     if parse_controller(name)[1] is None:
         return OpenLoopController()
-    return MPCController(model, planner, task, name=name, score_on=cfg.score_on, tilt_cost=cfg.tilt_cost,
+    return MPCController(model, planner, task, name=name, score_on=cfg.score_on, tilt_cost=cfg.tilt_cost, goal_heading=cfg.goal_heading,
                          alternatives=alternatives if cfg.plan_gaits == "all" else ())
 
 
@@ -167,6 +167,9 @@ def run(ctx: StageContext) -> None:
             gait = gaits[task_name]
             if getattr(task, "goal", None) is not None:
                 goals[task_name] = (*(float(v) for v in task.goal), float(getattr(task.config, "radius", 0.0)))
+            elif cfg.goal_heading:
+                ctx.log.warning("stages.control.goal_heading applies to tasks with a goal (goto): task %s has none, "
+                                "its MPC scores candidates as without it", task_name)
             for cname in names:
                 _, key = parse_controller(cname)
                 controller = build_controller(cname, models.get(key), ctx.build(scn.planner) if key else None, task, cfg,

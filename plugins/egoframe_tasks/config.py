@@ -44,13 +44,9 @@ class GotoConfig:
 
     The goal is ``distance`` m away at ``bearing`` degrees (0 straight ahead, positive to the
     left), or ``goal: [ahead, left]`` in metres. Step reward (MPC and gait design): the progress
-    toward the goal, ``progress_weight·(d_before − d_after)``, plus with ``heading_weight`` the
-    step's turn toward the goal, ``heading_weight·min(1, d_before/radius)·(|e_before| − |e_after|)``
-    with ``e`` the angle between the heading and the bearing to the goal from where the step starts
-    (a greedy planner that values the heading only through the progress walks on past a goal at
-    an angle instead of turning to it). The pose comes from the state — in a control episode the
-    controller's own odometry, integrated from its self-model's predictions, never the
-    simulator's pose. Episode score on the true final position:
+    toward the goal, ``progress_weight·(d_before − d_after)``, where the position comes from the
+    state — in a control episode the controller's own odometry, integrated from its self-model's
+    predictions, never the simulator's pose. Episode score on the true final position:
     ``a·(d_start − d_end)``; success when the final true distance is within ``radius``. An MPC
     controller whose own estimate comes within ``stop_distance`` of the goal stops and stands; with
     ``settle_distance`` it also stops within that distance once the best step it plans would lead
@@ -69,9 +65,6 @@ class GotoConfig:
         "finds would take it farther away (the closest approach by its own account), m (0: only stop_distance stops it)",
         ge=0)
     progress_weight: float = field(2.0, "weight of the step's progress toward the goal in the reward (2: as forward's 2·δy)", gt=0)
-    heading_weight: float = field(
-        0.0, "weight of the step's turn toward the goal in the reward: the reduction of |bearing to the goal − heading| (rad) "
-        "by the step's yaw, faded inside the success radius (0: progress alone)", ge=0)
     a: float = field(10.0, "score weight of the progress toward the goal over the episode (10: as forward's a·y)", gt=0)
     label: str | None = field(
         None, "the task's name in results (control.<label>.…, its gait); None: 'goto' (repeated: goto_2, …)")

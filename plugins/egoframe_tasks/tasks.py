@@ -14,11 +14,6 @@ from egoframe.interfaces import Task, TaskState
 from .config import GotoConfig, TaskConfig
 
 
-def _wrap(angle):
-    """Angles wrapped to (−π, π]."""
-    return np.angle(np.exp(1j * np.asarray(angle, np.float64)))
-
-
 def _motions(motion: np.ndarray) -> np.ndarray:
     m = np.asarray(motion, dtype=np.float64)
     if m.ndim != 2 or m.shape[1] != 6:
@@ -144,8 +139,6 @@ class Goto(Task):
         ux, uy = self.goal[0] / self.start_distance, self.goal[1] / self.start_distance
         # from the start: a step toward the goal is rewarded, one across the line to it is not
         self.reward_directions = [({"dx": ux, "dy": uy}, 1.0), ({"dx": uy, "dy": -ux}, 0.0)]
-        if c.heading_weight and abs(self.goal[0]) > 1e-9:  # turning toward a goal off the start heading is rewarded
-            self.reward_directions.append(({"dyaw": 1.0 if self.goal[0] < 0 else -1.0}, 1.0))
         # the score grows along the line to the goal up to twice its distance (the contract probes ±0.5 m)
         self.score_directions = [({"x": uy, "y": -ux}, 0.0)] + ([({"x": ux, "y": uy}, 1.0)] if self.start_distance > 0.25 else [])
 
@@ -157,18 +150,9 @@ class Goto(Task):
 
     def reward(self, motion: np.ndarray, state: TaskState) -> np.ndarray:
         m = _motions(motion)
-        c = self.config
-        x0, y0 = np.asarray(state.x, np.float64), np.asarray(state.y, np.float64)  # scalars, or one per row
-        x1, y1, _ = planar.advance(x0, y0, state.yaw, m[:, 0], m[:, 1], m[:, 5])  # = TaskState.advance, vectorised
-        before = self._distance(x0, y0)
-        r = c.progress_weight * (before - self._distance(x1, y1))
-        if c.heading_weight:
-            # the step's turn toward the goal as seen from where the step starts (its translation does not count),
-            # faded inside the success radius, where the bearing to a goal so near stops meaning a direction
-            bearing = np.arctan2(-(self.goal[0] - x0), self.goal[1] - y0)
-            err0, err1 = _wrap(bearing - state.yaw), _wrap(bearing - (state.yaw + m[:, 5]))
-            r = r + c.heading_weight * np.minimum(1.0, before / c.radius) * (np.abs(err0) - np.abs(err1))
-        return r
+        x1, y1, _ = planar.advance(state.x, state.y, state.yaw, m[:, 0], m[:, 1], m[:, 5])  # = TaskState.advance, vectorised
+        before = self._distance(np.asarray(state.x, np.float64), np.asarray(state.y, np.float64))  # a scalar, or one per row
+        return self.config.progress_weight * (before - self._distance(x1, y1))
 
     def score(self, x: float, y: float, yaw: float) -> float:
         return float(self.config.a * (self.start_distance - float(self._distance(x, y))))
