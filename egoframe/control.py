@@ -227,7 +227,7 @@ class MPCController(Controller):
     plan between steps keeps its own gait's) and the plan whose action the score function rates
     best is executed: the planner can steer by switching gaits where noise around one gait cannot.
     The plans are compared on the score function the planner sees (the model's predicted task
-    reward less the tilt cost), not on a planner's internal regularisers (the ``mpc`` planner's
+    reward less the tilt cost, plus the turn toward a goal), not on a planner's internal regularisers (the ``mpc`` planner's
     ``action_cost`` ranks candidates around one gait only). Alternatives need a one-step planner
     (horizon 1): the plans are compared on their first action. Without alternatives the planner
     is called exactly as before (once, with the loop's nominal).

@@ -15,7 +15,9 @@ step the controller's pose estimate — the state its task reward, ``Task.arrive
   predicted steps (a robot with a perfect compass);
 * ``true_pose``: position and heading are the true ones (perfect odometry).
 
-The planner still chooses with the model's predicted motion in every mode. Where ``true_pose``
+The planner still chooses with the model's predicted motion in every mode. The drift reported is
+the recorded estimate's at the end, as the control stage records it: before the last overwrite,
+so with the truth overwritten it is one predicted step's error (or, once the robot stands, none). Where ``true_pose``
 succeeds and ``prediction`` does not, the odometry decides the miss; where both miss, the
 planner, the gaits or the time do. Episodes come from the **tuning** seed space (a namespace of
 their own) and the scenario's world, randomization, planner and control terrain, as
@@ -140,7 +142,7 @@ def table(paths: list[Path]) -> None:
 
     for p in paths:
         data = json.loads(p.read_text())
-        print(f"\n{data['scenario']} (terrain {data['terrain']}, {len(data['seeds'])} tuning episodes × {data['steps']} steps; "
+        print(f"\n{data['scenario']}, run `{data['run']}` (terrain {data['terrain']}, {len(data['seeds'])} tuning episodes × {data['steps']} steps; "
               "success [95 % CI over episodes]; the change against `prediction`, paired by seed [95 % CI])\n")
         print("| goal | controller | estimate | success | change | final distance, m: median (10–90 %) | drift at the end, m (median) | falls |")
         print("|---|---|---|---|---|---|---|---|")
