@@ -17,7 +17,8 @@ step the controller's pose estimate — the state its task reward, ``Task.arrive
 
 The planner still chooses with the model's predicted motion in every mode. The drift reported is
 the recorded estimate's at the end, as the control stage records it: before the last overwrite,
-so with the truth overwritten it is one predicted step's error (or, once the robot stands, none). Where ``true_pose``
+so with the truth overwritten it is one predicted step's error, or, once the robot stands (its
+estimate frozen at the last true pose written), how far it swayed while it settled. Where ``true_pose``
 succeeds and ``prediction`` does not, the odometry decides the miss; where both miss, the
 planner, the gaits or the time do. Episodes come from the **tuning** seed space (a namespace of
 their own) and the scenario's world, randomization, planner and control terrain, as
@@ -67,6 +68,14 @@ class _Overwritten:
 
     def act(self, t, nominal, rng):
         return self.inner.act(t, nominal, rng)
+
+    @property
+    def last_plan_seconds(self):
+        return self.inner.last_plan_seconds
+
+    @last_plan_seconds.setter
+    def last_plan_seconds(self, value):  # the loop resets it before every act
+        self.inner.last_plan_seconds = value
 
     @property
     def estimate(self):
@@ -153,6 +162,7 @@ def table(paths: list[Path]) -> None:
             change = "–"
             b = base.get((r["task"], r["controller"]))
             if r["mode"] != "prediction" and b is not None:
+                assert [e["seed"] for e in r["episodes"]] == [e["seed"] for e in b["episodes"]], "episodes not paired by seed"
                 c = compare_scores(r["mode"], "prediction", s, np.array([e["success"] for e in b["episodes"]]))
                 change = f"{c.diff:+.0%} [{c.lo:+.0%}, {c.hi:+.0%}]"
             d = np.array([e["final_distance"] for e in r["episodes"]])

@@ -199,8 +199,10 @@ def test_goal_turn_is_the_turn_toward_the_goal_from_where_the_step_starts(regist
     # |error| at π − 0.1 (an unwrapped angle would count a loss of 0.2)
     assert goal_turn(ahead, TaskState(0.0, 0.0, math.pi - 0.1), np.array([0.2])) == pytest.approx([0.0], abs=1e-9)
     # one pose per row (multi-step planning rolls every candidate's own pose)
-    rows = goal_turn(left, TaskState(np.zeros(3), np.zeros(3), np.array([0.0, 0.5, 1.0])), np.full(3, 0.1))
-    assert rows == pytest.approx([goal_turn(left, TaskState(0.0, 0.0, y), np.array([0.1]))[0] for y in (0.0, 0.5, 1.0)])
+    poses = [(0.0, 0.0, 0.0), (-0.5, 1.0, 0.5), (0.3, 1.2, -1.0), (-0.7, 1.25, 2.0)]
+    xs, ys, yaws = (np.array(v) for v in zip(*poses, strict=True))
+    rows = goal_turn(left, TaskState(xs, ys, yaws), np.full(4, 0.1))
+    assert rows == pytest.approx([goal_turn(left, TaskState(*pose), np.array([0.1]))[0] for pose in poses])
 
 
 def test_goal_heading_adds_the_turn_to_the_score_of_a_task_with_a_goal(registry):
@@ -219,6 +221,21 @@ def test_goal_heading_adds_the_turn_to_the_score_of_a_task_with_a_goal(registry)
             make_score_fn(model, task, TaskState(), goal_heading=bad)
         with pytest.raises(ValueError, match="goal_heading"):
             MPCController(model, registry.build("planner", "mpc", {}), task, goal_heading=bad)
+
+
+class PerRowGoto(Goto):
+    """goto scored one candidate's pose at a time (the score function's path for tasks without vectorised states)."""
+
+    vectorised_state = False
+
+
+def test_goal_heading_over_a_multi_step_horizon_scores_each_candidates_own_pose(registry):
+    task = goto(registry, bearing=-30.0)
+    cands = np.random.default_rng(1).normal(0.0, 0.3, (6, 3, 12))
+    vec = make_score_fn(FakeModel(), task, TaskState(0.1, 0.2, 0.3), goal_heading=4.0)(cands)
+    rows = make_score_fn(FakeModel(), PerRowGoto(task.config), TaskState(0.1, 0.2, 0.3), goal_heading=4.0)(cands)
+    assert vec == pytest.approx(rows)
+    assert not np.allclose(vec, make_score_fn(FakeModel(), task, TaskState(0.1, 0.2, 0.3))(cands))
 
 
 def test_the_control_stage_hands_goal_heading_to_its_controllers(registry):

@@ -167,7 +167,7 @@ def run(ctx: StageContext) -> None:
             gait = gaits[task_name]
             if getattr(task, "goal", None) is not None:
                 goals[task_name] = (*(float(v) for v in task.goal), float(getattr(task.config, "radius", 0.0)))
-            elif cfg.goal_heading:
+            elif cfg.goal_heading and any(parse_controller(n)[1] is not None for n in names):
                 ctx.log.warning("stages.control.goal_heading applies to tasks with a goal (goto): task %s has none, "
                                 "its MPC scores candidates as without it", task_name)
             for cname in names:
