@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # experiments.tune_control from a source checkout
+
 MODES = ("prediction", "true_yaw", "true_pose")
 
 
@@ -86,19 +88,12 @@ def run(args) -> None:
     from egoframe.control import run_control_episode
     from egoframe.control_setup import offline_only, task_names, terrain_label
     from egoframe.progress import progress_bar
-    from egoframe.registry import default_registry
-    from egoframe.scenario import load_scenario
-    from egoframe.seeding import derive_seed, tuning_seeds
     from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
     from egoframe.stages.control import alternative_gaits, build_controller, gait_library
-    from egoframe.world import WorldSpec
+    from experiments.tune_control import load_run, tuning_world
 
     run_dir = args.run
-    for part in ("scenario.yaml", "gait", "train"):
-        if not (run_dir / part).exists():
-            sys.exit(f"{run_dir / part} does not exist: run `egoframe run <scenario> --run-id <id> --until train` first")
-    reg = default_registry()
-    scn = load_scenario(run_dir / "scenario.yaml", registry=reg)
+    reg, scn = load_run(run_dir)
     tasks = [(n, s) for n, s in task_names(scn) if s.plugin == "goto"]
     if not tasks:
         sys.exit(f"{run_dir / 'scenario.yaml'} has no goto task")
@@ -106,11 +101,8 @@ def run(args) -> None:
     models = {c: load_model(reg, scn, run_dir / "train", c.split("+", 1)[1]) for c in controllers}
     folder = run_dir / "gait"
     library = gait_library(folder, reg, scn.gait)
-    world = WorldSpec.from_scenario(scn, reg).build()
+    world, texture, seeds = tuning_world(scn, reg, f"goto_oracle_pose.{scn.name}", args.episodes)
     label = terrain_label(scn)
-    seeds = tuning_seeds(scn.seed, f"goto_oracle_pose.{scn.name}", args.episodes + 1)
-    texture = world.texture_image(label, derive_seed(seeds[-1], "texture") % 2**31) if label else None
-    seeds = seeds[:-1]
     cfg = scn.stages.control
     steps = args.steps or cfg.steps
     rows = []

@@ -66,34 +66,50 @@ def _expand(setting: list[str], n_tasks: int) -> list[str]:
     return out
 
 
-def run(args) -> None:
-    from egoframe.control import run_control_episode
-    from egoframe.control_setup import offline_only, task_names, terrain_label
-    from egoframe.progress import progress_bar
+def load_run(run_dir: Path):
+    """(registry, scenario) of a run folder that has its gait and train stages; exits naming what is missing."""
     from egoframe.registry import default_registry
     from egoframe.scenario import load_scenario
-    from egoframe.seeding import derive_seed, tuning_seeds
-    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
-    from egoframe.stages.control import alternative_gaits, build_controller, check_plan_gaits, gait_library
-    from egoframe.stats import mean_interval
-    from egoframe.world import WorldSpec
 
-    run_dir = args.run
     for part in ("scenario.yaml", "gait", "train"):
         if not (run_dir / part).exists():
             sys.exit(f"{run_dir / part} does not exist: run `egoframe run <scenario> --run-id <id> --until train` first")
     reg = default_registry()
+    return reg, load_scenario(run_dir / "scenario.yaml", registry=reg)
+
+
+def tuning_world(scn, reg, namespace: str, episodes: int):
+    """(world, texture, seeds) for episodes on tuning seeds: the scenario's world, ``episodes`` seeds of
+    the tuning seed space under ``namespace`` (a script's own) and a texture seed of its own."""
+    from egoframe.control_setup import terrain_label
+    from egoframe.seeding import derive_seed, tuning_seeds
+    from egoframe.world import WorldSpec
+
+    world = WorldSpec.from_scenario(scn, reg).build()
+    label = terrain_label(scn)
+    seeds = tuning_seeds(scn.seed, namespace, episodes + 1)
+    texture = world.texture_image(label, derive_seed(seeds[-1], "texture") % 2**31) if label else None
+    return world, texture, seeds[:-1]
+
+
+def run(args) -> None:
+    from egoframe.control import run_control_episode
+    from egoframe.control_setup import offline_only, task_names, terrain_label
+    from egoframe.progress import progress_bar
+    from egoframe.scenario import load_scenario
+    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
+    from egoframe.stages.control import alternative_gaits, build_controller, check_plan_gaits, gait_library
+    from egoframe.stats import mean_interval
+
+    run_dir = args.run
+    reg, base = load_run(run_dir)
     settings = _settings(args.grid)
-    base = load_scenario(run_dir / "scenario.yaml", registry=reg)
     controllers = args.controllers or ["open_loop"] + [f"mpc+{k}" for k, spec in base.models.items() if not offline_only(spec)]
     models = {c: load_model(reg, base, run_dir / "train", c.split("+", 1)[1]) for c in controllers if c != "open_loop"}
     folder = run_dir / "gait"
     library = gait_library(folder, reg, base.gait)
-    world = WorldSpec.from_scenario(base, reg).build()
+    world, texture, seeds = tuning_world(base, reg, f"tune_control.{base.name}", args.episodes)
     label = terrain_label(base)
-    seeds = tuning_seeds(base.seed, f"tune_control.{base.name}", args.episodes + 1)
-    texture = world.texture_image(label, derive_seed(seeds[-1], "texture") % 2**31) if label else None
-    seeds = seeds[:-1]
     tasks = task_names(base)
     if args.task:
         tasks = [t for t in tasks if t[0] in args.task]
