@@ -111,7 +111,7 @@ def goal_turn(goal: Sequence[float], state: TaskState, dyaw: np.ndarray) -> np.n
     bearing = np.arctan2(-(gx - x0), gy - y0)  # heading 0 faces +y, positive turns left (toward −x)
 
     def err(yaw):
-        return np.abs(np.angle(np.exp(1j * (bearing - yaw))))
+        return np.abs(planar.wrap(bearing - yaw))
 
     fade = np.minimum(1.0, np.hypot(gx - x0, gy - y0) / GOAL_TURN_FADE_M)
     return fade * (err(np.asarray(state.yaw, np.float64)) - err(state.yaw + np.asarray(dyaw, np.float64)))

@@ -48,7 +48,12 @@ def heading_changes(poses: np.ndarray) -> np.ndarray:
     """(T − 1,) heading change of every step between consecutive poses (T, 7), each wrapped to (−π, π]
     (so a turn through more than half a circle is counted in full when they are summed)."""
     heads = np.array([heading(p) for p in np.asarray(poses, dtype=np.float64)])
-    return np.angle(np.exp(1j * np.diff(heads)))
+    return wrap(np.diff(heads))
+
+
+def wrap(angle):
+    """Angles (rad) wrapped to (−π, π]."""
+    return np.angle(np.exp(1j * np.asarray(angle, dtype=np.float64)))
 
 
 # ------------------------------------------------------------------ rotations
