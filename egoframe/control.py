@@ -7,7 +7,9 @@ controllers a :class:`SensedObservation`, which raises :class:`PrivilegedAccessE
 read the simulator's true pose fails loudly instead of silently cheating.
 
 The heading a task needs ("how far have I turned so far") is a :class:`TaskState` integrated
-from the model's *own predicted* motion of every executed action. Only the episode's final
+from the model's *own predicted* motion of every executed action, or, with ``heading="gyro"``,
+its position from those predictions and its heading from the robot's rate gyro
+(:func:`gyro_heading_change`: sensed, never the simulator's pose). Only the episode's final
 score, computed by :func:`run_control_episode` after the episode, uses the true torso poses.
 
 Multi-step scoring (horizon H > 1, :func:`make_score_fn`): the model is asked about every step
@@ -178,6 +180,22 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
     return score
 
 
+# ---------------------------------------------------------------------- heading
+#: where an MPC controller's heading estimate comes from (``stages.control.heading``)
+HEADINGS = ("model", "gyro")
+
+
+def gyro_heading_change(imu: np.ndarray, control_dt: float) -> float:
+    """The heading change (rad) of one step as the robot's rate gyro measures it: the z rate
+    (rad/s, about the torso's up axis) of the step's IMU samples (S, 6: gyro x, y, z, then the
+    accelerometer), evenly spaced over ``control_dt`` s, integrated. The torso's tilt is neglected
+    (it turns the up axis away from the vertical by a few degrees: an error of 1 − cos of that)."""
+    imu = np.asarray(imu, np.float64)
+    if imu.ndim != 2 or imu.shape[1] != 6 or not len(imu):
+        raise ValueError(f"a gyro heading needs the step's IMU samples of shape (S, 6), got {imu.shape}")
+    return float(imu[:, 2].sum() * (float(control_dt) / len(imu)))
+
+
 # ---------------------------------------------------------------------- controllers
 class Controller(abc.ABC):
     """Chooses the action of every step. Sees only :class:`SensedObservation` objects."""
@@ -221,6 +239,13 @@ class MPCController(Controller):
     monitor needs: its episodes compare predictions of walking with what the robot sensed).
     ``tilt_cost``, ``goal_heading``: see :func:`make_score_fn`.
 
+    ``heading="gyro"`` (:data:`HEADINGS`): once an executed step's observation arrives, the heading
+    of the estimate is the heading before the step plus the step's :func:`gyro_heading_change`
+    (``control_dt``: the simulator's control period) instead of the model's predicted heading change;
+    the position keeps the model's predicted step. Between the plan and that observation (the
+    pose the loop records after the step, and the ``settled`` check) the estimate holds the
+    predicted heading, so a step's gyro heading shows in the estimate recorded one step later.
+
     ``alternatives``: further gait generators to plan around (``stages.control.plan_gaits: all``).
     The planner then plans once around each gait's nominal actions of the step (the task's own
     gait first; each alternative with a copy of the planner of its own, so a planner that keeps a
@@ -239,9 +264,14 @@ class MPCController(Controller):
 
     def __init__(self, model: SelfModel, planner: Planner, task: Task, *, name: str = "mpc", score_on: str = "step",
                  stop_on_arrival: bool = True, tilt_cost: float = 0.0, goal_heading: float = 0.0,
-                 alternatives: Sequence[Any] = ()):
+                 alternatives: Sequence[Any] = (), heading: str = "model", control_dt: float | None = None):
         if score_on not in SCORE_ON:
             raise ValueError(f"score_on must be one of {SCORE_ON}, got {score_on!r}")
+        if heading not in HEADINGS:
+            raise ValueError(f"heading must be one of {HEADINGS}, got {heading!r}")
+        if heading == "gyro" and not (control_dt is not None and np.isfinite(control_dt) and control_dt > 0):
+            raise ValueError(f"heading 'gyro' integrates the gyro over a step and needs the control period control_dt > 0 (s), got {control_dt!r}")
+        self.heading, self.control_dt = heading, control_dt
         _check_weight("tilt_cost", tilt_cost)
         self.model, self.planner, self.task, self.name, self.score_on = model, planner, task, name, score_on
         _check_weight("goal_heading", goal_heading)
@@ -256,6 +286,7 @@ class MPCController(Controller):
         self.stop_on_arrival = bool(stop_on_arrival)
         self.state = TaskState()
         self.holding = False
+        self._yaw_before: float | None = None  # the heading before the last planned step, until its gyro heading is in
 
     @property
     def estimate(self):
@@ -269,13 +300,19 @@ class MPCController(Controller):
         self.state = TaskState()
         self.holding = False  # the task has arrived (by the controller's own estimate): stand
         self.gait_choices = []
+        self._yaw_before = None
 
     def observe(self, obs, action):
         self.model.observe(obs, np.asarray(action, dtype=np.float64))
+        if self._yaw_before is not None:  # heading "gyro": the step just executed was planned
+            s = self.state
+            self.state = TaskState(s.x, s.y, self._yaw_before + gyro_heading_change(obs.imu, self.control_dt))
+            self._yaw_before = None
 
     def act(self, t, nominal, rng):
         arrived = getattr(self.task, "arrived", None) if self.stop_on_arrival else None  # (a duck-typed task may lack it)
         self.holding = self.holding or (arrived is not None and bool(arrived(self.state)))
+        self._yaw_before = None
         if self.holding:  # the neutral stance; the estimate stays where the robot stopped (a self-model
             return np.zeros(np.shape(nominal)[-1])  # trained on walking never saw it stand)
         score = make_score_fn(self.model, self.task, self.state, score_on=self.score_on, tilt_cost=self.tilt_cost,
@@ -298,6 +335,8 @@ class MPCController(Controller):
             self.holding = True
             return np.zeros(np.shape(nominal)[-1])
         self.gait_choices.append(chosen)
+        if self.heading == "gyro":
+            self._yaw_before = float(self.state.yaw)
         self.state = planned
         return action
 

@@ -89,7 +89,7 @@ def run(args) -> None:
     from egoframe.control_setup import offline_only, task_names, terrain_label
     from egoframe.progress import progress_bar
     from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
-    from egoframe.stages.control import alternative_gaits, build_controller, gait_library
+    from egoframe.stages.control import alternative_gaits, build_controller, control_dt, gait_library
     from experiments.tune_control import load_run, tuning_world
 
     run_dir = args.run
@@ -115,7 +115,8 @@ def run(args) -> None:
             model = models[cname]
             if model.supports("plan_precision"):
                 model.set_plan_precision(cfg.plan_precision)
-            inner = build_controller(cname, model, scn.planner.build(reg), task, cfg, alternative_gaits(folder, library, task_name))
+            inner = build_controller(cname, model, scn.planner.build(reg), task, cfg, alternative_gaits(folder, library, task_name),
+                                     control_dt=control_dt(world.sim))
             ctrl = _Overwritten(inner, mode)
             eps = []
             for seed in seeds:

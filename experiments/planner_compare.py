@@ -1,5 +1,5 @@
 """Two planners on the same scenario, controller by controller: what the bigger planner buys
-(or any two control settings: tilt_cost, goal_heading, plan_gaits — the label names those that differ from the default).
+(or any two control settings: tilt_cost, goal_heading, heading, plan_gaits — the label names those that differ from the default).
 
     egoframe run scenarios/forward_grass.yaml --out runs --run-id t19                # greedy-50 (base.yaml)
     egoframe run scenarios/forward_grass.yaml --out runs --run-id t19mppi \\
@@ -44,7 +44,8 @@ def _planner(run: Path) -> str:
     mode = cfg.get("mode", "greedy")
     control = (scn.get("stages") or {}).get("control") or {}
     precision = control.get("plan_precision", "fp32")
-    extra = "".join(f" {k}={control[k]}" for k, default in (("tilt_cost", 0.0), ("goal_heading", 0.0), ("plan_gaits", "task"))
+    extra = "".join(f" {k}={control[k]}" for k, default in (("tilt_cost", 0.0), ("goal_heading", 0.0), ("heading", "model"),
+                                                                ("plan_gaits", "task"))
                     if k in control and control[k] != default)
     return f"{mode} N={cfg.get('candidates', '?')} H={cfg.get('horizon', '?')} it={cfg.get('iterations', '?')} {precision}{extra}"
 

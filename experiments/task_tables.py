@@ -185,7 +185,8 @@ def goto_goals(runs: Path, run_id: str) -> list[str]:
 
 
 #: control settings shown per scenario (dotted path in the run's scenario.yaml → its default)
-SETTINGS = {"stages.control.tilt_cost": 0.0, "stages.control.goal_heading": 0.0, "stages.control.plan_gaits": "task", "planner.sigma": None,
+SETTINGS = {"stages.control.tilt_cost": 0.0, "stages.control.goal_heading": 0.0, "stages.control.heading": "model",
+            "stages.control.plan_gaits": "task", "planner.sigma": None,
             "planner.action_cost": None, "stages.control.steps": None}
 
 

@@ -38,7 +38,7 @@ import numpy as np
 #: what a grid may vary: settings the episodes below read (the planner, the tasks' configs and these
 #: control-stage keys); anything else would need other models or gaits, or is fixed by this script
 #: (episodes, steps, controllers and terrain are its own options)
-CONTROL_KEYS = ("stages.control.tilt_cost", "stages.control.goal_heading", "stages.control.plan_gaits", "stages.control.score_on",
+CONTROL_KEYS = ("stages.control.tilt_cost", "stages.control.goal_heading", "stages.control.heading", "stages.control.plan_gaits", "stages.control.score_on",
                 "stages.control.plan_precision", "planner.", "tasks.")
 
 
@@ -98,7 +98,7 @@ def run(args) -> None:
     from egoframe.progress import progress_bar
     from egoframe.scenario import load_scenario
     from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
-    from egoframe.stages.control import alternative_gaits, build_controller, check_plan_gaits, gait_library
+    from egoframe.stages.control import alternative_gaits, build_controller, check_plan_gaits, control_dt, gait_library
     from egoframe.stats import mean_interval
 
     run_dir = args.run
@@ -139,7 +139,8 @@ def run(args) -> None:
                 m = models[cname]
                 if m.supports("plan_precision"):  # as the control stage does
                     m.set_plan_precision(cfg.plan_precision)
-            ctrl = build_controller(cname, models.get(cname), planner, task, cfg, alternative_gaits(folder, library, task_name))
+            ctrl = build_controller(cname, models.get(cname), planner, task, cfg, alternative_gaits(folder, library, task_name),
+                                    control_dt=control_dt(world.sim))
             eps = []
             for seed in seeds:
                 res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,

@@ -12,7 +12,8 @@ import attrs
 import numpy as np
 import pytest
 
-from egoframe.control import MPCController, OpenLoopController, goal_turn, make_score_fn, run_control_episode
+from egoframe.control import (MPCController, OpenLoopController, goal_turn, gyro_heading_change, make_score_fn, run_control_episode,
+                              true_path)
 from egoframe.errors import ConfigError
 from egoframe.interfaces import TaskState
 from egoframe.registry import Registry
@@ -391,6 +392,95 @@ def test_goto_steering_reads_no_privileged_pose(registry, bearing):
     np.testing.assert_array_equal(a.actions, b.actions)
     np.testing.assert_array_equal(a.estimates, b.estimates)
     assert a.score != b.score and not np.allclose(a.poses, b.poses)
+
+
+class GyroSim(FakeSim):
+    """The fake world with a rate gyro: every IMU sample's z rate is the step's true heading change
+    over the control period, plus a constant ``bias`` (rad/s); the other channels stay noise."""
+
+    bias = 0.0
+
+    def step(self, action):
+        yaw0 = self._yaw
+        obs = super().step(action)
+        imu = np.array(obs.imu, dtype=np.float64)
+        imu[:, 2] = (self._yaw - yaw0) / self.control_dt + self.bias
+        return attrs.evolve(obs, imu=imu)
+
+
+class CorruptGyroSim(CorruptPoseSim, GyroSim):
+    """A gyro, and garbage for the privileged pose and motion."""
+
+
+def gyro_mpc(registry, task, model=None):
+    return MPCController(model or FakeModel(), registry.build("planner", "mpc", {}), task, name="mpc+fake", heading="gyro",
+                         control_dt=FakeSim.control_dt)
+
+
+def test_gyro_heading_change_integrates_the_z_rate_over_the_step():
+    imu = np.zeros((6, 6))
+    imu[:, 2] = [0.2, 0.4, 0.6, 0.2, 0.4, 0.6]  # mean 0.4 rad/s
+    imu[:, :2] = 9.0  # the other axes do not count
+    assert gyro_heading_change(imu, 0.25) == pytest.approx(0.1)
+    assert gyro_heading_change(imu[:3], 0.5) == pytest.approx(0.2)
+    for bad in (np.zeros((0, 6)), np.zeros((6, 3)), np.zeros(6)):
+        with pytest.raises(ValueError, match="IMU samples of shape"):
+            gyro_heading_change(bad, 0.25)
+
+
+def test_a_gyro_heading_removes_a_biased_models_heading_drift(registry):
+    """A model with a yaw bias drifts ~0.9 rad in 30 steps when its own heading is integrated; with the
+    gyro's heading the estimate's heading follows the true one (the bias of a perfect gyro is 0), while
+    the position is still integrated from the model's predicted steps."""
+    task = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
+    model = FakeModel(FakeModelConfig(yaw_bias=0.03))
+    own = run(registry, mpc(registry, task, model), task, 0, sim=GyroSim())
+    gyro = run(registry, gyro_mpc(registry, task, model), task, 0, sim=GyroSim())
+    assert abs(own.drift[1]) > 0.6 and abs(gyro.drift[1]) < 0.06, (own.drift, gyro.drift)
+    assert gyro.drift[0] < own.drift[0]
+    # the estimate recorded after step t holds step t's predicted heading change; from the next one on, the gyro's
+    true_yaw = true_path(gyro.poses)[:, 2]
+    predicted = np.asarray(model.predict(gyro.actions), np.float64)
+    np.testing.assert_allclose(gyro.estimates[1:, 2], true_yaw[:-1] + predicted[:, 5], atol=1e-9)
+    # the position: each step is the model's predicted (dx, dy), turned by the estimate's heading before it
+    x, y = 0.0, 0.0
+    for t in range(gyro.steps):
+        c, s_ = np.cos(true_yaw[t]), np.sin(true_yaw[t])
+        x, y = x + c * predicted[t, 0] - s_ * predicted[t, 1], y + s_ * predicted[t, 0] + c * predicted[t, 1]
+        assert gyro.estimates[t + 1, :2] == pytest.approx((x, y), abs=1e-9)
+
+
+def test_a_gyro_bias_drifts_the_heading_by_its_integral(registry):
+    task = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.0)
+    sim = GyroSim()
+    sim.bias = 0.02  # rad/s: 30 steps × 0.25 s → 0.15 rad, less the last step's (recorded before its gyro reading)
+    e = run(registry, gyro_mpc(registry, task), task, 0, sim=sim)
+    assert e.drift[1] == pytest.approx(0.02 * 0.25 * 29, abs=0.02)
+
+
+def test_heading_settings_are_checked_and_handed_to_the_controllers(registry):
+    task = goto(registry)
+    with pytest.raises(ValueError, match="heading must be one of"):
+        MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, heading="compass")
+    for dt in (None, 0.0, float("nan")):
+        with pytest.raises(ValueError, match="needs the control period"):
+            MPCController(FakeModel(), registry.build("planner", "mpc", {}), task, heading="gyro", control_dt=dt)
+    with pytest.raises(ValueError, match="'heading' must be one of"):
+        ControlStageConfig(heading="compass")
+    ctrl = build_controller("mpc+fake", FakeModel(), registry.build("planner", "mpc", {}), task, ControlStageConfig(heading="gyro"),
+                            control_dt=0.25)
+    assert (ctrl.heading, ctrl.control_dt) == ("gyro", 0.25)
+    plain = build_controller("mpc+fake", FakeModel(), registry.build("planner", "mpc", {}), task, ControlStageConfig(), control_dt=0.25)
+    assert (plain.heading, plain.control_dt) == ("model", None)
+
+
+def test_gyro_steering_reads_no_privileged_pose(registry):
+    task = goto(registry, distance=0.6, bearing=30.0)
+    a = run(registry, gyro_mpc(registry, task), task, 4, steps=20, sim=GyroSim())
+    b = run(registry, gyro_mpc(registry, task), task, 4, steps=20, sim=CorruptGyroSim())
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.estimates, b.estimates)
+    assert not np.allclose(a.poses, b.poses)
 
 
 # ------------------------------------------------------------------- the control stage

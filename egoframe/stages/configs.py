@@ -159,6 +159,15 @@ class ControlStageConfig:
         "through the progress walks on past a goal at an angle instead of turning to it; docs/control.md)",
         ge=0, le=1e6,
     )
+    heading: str = field(
+        "model",
+        "where each MPC controller's heading estimate comes from: 'model' — the heading change its self-model "
+        "predicts for every executed step, integrated (the paper's odometry: position and heading from the model "
+        "alone); 'gyro' — the robot's rate gyro, its yaw rate integrated over each executed step (the IMU as the "
+        "simulator models it, noise and bias included), the position still integrated from the model's predicted "
+        "steps (docs/control.md)",
+        choices=("model", "gyro"),  # egoframe.control.HEADINGS
+    )
 
     plan_precision: str = field(
         "fp32",

@@ -125,13 +125,21 @@ def check_plan_gaits(cfg, planner, library: dict[str, Any], log) -> None:
         log.warning("stages.control.plan_gaits is 'all' but the gait stage made a single gait: MPC plans around it alone")
 
 
-def build_controller(name: str, model, planner, task, cfg, alternatives=()) -> Controller:
+def build_controller(name: str, model, planner, task, cfg, alternatives=(), control_dt: float | None = None) -> Controller:
     """The controller ``name`` (``open_loop`` or ``mpc+<model>``) as the stage runs it, under the
-    control stage's settings ``cfg`` (:class:`~egoframe.stages.configs.ControlStageConfig`)."""
+    control stage's settings ``cfg`` (:class:`~egoframe.stages.configs.ControlStageConfig`);
+    ``control_dt``: the simulator's control period (s), which ``cfg.heading`` 'gyro' needs."""
     if parse_controller(name)[1] is None:
         return OpenLoopController()
     return MPCController(model, planner, task, name=name, score_on=cfg.score_on, tilt_cost=cfg.tilt_cost, goal_heading=cfg.goal_heading,
-                         alternatives=alternatives if cfg.plan_gaits == "all" else ())
+                         alternatives=alternatives if cfg.plan_gaits == "all" else (), heading=cfg.heading,
+                         control_dt=control_dt if cfg.heading == "gyro" else None)
+
+
+def control_dt(sim) -> float | None:
+    """The simulator's control period (s), None when it does not say."""
+    dt = getattr(sim, "control_dt", None)
+    return None if dt is None else float(dt)
 
 
 # ------------------------------------------------------------------ the stage
@@ -173,7 +181,7 @@ def run(ctx: StageContext) -> None:
             for cname in names:
                 _, key = parse_controller(cname)
                 controller = build_controller(cname, models.get(key), ctx.build(scn.planner) if key else None, task, cfg,
-                                              alternative_gaits(ctx.inputs["gait"], library, task_name))
+                                              alternative_gaits(ctx.inputs["gait"], library, task_name), control_dt=control_dt(sim))
                 eps = []
                 for k, seed in enumerate(seeds):
                     record = (not video_done) and key is not None and k == 0
