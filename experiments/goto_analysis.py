@@ -15,9 +15,11 @@ true poses, the executed actions and the controller's own estimates of every ste
   whatever the odometry;
 * the success rate, and the rate a robot would have had had it stopped at its closest belief;
 * **optimism** at the end: the true distance to the goal minus the believed one (median, and the
-  share of episodes where it is positive: the robot believes itself closer than it is). A planner
-  that picks, among candidates, the one its model predicts gains most also picks the candidates
-  whose gain the model over-predicts most, and integrates those over-predictions into its estimate.
+  share of episodes where it is positive: the robot believes itself closer than it is). A robot
+  that stopped believes itself within ``stop_distance`` of the goal, so this is positive whenever
+  its drift carries it farther off than that, whatever the drift's direction: it is the drift's
+  cost, not evidence of a biased estimate (``experiments/goto_step_errors.py`` measures the bias of
+  each step's prediction, and whether the planner's choice adds to it).
 """
 
 from __future__ import annotations
