@@ -474,6 +474,18 @@ def test_heading_settings_are_checked_and_handed_to_the_controllers(registry):
     assert (plain.heading, plain.control_dt) == ("model", None)
 
 
+def test_a_gyro_heading_needs_a_simulator_with_an_imu():
+    from egoframe.stages.control import check_heading
+
+    class NoImu(FakeSim):
+        imu_samples_per_step = 0
+
+    check_heading(ControlStageConfig(heading="gyro"), FakeSim())
+    check_heading(ControlStageConfig(), NoImu())  # the model's heading needs none
+    with pytest.raises(ConfigError, match="stages.control.heading: 'gyro'.*use heading: model"):
+        check_heading(ControlStageConfig(heading="gyro"), NoImu())
+
+
 def test_gyro_steering_reads_no_privileged_pose(registry):
     task = goto(registry, distance=0.6, bearing=30.0)
     a = run(registry, gyro_mpc(registry, task), task, 4, steps=20, sim=GyroSim())

@@ -136,6 +136,16 @@ def build_controller(name: str, model, planner, task, cfg, alternatives=(), cont
                          control_dt=control_dt if cfg.heading == "gyro" else None)
 
 
+def check_heading(cfg, sim) -> None:
+    """``heading: gyro`` needs a simulator with an IMU and a control period."""
+    if cfg.heading != "gyro":
+        return
+    if int(getattr(sim, "imu_samples_per_step", 0) or 0) < 1 or not (control_dt(sim) or 0) > 0:
+        raise ConfigError("stages.control.heading: 'gyro' integrates the IMU's gyro over each control step, but the simulator "
+                          f"reports {getattr(sim, 'imu_samples_per_step', None)!r} IMU samples per step and a control period of "
+                          f"{getattr(sim, 'control_dt', None)!r} s: use heading: model, or a simulator with an IMU")
+
+
 def control_dt(sim) -> float | None:
     """The simulator's control period (s), None when it does not say."""
     dt = getattr(sim, "control_dt", None)
@@ -163,6 +173,7 @@ def run(ctx: StageContext) -> None:
             elif cfg.plan_precision != "fp32":
                 ctx.log.warning("model %s has no plan_precision ability: it plans in its own arithmetic, not %s", key, cfg.plan_precision)
     sim, schedule, texture, terrain = build_world(ctx)
+    check_heading(cfg, sim)
     seeds = [derive_seed(ctx.seed, "control", "episode", k) for k in range(cfg.episodes)]
     video_done = not cfg.video
     results: dict[tuple[str, str], list[EpisodeResult]] = {}
