@@ -17,7 +17,8 @@ turn_right) and goto on the four terrains (the scenarios of ``scenarios/``; run 
    highest mean episode score (the task's own eqs. 8–11), which is what the controllers compete on;
 3. **goto**: per terrain, goal and controller, the success rate (final true distance ≤ the
    task's radius) with a 95 % interval, the median and range of the final distance, and the
-   mean drift of the controller's own odometry at the end of the episode;
+   mean drift of the controller's own odometry at the end of the episode; and the best
+   controller's success against every other MPC controller's, paired by episode;
 4. the gaits (no noise, the gait stage's verification episodes).
 
 Intervals: percentile bootstrap over the episodes (2000 resamples, :mod:`egoframe.stats`);
@@ -184,6 +185,32 @@ def goto_goals(runs: Path, run_id: str) -> list[str]:
     return lines
 
 
+def goto_pairs(runs: Path, run_id: str) -> list[str]:
+    """Per terrain and goal, the best controller's success (as :func:`goto_goals` picks it) against
+    every other MPC controller's, paired by episode: the difference with its 95 % interval and verdict."""
+    lines = []
+    for terrain in TERRAINS:
+        run = _run(runs, f"goto_{terrain}", run_id)
+        if run is None:
+            continue
+        ctrl = _control(run)
+        for task in sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")}):
+            names = [n for n in _controllers(ctrl, task) if n != OPEN_LOOP]
+            if not lines:
+                lines = ["| terrain | goal | best | " + " | ".join(f"best − {n}" for n in names) + " |", "|---|---|---|" + "---|" * len(names)]
+            succ = {n: np.asarray(ctrl[f"control.{task}.{n}.success_episodes"], np.float64) for n in names}
+            best = max(names, key=lambda n: (float(succ[n].mean()), _mean_score(ctrl, task, n)))
+            cells = []
+            for n in names:
+                if n == best:
+                    cells.append("–")
+                    continue
+                c = compare_scores(best, n, succ[best], succ[n])
+                cells.append(f"{c.diff:+.0%} [{c.lo:+.0%}, {c.hi:+.0%}] {c.verdict}")
+            lines.append(f"| {terrain} | {task} | {best} | " + " | ".join(cells) + " |")
+    return lines
+
+
 #: control settings shown per scenario (dotted path in the run's scenario.yaml → its default)
 SETTINGS = {"stages.control.tilt_cost": 0.0, "stages.control.goal_heading": 0.0, "stages.control.heading": "model",
             "stages.control.plan_gaits": "task", "planner.sigma": None,
@@ -260,6 +287,8 @@ def main() -> int:
     goto = goto_table(args.runs, args.run_id) if not args.tasks or "goto" in args.tasks else []
     if len(goto) > 2:
         out += ["#### goto: the goal per terrain and goal", "", *goto_goals(args.runs, args.run_id), "",
+                "#### goto: the best controller's success against the other models', paired by episode [95 % CI]", "",
+                *goto_pairs(args.runs, args.run_id), "",
                 "#### goto: success within the radius, final distance, odometry drift", "", *goto, ""]
     out += ["#### The control settings of each task's scenarios (as run)", "", *settings_table(args.runs, args.run_id), ""]
     out += ["#### The task gaits (the gait stage's verification episodes: no noise, no randomization)", "", *gait_table(args.runs, args.run_id, goto=not args.tasks or "goto" in args.tasks), ""]

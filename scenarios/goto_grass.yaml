@@ -1,5 +1,6 @@
 # goto on grass: walk to a goal 1.5 m away — straight ahead, 30° to the left, 30° to the right —
-# steering with the position and heading integrated from the self-model's own predictions.
+# steering by its own odometry: the position integrated from the self-model's predicted steps, the
+# heading from the robot's rate gyro (stages.control.heading).
 # Each goal gets its own gait (hill-climbed on its reward over 40 steps, half the episode: the robot
 # stops once its own odometry says it has arrived, so the gait should get there early), the data
 # mix the three gaits, and the 4 goto_<terrain> scenarios share gait, data and models (they
@@ -18,3 +19,4 @@ stages:
     steps: 80                 # 20 s
     plan_gaits: all           # MPC plans around all three goal gaits and steers by switching: chosen on tuning seeds (docs/tasks.md)
     goal_heading: 4           # each candidate's turn toward the goal counts besides its progress: chosen on tuning seeds (docs/tasks.md)
+    heading: gyro             # the heading estimate from the IMU's gyro, not the model's predicted turns: chosen on tuning seeds (docs/tasks.md)
