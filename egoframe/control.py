@@ -122,8 +122,8 @@ def goal_turn(goal: Sequence[float], state: TaskState, dyaw: np.ndarray) -> np.n
 def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step",
                   tilt_cost: float = 0.0, goal_heading: float = 0.0) -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
-    task reward of the model's predicted motion, starting from ``state`` (the heading integrated
-    from the model's own predictions). See the module docstring for the H > 1 approximation and
+    task reward of the model's predicted motion, starting from ``state`` (the controller's own pose
+    estimate: :class:`MPCController`). See the module docstring for the H > 1 approximation and
     for ``score_on="span"`` (used for H = 1 sequences of a model whose ``span`` exceeds 1).
 
     ``tilt_cost`` > 0 subtracts ``tilt_cost`` × :func:`tipping` of every predicted step (or span)
@@ -188,8 +188,11 @@ HEADINGS = ("model", "gyro")
 def gyro_heading_change(imu: np.ndarray, control_dt: float) -> float:
     """The heading change (rad) of one step as the robot's rate gyro measures it: the z rate
     (rad/s, about the torso's up axis) of the step's IMU samples (S, 6: gyro x, y, z, then the
-    accelerometer), evenly spaced over ``control_dt`` s, integrated. The torso's tilt is neglected
-    (it turns the up axis away from the vertical by a few degrees: an error of 1 − cos of that)."""
+    accelerometer), evenly spaced over ``control_dt`` s, integrated. The torso's tilt is neglected:
+    the heading rate is (ω_y·sin φ + ω_z·cos φ) / cos θ for roll φ and pitch θ (z-y-x angles), so
+    the neglected terms are of the order of the tilt times the body rates (on the dart quadruped,
+    with an ideal IMU, a step's gyro heading is within 0.005 rad of its true heading change:
+    tests/test_dart.py)."""
     imu = np.asarray(imu, np.float64)
     if imu.ndim != 2 or imu.shape[1] != 6 or not len(imu):
         raise ValueError(f"a gyro heading needs the step's IMU samples of shape (S, 6), got {imu.shape}")
@@ -231,8 +234,9 @@ class OpenLoopController(Controller):
 class MPCController(Controller):
     """A planner choosing among candidates scored by a self-model under a task.
 
-    The heading used by the task's reward is integrated from the model's prediction of every
-    executed action (made with the context the action was chosen in), never from the truth.
+    The pose used by the task's reward is integrated from the model's prediction of every
+    executed action (made with the context the action was chosen in), its heading either so or
+    from the gyro (``heading``, below), never from the truth.
     Once the task says it has arrived at that estimate (:meth:`Task.arrived`) the controller
     stops planning and holds the neutral stance (the zero action) to the episode's end, its
     estimate kept where it stopped (``stop_on_arrival=False``: it never stops, as the damage

@@ -70,9 +70,11 @@ def _watch(ctrl, watched: _Watched, rec: list):
         if len(ctrl.gait_choices) == n:  # standing: nothing planned
             rec.append(None)
             return action
-        if len(watched.batches) < ctrl.gait_choices[-1] + 1:
-            raise SystemExit("goto_step_errors needs span scoring (stages.control.score_on: span) to see the candidates")
-        cands = watched.batches[ctrl.gait_choices[-1]]  # one planner call per gait, the task's own first
+        n_gaits = 1 + len(ctrl.alternatives)  # greedy: one score call per gait, then one comparing the plans
+        if len(watched.batches) != (n_gaits + 1 if n_gaits > 1 else 1):
+            raise SystemExit(f"goto_step_errors expected one scored batch per gait (greedy planner, span scoring), "
+                             f"saw {len(watched.batches)} for {n_gaits} gaits")
+        cands = watched.batches[ctrl.gait_choices[-1]]  # the task's own gait first, then the alternatives
         rec.append({"chosen": np.asarray(watched.model.predict(action[None]), np.float64)[0],
                     "candidates": np.asarray(watched.model.predict(cands), np.float64).mean(axis=0)})
         return action
@@ -99,8 +101,10 @@ def run(args) -> None:
     if not tasks:
         sys.exit(f"{args.run / 'scenario.yaml'} has no goto task")
     cfg = scn.stages.control
-    if cfg.score_on != "span":
-        sys.exit(f"{args.run / 'scenario.yaml'}: stages.control.score_on is {cfg.score_on!r}; this script watches span scoring")
+    mode = getattr(scn.planner.config, "mode", None)
+    if cfg.score_on != "span" or mode != "greedy":
+        sys.exit(f"{args.run / 'scenario.yaml'}: this script watches the greedy planner's one scored batch per gait under span "
+                 f"scoring; the run has stages.control.score_on {cfg.score_on!r}, planner mode {mode!r}")
     controllers = args.controllers or [f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec)]
     folder = args.run / "gait"
     library = gait_library(folder, reg, scn.gait)
@@ -143,21 +147,40 @@ def run(args) -> None:
     tmp.replace(args.out)
 
 
+#: bootstrap resamples of the episodes for the selection slope's interval
+BOOTSTRAP = 1000
+
+
+def _slope(chosen: np.ndarray, cands: np.ndarray, true: np.ndarray) -> float:
+    """Least squares slope, with an intercept, of (true − candidates' mean) on (chosen − candidates' mean)."""
+    d = chosen - cands
+    dc = d - d.mean()
+    return float(dc @ (true - cands) / (dc @ dc)) if dc @ dc > 0 else float("nan")
+
+
 def summary(rows: list[dict]) -> dict:
-    """Per output: the chosen step's and the candidates' mean error, the selection slope, the
-    per-step RMS error and the RMS over episodes of the error summed over each episode."""
+    """Per output: the chosen step's mean error, its predicted gain over the candidates' mean, the
+    selection slope with a 95 % percentile bootstrap interval over the episodes, the per-step RMS
+    error and the RMS over episodes of the error summed over each episode."""
     chosen = np.concatenate([np.asarray(r["chosen"], np.float64).reshape(-1, 6) for r in rows])
     cands = np.concatenate([np.asarray(r["candidates"], np.float64).reshape(-1, 6) for r in rows])
     true = np.concatenate([np.asarray(r["true"], np.float64).reshape(-1, 6) for r in rows])
     sums = np.array([(np.asarray(r["chosen"], np.float64).reshape(-1, 6) - np.asarray(r["true"], np.float64).reshape(-1, 6)).sum(axis=0)
                      for r in rows])
     out = {"steps": len(true), "episodes": len(rows), "success": float(np.mean([r["success"] for r in rows]))}
+    per_episode = [tuple(np.asarray(r[k], np.float64).reshape(-1, 6) for k in ("chosen", "candidates", "true")) for r in rows]
+    rng = np.random.default_rng(0)
+    draws = [rng.integers(0, len(rows), len(rows)) for _ in range(BOOTSTRAP)]
     for i, name, _ in OUTPUTS:
         d = chosen[:, i] - cands[:, i]
-        dc = d - d.mean()
+        boot = []
+        for idx in draws:
+            c, m, t = (np.concatenate([per_episode[j][k][:, i] for j in idx]) for k in range(3))
+            boot.append(_slope(c, m, t))
+        lo, hi = np.nanpercentile(boot, [2.5, 97.5])
         out[name] = {"true_mean": float(true[:, i].mean()), "bias_chosen": float((chosen[:, i] - true[:, i]).mean()),
-                     "predicted_gain": float(d.mean()),
-                     "slope": float(dc @ (true[:, i] - cands[:, i]) / (dc @ dc)) if dc @ dc > 0 else float("nan"),
+                     "predicted_gain": float(d.mean()), "slope": _slope(chosen[:, i], cands[:, i], true[:, i]),
+                     "slope_lo": float(lo), "slope_hi": float(hi),
                      "rmse": float(np.sqrt(np.mean((chosen[:, i] - true[:, i]) ** 2))),
                      "episode_sum_rms": float(np.sqrt(np.mean(sums[:, i] ** 2)))}
     return out
@@ -169,7 +192,7 @@ def table(paths: list[Path]) -> None:
         print(f"\n{data['scenario']}, run `{data['run']}` (terrain {data['terrain']}, heading {data['heading']}, "
               f"{len(data['seeds'])} tuning episodes × {data['steps']} steps per goal and controller; planned steps only)\n")
         print("| goal | controller | planned steps | output | true mean per step | mean error per step | predicted gain over the "
-              "candidates' mean | selection slope | RMS error per step | RMS over episodes of the summed error |")
+              "candidates' mean | selection slope [95 % CI over episodes] | RMS error per step | RMS over episodes of the summed error |")
         print("|---|---|---|---|---|---|---|---|---|---|")
         keys = list(dict.fromkeys((r["task"], r["controller"]) for r in data["rows"]))
         for task, cname in keys:
@@ -177,7 +200,8 @@ def table(paths: list[Path]) -> None:
             for _, name, unit in OUTPUTS:
                 o = s[name]
                 print(f"| {task} | {cname} | {s['steps']} | {name}, {unit} | {o['true_mean']:+.4f} | {o['bias_chosen']:+.4f} | "
-                      f"{o['predicted_gain']:+.4f} | {o['slope']:.2f} | {o['rmse']:.4f} | {o['episode_sum_rms']:.3f} |")
+                      f"{o['predicted_gain']:+.4f} | {o['slope']:.2f} [{o['slope_lo']:.2f}, {o['slope_hi']:.2f}] | {o['rmse']:.4f} | "
+                      f"{o['episode_sum_rms']:.3f} |")
 
 
 def main(argv=None) -> None:

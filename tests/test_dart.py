@@ -229,3 +229,21 @@ def test_gyro_is_body_frame_rate():
     ang = np.degrees(np.arccos(np.clip((np.trace(R.T @ R1) - 1) / 2, -1, 1)))
     moved = np.degrees(np.arccos(np.clip((np.trace(quat_to_matrix(o0.base_pose[3:]).T @ R1) - 1) / 2, -1, 1)))
     assert moved > 1.0 and ang < 0.05 * moved, (moved, ang)
+
+
+def test_the_gyro_heading_of_a_step_is_its_true_heading_change():
+    """egoframe.control.gyro_heading_change of a step's ideal-IMU samples matches the step's true dyaw
+    (egoframe.records.motion_target, the yaw the controllers' TaskState integrates): same axis, same sign."""
+    from egoframe.control import gyro_heading_change
+    from egoframe.records import motion_target
+
+    sim = DartSimulator(DartConfig(camera=NOCAM, imu=ImuConfig(preset="ideal")))
+    obs = sim.reset(0)
+    for t in range(6):
+        a = np.zeros(12)
+        a[[1, 4]] = 0.8 if t % 2 else -0.8  # left hips back and forth: the torso yaws by ±0.25–0.35 rad a step
+        a[[7, 10]] = -0.5 if t % 2 else 0.5
+        nxt = sim.step(a)
+        true = motion_target(obs.base_pose, nxt.base_pose)[5]
+        assert abs(true) > 0.1 and gyro_heading_change(nxt.imu, sim.control_dt) == pytest.approx(true, abs=0.005), t
+        obs = nxt

@@ -474,6 +474,19 @@ def test_heading_settings_are_checked_and_handed_to_the_controllers(registry):
     assert (plain.heading, plain.control_dt) == ("model", None)
 
 
+def test_a_standing_robots_gyro_estimate_stays_where_it_stopped(registry):
+    """After arrival the controller stands; its last planned step's gyro heading lands in the estimate
+    recorded after the first standing step, and from then on the estimate does not move (the gyro of a
+    standing robot is not integrated, as the model's heading is not)."""
+    task = goto(registry, distance=0.6, bearing=0.0, stop_distance=0.05)
+    e = run(registry, gyro_mpc(registry, task), task, 1, steps=40, sim=GyroSim())  # standing, it still sways (noise)
+    stood = np.all(e.actions == 0.0, axis=1)
+    first = int(np.argmax(stood))
+    assert stood.any() and np.all(stood[first:]) and first < 30
+    assert np.all(e.estimates[first + 1:] == e.estimates[first + 1])
+    assert e.estimates[first + 1, 2] != e.estimates[first, 2]  # the last planned step's gyro heading arrived
+
+
 def test_a_gyro_heading_needs_a_simulator_with_an_imu():
     from egoframe.stages.control import check_heading
 

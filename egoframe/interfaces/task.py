@@ -16,7 +16,8 @@ class TaskState:
     heading frame before the step.
 
     * In a control episode it is the controller's **own** estimate, integrated from the
-      self-model's predictions of every executed action (never the simulator's true pose), and
+      self-model's predictions of every executed action, its heading optionally from the robot's
+      gyro (``stages.control.heading``; never the simulator's true pose), and
       ``motion`` is a predicted step in the body frame at the step's start. A task that steers to
       a place (``goto``) reads ``x``, ``y`` and ``yaw`` from here.
     * In the gait stage (offline gait design, :mod:`egoframe.stages.gait`) the reward is taken on
