@@ -190,9 +190,9 @@ def gyro_heading_change(imu: np.ndarray, control_dt: float) -> float:
     (rad/s, about the torso's up axis) of the step's IMU samples (S, 6: gyro x, y, z, then the
     accelerometer), evenly spaced over ``control_dt`` s, integrated. The torso's tilt is neglected:
     the heading rate is (ω_y·sin φ + ω_z·cos φ) / cos θ for roll φ and pitch θ (z-y-x angles), so
-    the neglected terms are of the order of the tilt times the body rates (on the dart quadruped,
-    with an ideal IMU, a step's gyro heading is within 0.005 rad of its true heading change:
-    tests/test_dart.py)."""
+    the neglected terms are of the order of the tilt times the body rates (with an ideal IMU, a
+    step's gyro heading is within 0.005 rad of its true heading change for steps that tip the torso
+    by up to about 0.15 rad: tests/test_dart.py, tests/test_urdf_robots.py)."""
     imu = np.asarray(imu, np.float64)
     if imu.ndim != 2 or imu.shape[1] != 6 or not len(imu):
         raise ValueError(f"a gyro heading needs the step's IMU samples of shape (S, 6), got {imu.shape}")

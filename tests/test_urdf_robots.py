@@ -205,3 +205,25 @@ def test_preset_contract_suite():
     from egoframe.testing.simulator import check_simulator
 
     check_simulator(("simulator", "a1", {"settle_substeps": 30, "camera": {"width": 32, "height": 32}}), steps=2)
+
+
+def test_the_gyro_heading_of_a_urdf_robot_facing_x_is_its_true_heading_change(tmp_path):
+    """With forward_axis +x the IMU is turned into the robot's frame, so the controllers' gyro heading
+    (egoframe.control.gyro_heading_change, z rate about the torso's up axis) still matches the step's
+    true heading change (egoframe.records.motion_target's dyaw)."""
+    from egoframe.control import gyro_heading_change
+    from egoframe_dart.config import ImuConfig
+
+    x = tmp_path / "x.urdf"
+    write_urdf(x, facing_x=True)
+    sim = _sim(x, texture=False, forward_axis="+x", camera=CameraConfig(enabled=False), imu=ImuConfig(preset="ideal"))
+    obs, turned = sim.reset(1), 0.0
+    # gentle actions: the gyro heading neglects the torso's tilt, whose error grows with how far a step
+    # tips it (a few mrad for steps that tip it by 0.2-0.4 rad)
+    for a in np.random.default_rng(2).uniform(-0.3, 0.3, (6, 12)):
+        nxt = sim.step(a)
+        true = motion_target(obs.base_pose, nxt.base_pose)[5]
+        assert gyro_heading_change(nxt.imu, sim.control_dt) == pytest.approx(true, abs=0.005)
+        turned += abs(true)
+        obs = nxt
+    assert turned > 0.1  # the steps did turn the robot
