@@ -28,7 +28,6 @@ paired per seed, with a 95 % bootstrap interval over the episodes (``egoframe.st
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -86,19 +85,16 @@ class _Overwritten:
 
 def run(args) -> None:
     from egoframe.control import run_control_episode
-    from egoframe.control_setup import offline_only, task_names, terrain_label
+    from egoframe.control_setup import terrain_label
     from egoframe.progress import progress_bar
-    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
-    from egoframe.stages.control import alternative_gaits, build_controller, control_dt, gait_library
-    from experiments.tune_control import load_run, tuning_world
+    from egoframe.stages.control import gait_library
+    from experiments.tune_control import goto_tasks, load_run, mpc_controllers, planning_model, stage_controller, tuning_world, write_results
 
     run_dir = args.run
     reg, scn = load_run(run_dir)
-    tasks = [(n, s) for n, s in task_names(scn) if s.plugin == "goto"]
-    if not tasks:
-        sys.exit(f"{run_dir / 'scenario.yaml'} has no goto task")
-    controllers = args.controllers or [f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec)]
-    models = {c: load_model(reg, scn, run_dir / "train", c.split("+", 1)[1]) for c in controllers}
+    tasks = goto_tasks(run_dir, scn)
+    controllers = mpc_controllers(scn, args.controllers)
+    models = {c: planning_model(reg, scn, run_dir, c.split("+", 1)[1]) for c in controllers}
     folder = run_dir / "gait"
     library = gait_library(folder, reg, scn.gait)
     world, texture, seeds = tuning_world(scn, reg, f"goto_oracle_pose.{scn.name}", args.episodes)
@@ -111,16 +107,11 @@ def run(args) -> None:
     try:
         for (task_name, spec), cname, mode in plan:
             task = spec.build(reg)
-            own = gait_index(folder).get(task_name, GAIT_FILE)
-            model = models[cname]
-            if model.supports("plan_precision"):
-                model.set_plan_precision(cfg.plan_precision)
-            inner = build_controller(cname, model, scn.planner.build(reg), task, cfg, alternative_gaits(folder, library, task_name),
-                                     control_dt=control_dt(world.sim))
+            inner, gait = stage_controller(cname, models[cname], reg, scn, task_name, task, folder, library, world.sim)
             ctrl = _Overwritten(inner, mode)
             eps = []
             for seed in seeds:
-                res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,
+                res = run_control_episode(world.sim, world.schedule, ctrl, gait, seed=int(seed), steps=steps, task=task,
                                           texture=texture, on_step=lambda _t: bar.update(1))
                 bar.update(steps - res.steps)
                 eps.append({"seed": int(seed), "success": res.metrics["success"], "final_distance": res.metrics["final_distance"],
@@ -133,10 +124,7 @@ def run(args) -> None:
         world.sim.close()
     out = {"run": str(run_dir), "scenario": scn.name, "terrain": label, "steps": steps, "seed_space": "tuning",
            "seeds": [int(s) for s in seeds], "rows": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(args.out)
+    write_results(args.out, out, indent=1)
 
 
 def table(paths: list[Path]) -> None:
@@ -166,24 +154,12 @@ def table(paths: list[Path]) -> None:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 1)[1])
-    ap.add_argument("run", nargs="?", type=Path, help="a goto run folder with its gait and train stages (runs/<scenario>/<id>)")
-    ap.add_argument("--controllers", nargs="+", default=None, help="MPC controllers (default: mpc+<every online model>)")
-    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="which estimates to try (default: all)")
-    ap.add_argument("--episodes", type=int, default=10, help="tuning episodes per goal, controller and mode")
-    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the scenario's stages.control.steps)")
-    ap.add_argument("--out", type=Path, help="where the JSON results go")
-    ap.add_argument("--table", type=Path, nargs="+", help="print these results' table instead of running")
-    args = ap.parse_args(argv)
-    if args.table:
-        table(args.table)
-        return
-    if args.run is None or args.out is None:
-        ap.error("give a run folder and --out (or --table)")
-    if args.episodes < 2:
-        ap.error("--episodes: at least 2 (an interval needs them)")
-    run(args)
+    from experiments.tune_control import goto_diagnostic_main
+
+    def modes(ap):
+        ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="which estimates to try (default: all)")
+
+    goto_diagnostic_main(__doc__, argv, run, table, min_episodes=2, add_arguments=modes)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ The table answers two questions per goal and controller:
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -89,23 +88,20 @@ def _rounded(motion) -> list[float]:
 
 def run(args) -> None:
     from egoframe.control import run_control_episode
-    from egoframe.control_setup import offline_only, task_names, terrain_label
+    from egoframe.control_setup import terrain_label
     from egoframe.progress import progress_bar
     from egoframe.records import motion_target
-    from egoframe.stage_artifacts import GAIT_FILE, gait_index, load_model
-    from egoframe.stages.control import alternative_gaits, build_controller, control_dt, gait_library
-    from experiments.tune_control import load_run, tuning_world
+    from egoframe.stages.control import gait_library
+    from experiments.tune_control import goto_tasks, load_run, mpc_controllers, planning_model, stage_controller, tuning_world, write_results
 
     reg, scn = load_run(args.run)
-    tasks = [(n, s) for n, s in task_names(scn) if s.plugin == "goto"]
-    if not tasks:
-        sys.exit(f"{args.run / 'scenario.yaml'} has no goto task")
+    tasks = goto_tasks(args.run, scn)
     cfg = scn.stages.control
     mode = getattr(scn.planner.config, "mode", None)
     if cfg.score_on != "span" or mode != "greedy":
         sys.exit(f"{args.run / 'scenario.yaml'}: this script watches the greedy planner's one scored batch per gait under span "
                  f"scoring; the run has stages.control.score_on {cfg.score_on!r}, planner mode {mode!r}")
-    controllers = args.controllers or [f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec)]
+    controllers = mpc_controllers(scn, args.controllers)
     folder = args.run / "gait"
     library = gait_library(folder, reg, scn.gait)
     world, texture, seeds = tuning_world(scn, reg, f"goto_step_errors.{scn.name}", args.episodes)
@@ -114,20 +110,15 @@ def run(args) -> None:
     bar = progress_bar(len(controllers) * len(tasks) * len(seeds) * steps, "goto_step_errors", unit="step")
     try:
         for cname in controllers:
-            model = load_model(reg, scn, args.run / "train", cname.split("+", 1)[1])
-            if model.supports("plan_precision"):
-                model.set_plan_precision(cfg.plan_precision)
-            watched = _Watched(model)
+            watched = _Watched(planning_model(reg, scn, args.run, cname.split("+", 1)[1]))
             for task_name, spec in tasks:
                 task = spec.build(reg)
-                own = gait_index(folder).get(task_name, GAIT_FILE)
-                ctrl = build_controller(cname, watched, scn.planner.build(reg), task, cfg, alternative_gaits(folder, library, task_name),
-                                        control_dt=control_dt(world.sim))
+                ctrl, gait = stage_controller(cname, watched, reg, scn, task_name, task, folder, library, world.sim)
                 rec: list = []
                 _watch(ctrl, watched, rec)
                 for seed in seeds:
                     rec.clear()
-                    res = run_control_episode(world.sim, world.schedule, ctrl, library[own], seed=int(seed), steps=steps, task=task,
+                    res = run_control_episode(world.sim, world.schedule, ctrl, gait, seed=int(seed), steps=steps, task=task,
                                               texture=texture, on_step=lambda _t: bar.update(1))
                     bar.update(steps - res.steps)
                     planned = [(t, r) for t, r in enumerate(rec) if r is not None and t < res.steps and not (res.unstable and t == res.steps - 1)]
@@ -141,10 +132,7 @@ def run(args) -> None:
         world.sim.close()
     out = {"run": str(args.run), "scenario": scn.name, "terrain": terrain_label(scn), "steps": steps, "seed_space": "tuning",
            "heading": cfg.heading, "seeds": [int(s) for s in seeds], "rows": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, separators=(",", ":")))
-    tmp.replace(args.out)
+    write_results(args.out, out, separators=(",", ":"))
 
 
 #: bootstrap resamples of the episodes for the selection slope's interval
@@ -205,23 +193,9 @@ def table(paths: list[Path]) -> None:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 1)[1])
-    ap.add_argument("run", nargs="?", type=Path, help="a goto run folder with its gait and train stages (runs/<scenario>/<id>)")
-    ap.add_argument("--controllers", nargs="+", default=None, help="MPC controllers (default: mpc+<every online model>)")
-    ap.add_argument("--episodes", type=int, default=10, help="tuning episodes per goal and controller")
-    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the scenario's stages.control.steps)")
-    ap.add_argument("--out", type=Path, help="where the JSON results go")
-    ap.add_argument("--table", type=Path, nargs="+", help="print these results' table instead of running")
-    args = ap.parse_args(argv)
-    if args.table:
-        table(args.table)
-        return
-    if args.run is None or args.out is None:
-        ap.error("give a run folder and --out (or --table)")
-    if args.episodes < 1:
-        ap.error("--episodes: at least 1")
-    run(args)
+    from experiments.tune_control import goto_diagnostic_main
+
+    goto_diagnostic_main(__doc__, argv, run, table, min_episodes=1)
 
 
 if __name__ == "__main__":

@@ -143,27 +143,37 @@ def asked_tables(runs: Path, run_id: str) -> tuple[list[str], list[str]]:
     return motion, goals
 
 
-def goto_table(runs: Path, run_id: str) -> list[str]:
-    lines = ["| terrain | goal | controller | success [95 % CI] | final distance median (min–max), m | odometry drift at the end, m | "
-             "heading error at the end, rad (mean abs) | steps planned on another goal's gait |",
-             "|---|---|---|---|---|---|---|---|"]
+def _goto_cells(runs: Path, run_id: str):
+    """(terrain, the run's control.json, goal) of every goal of every goto run found."""
     for terrain in TERRAINS:
         run = _run(runs, f"goto_{terrain}", run_id)
         if run is None:
             continue
         ctrl = _control(run)
-        tasks = sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")})
-        for task in tasks:
-            for n in _controllers(ctrl, task):
-                p = f"control.{task}.{n}"
-                succ = np.asarray(ctrl[f"{p}.success_episodes"], np.float64)
-                dist = np.asarray(ctrl[f"{p}.final_distance_episodes"], np.float64)
-                m, lo, hi = mean_interval(succ)
-                drift, yaw_err = ctrl.get(f"{p}.drift_m_mean"), ctrl.get(f"{p}.drift_yaw_abs_mean")
-                share = ctrl.get(f"{p}.alternative_gait_share")
-                lines.append(f"| {terrain} | {task} | {n} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {np.median(dist):.2f} ({dist.min():.2f}–{dist.max():.2f}) | "
-                             f"{'–' if drift is None else f'{drift:.2f}'} | {'–' if yaw_err is None else f'{yaw_err:.2f}'} | "
-                             f"{'–' if share is None else f'{share:.0%}'} |")
+        for task in sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")}):
+            yield terrain, ctrl, task
+
+
+def _best_goto(ctrl: dict, task: str, names: list[str]) -> str:
+    """The controller of ``names`` that succeeds most often at ``task`` (ties: the higher mean score)."""
+    return max(names, key=lambda n: (float(np.mean(ctrl[f"control.{task}.{n}.success_episodes"])), _mean_score(ctrl, task, n)))
+
+
+def goto_table(runs: Path, run_id: str) -> list[str]:
+    lines = ["| terrain | goal | controller | success [95 % CI] | final distance median (min–max), m | odometry drift at the end, m | "
+             "heading error at the end, rad (mean abs) | steps planned on another goal's gait |",
+             "|---|---|---|---|---|---|---|---|"]
+    for terrain, ctrl, task in _goto_cells(runs, run_id):
+        for n in _controllers(ctrl, task):
+            p = f"control.{task}.{n}"
+            succ = np.asarray(ctrl[f"{p}.success_episodes"], np.float64)
+            dist = np.asarray(ctrl[f"{p}.final_distance_episodes"], np.float64)
+            m, lo, hi = mean_interval(succ)
+            drift, yaw_err = ctrl.get(f"{p}.drift_m_mean"), ctrl.get(f"{p}.drift_yaw_abs_mean")
+            share = ctrl.get(f"{p}.alternative_gait_share")
+            lines.append(f"| {terrain} | {task} | {n} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {np.median(dist):.2f} ({dist.min():.2f}–{dist.max():.2f}) | "
+                         f"{'–' if drift is None else f'{drift:.2f}'} | {'–' if yaw_err is None else f'{yaw_err:.2f}'} | "
+                         f"{'–' if share is None else f'{share:.0%}'} |")
     return lines
 
 
@@ -171,17 +181,10 @@ def goto_goals(runs: Path, run_id: str) -> list[str]:
     """Issue 18's goto goal per terrain and goal: the controller with the highest success rate, and
     whether it succeeds in at least 80 % of the episodes."""
     lines = ["| terrain | goal | best controller (success) | success [95 % CI] | goal met (≥ 80 %) |", "|---|---|---|---|---|"]
-    for terrain in TERRAINS:
-        run = _run(runs, f"goto_{terrain}", run_id)
-        if run is None:
-            continue
-        ctrl = _control(run)
-        for task in sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")}):
-            names = _controllers(ctrl, task)
-            rate = {n: float(np.mean(ctrl[f"control.{task}.{n}.success_episodes"])) for n in names}
-            best = max(names, key=lambda n: (rate[n], _mean_score(ctrl, task, n)))
-            m, lo, hi = mean_interval(np.asarray(ctrl[f"control.{task}.{best}.success_episodes"], np.float64))
-            lines.append(f"| {terrain} | {task} | {best} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {'yes' if m >= GOTO_SUCCESS else 'no'} |")
+    for terrain, ctrl, task in _goto_cells(runs, run_id):
+        best = _best_goto(ctrl, task, _controllers(ctrl, task))
+        m, lo, hi = mean_interval(np.asarray(ctrl[f"control.{task}.{best}.success_episodes"], np.float64))
+        lines.append(f"| {terrain} | {task} | {best} | {m:.0%} [{lo:.0%}, {hi:.0%}] | {'yes' if m >= GOTO_SUCCESS else 'no'} |")
     return lines
 
 
@@ -189,25 +192,20 @@ def goto_pairs(runs: Path, run_id: str) -> list[str]:
     """Per terrain and goal, the best controller's success (as :func:`goto_goals` picks it) against
     every other MPC controller's, paired by episode: the difference with its 95 % interval and verdict."""
     lines = []
-    for terrain in TERRAINS:
-        run = _run(runs, f"goto_{terrain}", run_id)
-        if run is None:
-            continue
-        ctrl = _control(run)
-        for task in sorted({k.split(".")[1] for k in ctrl if k.endswith(".success_episodes")}):
-            names = [n for n in _controllers(ctrl, task) if n != OPEN_LOOP]
-            if not lines:
-                lines = ["| terrain | goal | best | " + " | ".join(f"best − {n}" for n in names) + " |", "|---|---|---|" + "---|" * len(names)]
-            succ = {n: np.asarray(ctrl[f"control.{task}.{n}.success_episodes"], np.float64) for n in names}
-            best = max(names, key=lambda n: (float(succ[n].mean()), _mean_score(ctrl, task, n)))
-            cells = []
-            for n in names:
-                if n == best:
-                    cells.append("–")
-                    continue
-                c = compare_scores(best, n, succ[best], succ[n])
-                cells.append(f"{c.diff:+.0%} [{c.lo:+.0%}, {c.hi:+.0%}] {c.verdict}")
-            lines.append(f"| {terrain} | {task} | {best} | " + " | ".join(cells) + " |")
+    for terrain, ctrl, task in _goto_cells(runs, run_id):
+        names = [n for n in _controllers(ctrl, task) if n != OPEN_LOOP]
+        if not lines:
+            lines = ["| terrain | goal | best | " + " | ".join(f"best − {n}" for n in names) + " |", "|---|---|---|" + "---|" * len(names)]
+        succ = {n: np.asarray(ctrl[f"control.{task}.{n}.success_episodes"], np.float64) for n in names}
+        best = _best_goto(ctrl, task, names)
+        cells = []
+        for n in names:
+            if n == best:
+                cells.append("–")
+                continue
+            c = compare_scores(best, n, succ[best], succ[n])
+            cells.append(f"{c.diff:+.0%} [{c.lo:+.0%}, {c.hi:+.0%}] {c.verdict}")
+        lines.append(f"| {terrain} | {task} | {best} | " + " | ".join(cells) + " |")
     return lines
 
 

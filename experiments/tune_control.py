@@ -78,6 +78,78 @@ def load_run(run_dir: Path):
     return reg, load_scenario(run_dir / "scenario.yaml", registry=reg)
 
 
+def planning_model(reg, scn, run_dir: Path, key: str):
+    """The run's trained model ``key``, in the arithmetic the control stage plans in (``plan_precision``)."""
+    from egoframe.stage_artifacts import load_model
+
+    model = load_model(reg, scn, run_dir / "train", key)
+    if model.supports("plan_precision"):
+        model.set_plan_precision(scn.stages.control.plan_precision)
+    return model
+
+
+def stage_controller(cname: str, model, reg, scn, task_name: str, task, folder: Path, library: dict, sim):
+    """(the controller ``cname`` for ``task`` as the control stage builds it, under the scenario's control
+    settings, the task's own gait of the run's gait folder)."""
+    from egoframe.stage_artifacts import GAIT_FILE, gait_index
+    from egoframe.stages.control import alternative_gaits, build_controller, control_dt
+
+    planner = scn.planner.build(reg) if model is not None else None
+    ctrl = build_controller(cname, model, planner, task, scn.stages.control, alternative_gaits(folder, library, task_name),
+                            control_dt=control_dt(sim))
+    return ctrl, library[gait_index(folder).get(task_name, GAIT_FILE)]
+
+
+def goto_tasks(run_dir: Path, scn) -> list:
+    """The (name, spec) of the scenario's goto tasks; exits when it has none."""
+    from egoframe.control_setup import task_names
+
+    tasks = [(n, s) for n, s in task_names(scn) if s.plugin == "goto"]
+    if not tasks:
+        sys.exit(f"{run_dir / 'scenario.yaml'} has no goto task")
+    return tasks
+
+
+def mpc_controllers(scn, names=None) -> list[str]:
+    """``names``, or else MPC with every model the control stage plans with (``mpc+<key>``)."""
+    from egoframe.control_setup import offline_only
+
+    return list(names or [f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec)])
+
+
+def goto_diagnostic_main(doc: str, argv, run, table, *, min_episodes: int = 1, add_arguments=None) -> None:
+    """The command line of the goto diagnostics (a run folder, ``--controllers``, ``--episodes``,
+    ``--steps``, ``--out``, or ``--table`` of earlier outputs; ``add_arguments(parser)`` adds a
+    script's own) and its dispatch to ``run(args)`` or ``table(paths)``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=doc.split("\n\n", 1)[1])
+    ap.add_argument("run", nargs="?", type=Path, help="a goto run folder with its gait and train stages (runs/<scenario>/<id>)")
+    ap.add_argument("--controllers", nargs="+", default=None, help="MPC controllers (default: mpc+<every online model>)")
+    if add_arguments is not None:
+        add_arguments(ap)
+    ap.add_argument("--episodes", type=int, default=10, help="tuning episodes per goal and controller (and mode)")
+    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the scenario's stages.control.steps)")
+    ap.add_argument("--out", type=Path, help="where the JSON results go")
+    ap.add_argument("--table", type=Path, nargs="+", help="print these results' table instead of running")
+    args = ap.parse_args(argv)
+    if args.table:
+        table(args.table)
+        return
+    if args.run is None or args.out is None:
+        ap.error("give a run folder and --out (or --table)")
+    if args.episodes < min_episodes:
+        ap.error(f"--episodes: at least {min_episodes}" + (" (an interval needs them)" if min_episodes > 1 else ""))
+    run(args)
+
+
+def write_results(path: Path, data: dict, **dumps) -> None:
+    """``data`` as JSON at ``path`` (its folder made), written whole or not at all."""
+    from egoframe.pipeline import write_atomic
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(data, **dumps))
+
+
 def tuning_world(scn, reg, namespace: str, episodes: int):
     """(world, texture, seeds) for episodes on tuning seeds: the scenario's world, ``episodes`` seeds of
     the tuning seed space under ``namespace`` (a script's own) and a texture seed of its own."""
@@ -164,10 +236,7 @@ def run(args) -> None:
         world.sim.close()
     out = {"run": str(run_dir), "scenario": base.name, "terrain": label, "steps": steps, "seed_space": "tuning",
            "grid": args.grid, "seeds": [int(s) for s in seeds], "rows": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(args.out)
+    write_results(args.out, out, indent=1)
 
 
 def choose(rows: list[dict], max_fall_rate: float) -> tuple[list[str], dict] | None:
