@@ -107,6 +107,7 @@ import logging
 import os
 import re
 import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -342,6 +343,7 @@ class Pipeline:
         self.echo = echo or (lambda msg: None)
         self.resolved = scenario_to_data(scenario)
         self.keys: dict[str, str] = {}
+        self._enabled_memo: dict[str, bool] = {}
         self.paths: dict[str, Path] = {}
         self.timings: dict[str, dict[str, Any]] = {}
         #: replicate k ≥ 1 → its stage keys, paths and timings (replicate 0 is keys/paths/timings)
@@ -433,9 +435,13 @@ class Pipeline:
             run_lock.release()
 
     def _run_stages(self) -> Path:
-        self._write(self.run_dir / "scenario.yaml", yaml.safe_dump(self.resolved, sort_keys=False))
+        text = yaml.safe_dump(self.resolved, sort_keys=False)
+        dropped = self._drop_stale(text)  # before scenario.yaml is written: an interrupted drop is redone
+        self._write(self.run_dir / "scenario.yaml", text)
         log = self._logger()
         log.info("egoframe %s: scenario %s (%s), run %s", __version__, self.scenario.name, self.scenario.source, self.run_id)
+        if dropped:
+            log.info("the run folder held another configuration: dropped %s (cached artifacts are kept)", ", ".join(dropped))
         self._clean_stale_tmp()
         for stage in self.stages:
             if not self._enabled(stage):
@@ -533,7 +539,9 @@ class Pipeline:
     def _enabled(self, stage: StageDef) -> bool:
         if stage.enabled is None:
             return True
-        return bool(stage_function(stage, self.registry, "enabled")(self.scenario))
+        if stage.name not in self._enabled_memo:  # a stage's answer depends on the scenario alone
+            self._enabled_memo[stage.name] = bool(stage_function(stage, self.registry, "enabled")(self.scenario))
+        return self._enabled_memo[stage.name]
 
     def _run_cached(
         self, stage: StageDef, key: str, log: logging.Logger, *, replicate: int = 0, inputs: dict[str, Path] | None = None,
@@ -571,11 +579,12 @@ class Pipeline:
         self._link(final, link or self.run_dir / stage.name)
         return final
 
-    def _reusable(self, stage: StageDef, final: Path, tag: str, log: logging.Logger) -> dict[str, Any] | None:
+    def _reusable(self, stage: StageDef, final: Path, tag: str, log: logging.Logger, *, read_only: bool = False) -> dict[str, Any] | None:
         """The record of the cached folder ``final`` if it may be reused (verified against its
-        checksums), None when the stage must run; an ArtifactError when the folder is corrupt."""
+        checksums), None when the stage must run; an ArtifactError when the folder is corrupt.
+        ``read_only``: verify only, never record checksums into the folder (the report's check)."""
         marker = final / MARKER
-        if stage.name in self.forced or not marker.is_file():
+        if (stage.name in self.forced and not read_only) or not marker.is_file():
             return None
         fix = f"rerun with --force {stage.name}"
         try:
@@ -584,6 +593,9 @@ class Pipeline:
             raise ArtifactError(f"cached artifact {final.name} of stage {tag}: {exc}; {fix}") from exc
         files = info.get("files")
         t0 = time.perf_counter()
+        if not isinstance(files, dict) and read_only:
+            log.info("stage %s: %s was made before checksums: nothing to verify it against", tag, final)
+            return info
         if not isinstance(files, dict):  # made before checksums: adopt it (nothing to compare with)
             info["files"] = record_folder(final)
             info["checksum"] = "sha256"
@@ -595,7 +607,7 @@ class Pipeline:
             shown = "; ".join(problems[:5]) + (f"; … and {len(problems) - 5} more" if len(problems) > 5 else "")
             log.error("stage %s: cached %s fails verification: %s", tag, final, shown)
             raise ArtifactError(f"cached artifact {final} (stage {tag}) is corrupt or incomplete: {shown}; {fix}")
-        if refreshed:
+        if refreshed and not read_only:
             write_atomic(marker, json.dumps(info, indent=1))
         log.info("stage %s: verified %d files of %s in %.2f s", tag, len(files), final.name, time.perf_counter() - t0)
         return info
@@ -754,10 +766,12 @@ class Pipeline:
         if not lock.acquire(wait=False):
             raise ConfigError(f"{run_dir} is in use by another egoframe process (pid {lock.holder() or '?'}); wait for it to finish")
         try:
+            log = self._logger()
             upstream = [s.name for s in self.stages if not s.final]
             for name in upstream:
                 link = run_dir / name
                 if link.is_dir():
+                    self._verified(self.stage(name), link.resolve(), log)
                     self.paths[name] = link.resolve()
                 elif link.is_symlink():
                     self.echo(f"[report] {link} points to {os.readlink(link)}, which is gone: the report leaves stage {name} out")
@@ -767,15 +781,24 @@ class Pipeline:
             k = 1
             while (run_dir / "replicates" / f"r{k}").is_dir():
                 rep = run_dir / "replicates" / f"r{k}"
-                self.replicate_paths[k] = {p.name: p.resolve() for p in sorted(rep.iterdir()) if p.name in upstream and p.is_dir()}
+                self.replicate_paths[k] = {p.name: self._verified(self.stage(p.name), p.resolve(), log, k)
+                                           for p in sorted(rep.iterdir()) if p.name in upstream and p.is_dir()}
                 k += 1
-            log = self._logger()
             for stage in self.stages:
                 if stage.final and self._enabled(stage):
                     self._run_final(stage, log)
         finally:
             lock.release()
         return run_dir
+
+    def _verified(self, stage: StageDef, folder: Path, log: logging.Logger, replicate: int = 0) -> Path:
+        """``folder`` (a stage link's artifact) once it matches its recorded checksums (nothing is
+        written into it); an ArtifactError naming it and the fix when it is corrupt or unfinished."""
+        tag = stage.name if not replicate else f"{stage.name} r{replicate}"
+        if self._reusable(stage, folder, tag, log, read_only=True) is None:
+            raise ArtifactError(f"{folder} (stage {tag}) was never finished (no {MARKER}); rerun the scenario "
+                                f"with --force {stage.name}, then remake the report")
+        return folder
 
     def _write_stages_json(self) -> None:
         data = {
@@ -790,6 +813,105 @@ class Pipeline:
                 for r, keys in sorted(self.replicate_keys.items())
             }
         self._write(self.run_dir / "stages.json", json.dumps(data, indent=1))
+
+    def _expected_links(self) -> dict[str, str | None]:
+        """Run-folder path of every stage link this configuration makes → the cache folder's name
+        (``<stage>-<key>``): the enabled stages and, for a study, their replicates. Beyond
+        ``--until`` a stage whose ``enabled`` fails (its plugin broken) maps to None: this run
+        does not reach it, so its link is left alone."""
+        keys: dict[str, str] = {}
+        unknown: list[str] = []
+        beyond = False
+        for stage in self.stages:
+            if stage.final:
+                continue
+            try:
+                enabled = self._enabled(stage)
+            except Exception:  # noqa: BLE001 - judged only when this run reaches the stage
+                if not beyond:
+                    raise
+                unknown.append(stage.name)
+                continue
+            if enabled:
+                keys[stage.name] = self.stage_key(stage, keys=keys)
+            beyond = beyond or self.until == stage.name
+        out: dict[str, str | None] = {name: f"{name}-{key}" for name, key in keys.items()}
+        out.update({name: None for name in unknown})
+        replicated = [s for s in self.stages if s.name in self.replicated() and s.name in keys]
+        for r in range(1, self.scenario.study.replicates):
+            rep = dict(keys)
+            for stage in replicated:
+                rep[stage.name] = self.stage_key(stage, r, rep)
+                out[f"replicates/r{r}/{stage.name}"] = f"{stage.name}-{rep[stage.name]}"
+        return out
+
+    def _drop_stale(self, text: str) -> list[str]:
+        """Make the run folder hold one configuration before this run adds to it (a re-run with
+        other settings into the same run id), so that a run stopping early (a failure, ``--until``)
+        never leaves a folder mixing two. Only what egoframe made goes, never a cached artifact:
+
+        * the stage links (and those of ``replicates/r<k>``) that this configuration would not
+          make, with the plots and videos the report copied from them;
+        * when a link goes or the folder's scenario.yaml differs from ``text``, the report's own
+          files: stages.json, metrics.json, study.md, report.md/html and its figures.
+
+        The files go first and the links last, so that an interrupted drop is found again.
+        Returns what went."""
+        reps = self.run_dir / "replicates"
+        old = self.run_dir / "scenario.yaml"
+        changed = old.is_file() and not old.is_symlink() and _read_text(old) != text
+        links = [(self.run_dir / n, n, n) for n in self.stage_names]
+        if reps.is_dir() and not reps.is_symlink():
+            links += [(rep / n, f"replicates/{rep.name}/{n}", n) for rep in sorted(reps.iterdir())
+                      if re.fullmatch(r"r\d+", rep.name) and rep.is_dir() and not rep.is_symlink() for n in self.stage_names]
+        present = [x for x in links if x[0].is_symlink()]
+        if not present and not changed:
+            return []  # a new run folder, or one with nothing to drop
+        from .stages.report import OWN_PLOTS, report_copies
+
+        expected = self._expected_links()
+        cache = self.cache.resolve()
+        plots = self.run_dir / "plots"
+        stale, files = [], []
+        for link, rel, stage in present:
+            try:
+                target = link.resolve()
+            except (OSError, RuntimeError):  # a loop: not a link egoframe made
+                continue
+            if not target.is_relative_to(cache) or (rel in expected and expected[rel] in (None, Path(os.readlink(link)).name)):
+                continue
+            stale.append((link, rel))
+            if rel != stage:
+                continue
+            if target.is_dir():  # what the report copied from it into the run folder
+                pngs, vids = report_copies(stage, target)
+                files += [plots / name for _, name in pngs] + [self.run_dir / name for _, name in vids]
+            elif plots.is_dir():  # its artifact is gone: its copies carry its name
+                files += list(plots.glob(f"{stage}_*.png"))
+        if not stale and not changed:
+            return []
+
+        files += [self.run_dir / n for n in ("stages.json", "metrics.json", "study.md", "report.md", "report.html")]
+        files += [plots / n for n in OWN_PLOTS.values()]
+        dropped = []
+        for p in files:
+            if p.parent == plots and plots.is_symlink():  # never into a linked plots folder
+                continue
+            if p.is_file() and not p.is_symlink():
+                p.unlink()
+                dropped.append(str(p.relative_to(self.run_dir)))
+        emptied = set()
+        for link, rel in stale:
+            link.unlink()
+            dropped.append(rel)
+            if link.parent != self.run_dir:
+                emptied.add(link.parent)
+        for rep in sorted(emptied):  # only the replicate folders this drop emptied
+            if not any(rep.iterdir()):
+                rep.rmdir()
+        if emptied and reps.is_dir() and not any(reps.iterdir()):
+            reps.rmdir()
+        return dropped
 
     def _clean_stale_tmp(self) -> None:
         for p in self.cache.glob("*.tmp-*"):
@@ -868,15 +990,50 @@ def _cache_env(cache: Path):
                     os.environ[CACHE_ENV] = previous
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed over it (removed on failure)."""
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+_UMASK = os.umask(0)  # read once, at import (setting it back at once): mkstemp's files get the usual mode
+os.umask(_UMASK)
+
+
+def _read_text(path: Path) -> str | None:
     try:
-        tmp.write_text(text)
+        return path.read_text()
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def fresh_tmp(path: Path, suffix: str = "") -> Path:
+    """A new, empty temporary file beside ``path`` (created exclusively: a name nobody else can
+    hold or have planted a link at), to be written and then renamed over ``path``. Its name ends
+    in ``.tmp-<pid><suffix>``."""
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f"{path.name}.", suffix=f".tmp-{os.getpid()}{suffix}")
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes it private: the file gets the mode any new file would
+    finally:
+        os.close(fd)
+    return Path(name)
+
+
+def replace_atomic(path: Path, write: Callable[[Path], Any], suffix: str = "") -> None:
+    """Make ``path`` by ``write(tmp)`` into a fresh temporary file (:func:`fresh_tmp`) renamed over
+    it: a symbolic link at ``path`` is replaced, never written through, and a failed write leaves
+    nothing behind."""
+    tmp = fresh_tmp(path, suffix)
+    try:
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed over it (removed on failure)."""
+    replace_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def copy_atomic(src: Path, dst: Path) -> None:
+    """Copy ``src`` to ``dst`` through a temporary file renamed over it (:func:`replace_atomic`)."""
+    replace_atomic(dst, lambda tmp: shutil.copyfile(src, tmp))
 
 
 def run_stage(

@@ -67,8 +67,7 @@ def prediction_rmse_plot(path: Path, metrics: dict[str, Any], models: Sequence[s
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"Prediction error per terrain (test split): mean over replicates, {100 * level:g} % interval", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.94))
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 
@@ -102,9 +101,18 @@ def control_score_plot(path: Path, metrics: dict[str, Any], tasks: Sequence[str]
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle(f"Control score: mean over episodes and replicates, {100 * level:g} % interval", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 
 __all__ = ["control_entries", "control_score_plot", "prediction_rmse_plot", "prediction_terrains"]
+
+
+def _save(fig, path: Path) -> None:
+    """Save and close ``fig`` as PNG through a temporary file renamed over ``path`` (never written through a link)."""
+    from .pipeline import replace_atomic
+
+    try:
+        replace_atomic(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"), ".png")
+    finally:
+        _pyplot().close(fig)

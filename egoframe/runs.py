@@ -110,7 +110,7 @@ def run_status(run_dir: Path, metrics: dict[str, Any] | None = None) -> str:
     if stages is None or report is None or (began is not None and (stages < began or report < began)):
         return "interrupted"
     metrics = _json(run_dir / "metrics.json") if metrics is None else metrics
-    return "budget-limited" if metrics.get("budget_limited") else "complete"
+    return "budget-limited" if metrics.get("budget_limited") is True else "complete"
 
 
 def _finite(v: Any) -> float | None:
@@ -136,7 +136,9 @@ def headline(metrics: dict[str, Any], models: list[str], tasks: list[str] | None
     for k, v in metrics.items():
         if not (k.startswith("control.") and k.endswith(".score_mean")):
             continue
-        t, c = k[len("control.") : -len(".score_mean")].split(".", 1)
+        t, _, c = k[len("control.") : -len(".score_mean")].partition(".")
+        if not c:  # not control.<task>.<controller>.score_mean: not a figure of this listing
+            continue
         if task is not None and t != task:
             continue
         s = _finite(metrics.get(f"study.control.{t}.{c}.score.mean", v))
@@ -172,6 +174,8 @@ def _is_run(folder: Path) -> bool:
 def find_runs(root: Path) -> list[RunInfo]:
     """Every run folder ``<root>/<scenario>/<run-id>/`` (the cache left out), oldest first."""
     root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise EgoframeError(f"{root}: a file, not a runs folder (give the folder runs are written under: --out, default ./runs)")
     if not root.is_dir():
         raise EgoframeError(f"{root}: no such runs folder (runs are written under --out, default ./runs)")
     out = []
@@ -250,9 +254,17 @@ def regenerate_report(run_dir: Path, *, registry=None, echo: Callable[[str], Non
     echo = echo or (lambda msg: None)
     if not (run_dir / "scenario.yaml").is_file():
         raise EgoframeError(f"{run_dir}: not a run folder (no scenario.yaml); give a folder like runs/<scenario>/<run-id>")
-    data = _yaml(run_dir / "scenario.yaml")
-    if not data:
-        raise EgoframeError(f"{run_dir / 'scenario.yaml'}: unreadable or empty")
+    from .scenario import parse_yaml
+
+    shown = str(run_dir / "scenario.yaml")
+    try:
+        data = parse_yaml((run_dir / "scenario.yaml").read_text(), shown)[0]
+    except (OSError, UnicodeDecodeError, EgoframeError) as exc:
+        raise EgoframeError(f"{exc if isinstance(exc, EgoframeError) else f'{shown}: unreadable ({exc})'}; it is the resolved "
+                            "scenario the run wrote: restore it, or run the scenario again") from None
+    if not isinstance(data, dict) or not data:
+        raise EgoframeError(f"{run_dir / 'scenario.yaml'}: empty or not a scenario mapping; it is the resolved scenario the "
+                            "run wrote: restore it, or run the scenario again")
     _started, source = last_start(run_dir)
     scn = _scenario_of(data, source or str(run_dir / "scenario.yaml"), registry, echo)
     pipe = Pipeline(scn, runs_root=run_dir.parent.parent, run_id=run_dir.name, registry=registry, echo=echo)

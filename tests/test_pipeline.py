@@ -4,6 +4,7 @@ atomic stage folders, --force and --until. Stage bodies are stand-ins (tests/pip
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -76,3 +77,69 @@ def test_unknown_stage_names_are_user_errors(tmp_path, fake_stages):
 
     with pytest.raises(ConfigError, match="did you mean 'train'"):
         _run(tmp_path, force=["trian"])
+
+
+def test_a_rerun_with_another_configuration_never_leaves_a_folder_mixing_two(tmp_path, fake_stages):
+    run_dir = _run(tmp_path)
+    assert (run_dir / "control").is_symlink() and (run_dir / "report.md").is_file()
+    fake.INTERRUPT_AT.add("control")
+    with pytest.raises(KeyboardInterrupt):
+        _run(tmp_path, "stages.train.threads=1")  # same run id, another configuration, stops in control
+    fake.INTERRUPT_AT.clear()
+    assert [p.name for p in (tmp_path / ".cache").iterdir() if p.name.startswith("control-")]  # the old artifact is kept
+    assert not (run_dir / "control").exists() and not (run_dir / "control").is_symlink()
+    for name in ("report.md", "metrics.json", "stages.json"):
+        assert not (run_dir / name).exists(), name
+    assert (run_dir / "train").is_symlink() and "threads: 1" in (run_dir / "scenario.yaml").read_text()
+    _run(tmp_path, "stages.train.threads=1")
+    assert (run_dir / "control").is_symlink() and (run_dir / "report.md").is_file()
+
+
+def test_a_rerun_that_changes_no_stage_keeps_the_links(tmp_path, fake_stages):
+    run_dir = _run(tmp_path)
+    before = {p.name: os.readlink(p) for p in run_dir.iterdir() if p.is_symlink()}
+    (run_dir / "replicates" / "r9").mkdir(parents=True)  # the user's, empty
+    _run(tmp_path, until="collect")  # the same configuration: the folder as it was
+    assert {p.name: os.readlink(p) for p in run_dir.iterdir() if p.is_symlink()} == before
+    assert (run_dir / "report.md").is_file() and (run_dir / "replicates" / "r9").is_dir()
+    _run(tmp_path, "description=edited", until="collect")  # read by the report alone: the links stay, its report goes
+    assert {p.name: os.readlink(p) for p in run_dir.iterdir() if p.is_symlink()} == before
+    assert not (run_dir / "report.md").exists() and not (run_dir / "metrics.json").exists()
+    assert (run_dir / "replicates" / "r9").is_dir()
+
+
+def test_an_interrupted_drop_is_redone(tmp_path, fake_stages, monkeypatch):
+    run_dir = _run(tmp_path)
+    real = os.unlink
+
+    def interrupt_at_metrics(path, *a, **kw):
+        if str(path).endswith("metrics.json"):
+            raise KeyboardInterrupt
+        return real(path, *a, **kw)
+
+    monkeypatch.setattr(os, "unlink", interrupt_at_metrics)
+    with pytest.raises(KeyboardInterrupt):
+        _run(tmp_path, "stages.train.threads=1", until="collect")
+    monkeypatch.setattr(os, "unlink", real)
+    _run(tmp_path, "stages.train.threads=1", until="collect")
+    assert not (run_dir / "metrics.json").exists() and not (run_dir / "report.md").exists()
+    assert not (run_dir / "train").is_symlink() and (run_dir / "collect").is_symlink()
+
+
+def test_dropping_stale_links_leaves_what_the_user_made(tmp_path, fake_stages):
+    run_dir = _run(tmp_path, "study.replicates=2")
+    assert (run_dir / "replicates" / "r1" / "train").is_symlink()
+    mine = run_dir / "replicates" / "review"
+    mine.mkdir()
+    (run_dir / "replicates" / "r1" / "best").symlink_to(os.readlink(run_dir / "replicates" / "r1" / "train"))
+    (run_dir / "notes.md").write_text("mine")
+    (run_dir / "plots" / "mine.png").write_bytes(b"x")
+    fake.INTERRUPT_AT.add("collect")
+    with pytest.raises(KeyboardInterrupt):
+        _run(tmp_path, "study.replicates=2", "stages.collect.episodes=5")
+    fake.INTERRUPT_AT.clear()
+    assert not (run_dir / "replicates" / "r1" / "train").is_symlink() and not (run_dir / "train").is_symlink()
+    assert (run_dir / "gait").is_symlink()  # unchanged by the new setting: kept
+    assert mine.is_dir() and (run_dir / "replicates" / "r1" / "best").is_symlink()
+    assert (run_dir / "notes.md").read_text() == "mine" and (run_dir / "plots" / "mine.png").is_file()
+    assert not (run_dir / "report.md").exists() and not (run_dir / "stages.json").exists()

@@ -572,3 +572,29 @@ def test_ray_gets_a_temp_dir_under_the_cache(tmp_path, monkeypatch):
     monkeypatch.delenv("EGOFRAME_CACHE_DIR")
     RayExecutor(RayConfig(num_cpus=1))._ensure()
     assert "_temp_dir" not in calls[-1]  # outside a pipeline run: Ray's default
+
+
+def test_a_temporary_file_is_new_every_time_so_nothing_planted_is_written_through(tmp_path):
+    from egoframe.pipeline import fresh_tmp, write_atomic
+
+    target = tmp_path / "metrics.json"
+    a, b = fresh_tmp(target), fresh_tmp(target, ".png")
+    assert a != b and a.parent == b.parent == tmp_path and b.name.endswith(".png")
+    assert a.is_file() and not a.is_symlink() and a.stat().st_size == 0
+    a.unlink()
+    b.unlink()
+    outside = tmp_path / "outside"
+    outside.write_text("keep")
+    (tmp_path / f"metrics.json.tmp-{os.getpid()}").symlink_to(outside)  # where the old fixed name would have been
+    write_atomic(target, "{}")
+    assert target.read_text() == "{}" and outside.read_text() == "keep"
+
+
+def test_files_written_through_a_temporary_name_get_the_usual_mode(tmp_path):
+    from egoframe.pipeline import write_atomic
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    written = tmp_path / "written.txt"
+    write_atomic(written, "x")
+    assert (written.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)

@@ -341,6 +341,84 @@ def test_report_regenerates_identical_metrics_from_the_artifacts(runs, capsys):
     assert main(["report", str(runs)]) == 2
 
 
+def test_report_never_writes_through_a_symbolic_link(runs, tmp_path, capsys):
+    import shutil
+
+    from egoframe.cli import main
+
+    shutil.copytree(runs, tmp_path / "root", symlinks=True)  # a copy of its own: the shared runs stay as they are
+    run = tmp_path / "root" / "smoke" / "done"
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    shutil.rmtree(run / "plots")
+    (run / "plots").symlink_to(outside)
+    assert main(["report", str(run)]) == 2
+    assert "plots" in capsys.readouterr().err and not any(outside.iterdir())
+    (run / "plots").unlink()
+    victim = outside / "victim"
+    victim.write_text("keep")
+    video = next(run.glob("*.mp4"))
+    video.unlink()
+    video.symlink_to(victim)
+    (run / "plots").mkdir()
+    (run / "plots" / "report_prediction_rmse.png").symlink_to(outside / "victim2")
+    assert main(["report", str(run)]) == 0
+    assert victim.read_text() == "keep" and not (outside / "victim2").exists()
+    assert not video.is_symlink() and video.stat().st_size > 100
+    assert not any(p.is_symlink() for p in (run / "plots").iterdir())
+
+
+def test_report_refuses_a_corrupt_artifact_and_odd_folders_get_one_line(runs, tmp_path, capsys):
+    import json
+    import os
+    import shutil
+
+    from egoframe.cli import main
+
+    shutil.copytree(runs, tmp_path / "root", symlinks=True)  # a copy of its own: the shared runs stay as they are
+    run = tmp_path / "root" / "smoke" / "done"
+    done = (run / "control").resolve()
+    copy = tmp_path / "root" / ".cache" / "control-corruptcopy"
+    shutil.copytree(done, copy)
+    (copy / "control.json").write_text("{bad")
+    (run / "control").unlink()
+    (run / "control").symlink_to(os.path.relpath(copy, run))
+    assert main(["report", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "corrupt" in err and "control" in err and "Traceback" not in err
+    shutil.rmtree(copy)
+    (run / "control").unlink()
+    (run / "control").symlink_to(os.path.relpath(done, run))
+    (run / "report.md").unlink()
+    (run / "report.md").mkdir()  # a folder where the report goes: one line, not a traceback
+    assert main(["report", str(run)]) == 2
+    assert f"{run / 'report.md'}: Is a directory" in capsys.readouterr().err  # the real path, not a temporary name
+    (run / "report.md").rmdir()
+    marker = (run / "control").resolve() / "_stage.json"  # an artifact made before checksums: verified as far as it can be,
+    info = json.loads(marker.read_text())                # never written into by the report
+    marker.write_text(json.dumps({k: v for k, v in info.items() if k != "files"}))
+    before = marker.read_bytes()
+    assert main(["report", str(run)]) == 0
+    assert marker.read_bytes() == before
+
+
+def test_runs_lists_a_run_with_odd_metrics_and_compare_refuses_one_run_twice(runs, tmp_path, capsys):
+    import json
+    import shutil
+
+    from egoframe.cli import main
+
+    root = tmp_path / "root"
+    shutil.copytree(runs / "smoke" / "done", root / "smoke" / "odd", symlinks=True)
+    (root / "smoke" / "odd" / "metrics.json").write_text(json.dumps({"control.forward.score_mean": 1, "budget_limited": "no"}))
+    assert main(["runs", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "odd" in out and "budget-limited" not in out
+    done = str(runs / "smoke" / "done")
+    assert main(["compare", done, done]) == 2
+    assert "same run folder twice" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------ palette and the robot seen from outside
 def test_one_colour_per_model_in_every_figure():
     from egoframe.palette import MODEL_COLOURS, OPEN_LOOP, controller_colour, model_colour

@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from pathlib import Path
 from typing import Any
 
+from ..errors import EgoframeError
 from ..pipeline_context import StageContext
 from ..scenario import scenario_to_data
 
@@ -129,6 +129,25 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def report_copies(stage: str, folder: Path) -> tuple[list[tuple[Path, str]], list[tuple[Path, str]]]:
+    """What the report copies from stage ``stage``'s artifact ``folder`` into the run folder, as
+    (source, name) pairs: its figures (named ``<stage>_<path>`` in ``plots/``) and its videos."""
+    pngs = [(png, "_".join((stage, *png.relative_to(folder).parts))) for png in sorted(folder.rglob("*.png"))]
+    vids = [(vid, vid.name) for vid in sorted(list(folder.glob("*.mp4")) + list(folder.glob("*.gif")))]
+    return pngs, vids
+
+
+def _plots_folder(run_dir: Path) -> Path:
+    """``run_dir/plots``, made when missing; a symbolic link or a file there is refused, never written through."""
+    plots = run_dir / "plots"
+    if plots.is_symlink() or (plots.exists() and not plots.is_dir()):
+        kind = "a symbolic link" if plots.is_symlink() else "not a folder"
+        raise EgoframeError(f"refusing to write the report's plots into {plots}: it is {kind} (egoframe makes that folder "
+                            "itself); move it away and run the command again")
+    plots.mkdir(exist_ok=True)
+    return plots
+
+
 def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     timings = dict(timings or {})
     run_dir = ctx.run_dir or ctx.out
@@ -140,21 +159,20 @@ def run(ctx: StageContext, timings: dict[str, dict] | None = None) -> None:
     metrics["study.seed_space"] = ctx.scenario.study.seed_space
     study_flat, study_md = study(ctx, replicates)
     metrics.update(study_flat)
-    plots = run_dir / "plots"
-    plots.mkdir(exist_ok=True)
+    from ..pipeline import copy_atomic, write_atomic
+
+    plots = _plots_folder(run_dir)
     copied: dict[str, list[str]] = {}
     videos: dict[str, list[str]] = {}
     for stage, folder in ctx.inputs.items():
-        for png in sorted(folder.rglob("*.png")):
-            dst = plots / "_".join((stage, *png.relative_to(folder).parts))
-            shutil.copyfile(png, dst)
-            copied.setdefault(stage, []).append(dst.name)
-        for vid in sorted(list(folder.glob("*.mp4")) + list(folder.glob("*.gif"))):
-            shutil.copyfile(vid, run_dir / vid.name)
-            videos.setdefault(stage, []).append(vid.name)
+        pngs, vids = report_copies(stage, folder)
+        for src, name in pngs:
+            copy_atomic(src, plots / name)
+            copied.setdefault(stage, []).append(name)
+        for src, name in vids:
+            copy_atomic(src, run_dir / name)
+            videos.setdefault(stage, []).append(name)
     own = report_figures(ctx, metrics, plots)
-    from ..pipeline import write_atomic
-
     write_atomic(run_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     write_atomic(run_dir / "study.md", study_md)
     parts = report_parts(ctx, metrics, copied, timings, study_md, limited, videos=videos, own_plots=own)
@@ -237,7 +255,9 @@ def scenario_sentence(ctx: StageContext, metrics: dict[str, Any]) -> str:
     from ..world import texture_labels
 
     scn = ctx.scenario
-    models = list(scn.models)
+    from ..training_plan import trained_keys
+
+    models = trained_keys(scn)
     tasks = task_order(ctx, metrics) or [t.plugin for t in scn.tasks]
     n_ctrl = len({c for t in tasks for c in controllers_of(metrics, t)})
     terrains = texture_labels(scn.textures)
