@@ -158,9 +158,36 @@ def _main(argv: list[str] | None) -> int:
     except EgoframeError as exc:
         print(f"egoframe: error: {exc}", file=sys.stderr)
         return 2
+    except (NotADirectoryError, IsADirectoryError, FileExistsError, PermissionError) as exc:
+        # a path of the wrong kind in the way (a file where a folder belongs, or the reverse), or no
+        # permission, inside a folder the user gave: a user's matter. Anywhere else it is a bug: raise.
+        where = _user_path(exc, args)
+        if where is None:
+            raise
+        hint = ("it lies in egoframe's cache: rerun with --force <stage> for the stage it belongs to"
+                if ".cache" in Path(where).parts else "check the folders given (--out, the run folder) and what lies in them")
+        print(f"egoframe: error: {where}: {exc.strerror or exc}; {hint}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("\negoframe: interrupted; completed stages are cached — run the same command again to resume", file=sys.stderr)
         return 130
+
+
+def _user_path(exc: OSError, args: argparse.Namespace) -> str | None:
+    """The path ``exc`` is about (the target of a rename first) when it lies in a folder given on
+    the command line (--out, a run folder, a runs root); None otherwise."""
+    given = []
+    for name in ("out", "run", "root", "runs"):
+        value = getattr(args, name, None)
+        given += value if isinstance(value, list) else [value]
+    given = [Path(g).resolve() for g in given if isinstance(g, str) and g]
+    for p in (exc.filename2, exc.filename):
+        if p is None:
+            continue
+        resolved = Path(os.fsdecode(p)).resolve()
+        if any(resolved.is_relative_to(g) for g in given):
+            return os.fsdecode(p)
+    return None
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -364,8 +391,10 @@ def _cmd_render(args) -> int:
     from .render import render_scenario
     from .scenario import load_scenario
 
-    if args.steps < 1:
-        raise EgoframeError("--steps must be at least 1")
+    from .stages.configs import MAX_STEPS
+
+    if not 1 <= args.steps <= MAX_STEPS:
+        raise EgoframeError(f"--steps must be between 1 and {MAX_STEPS} (one episode's control steps), got {args.steps}")
     scn = load_scenario(args.scenario, args.overrides)
     written = render_scenario(scn, steps=args.steps, out=Path(args.out), gait_file=Path(args.gait) if args.gait else None)
     for path in written:

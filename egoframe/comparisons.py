@@ -312,6 +312,11 @@ def compare_runs(run_dirs: Sequence[Path], *, n_boot: int = 2000, level: float =
 
     if len(run_dirs) < 2:
         raise EgoframeError("compare needs at least two run folders")
+    resolved = [Path(d).resolve() for d in run_dirs]
+    if len(set(resolved)) != len(resolved):
+        twice = sorted({str(d) for d in resolved if resolved.count(d) > 1})
+        raise EgoframeError(f"compare got the same run folder twice ({', '.join(twice)}): every difference would be zero; "
+                            "give two different runs")
     labels = [f"{Path(d).parent.name}/{Path(d).name}" for d in run_dirs]
     if len(set(labels)) != len(labels):
         labels = [str(d) for d in run_dirs]
@@ -340,6 +345,9 @@ def compare_runs(run_dirs: Sequence[Path], *, n_boot: int = 2000, level: float =
         common = [m for m in per_run[0][0].preds if all(m in run[0].preds for run in per_run[1:])]
         keys = [f"{lab}:{m}" for m in common for lab in labels]
         if common:
+            terrains = [t for t in merged[0].subsets if all(t in p.subsets for p in merged)]
+            if terrain not in terrains:
+                raise EgoframeError(f"--terrain: unknown terrain {terrain!r}; these runs have {', '.join(terrains)}")
             _, cmps = prediction_study(merged, keys, n_boot=n_boot, level=level)
             same = [(t, c) for t, c in cmps if t == terrain and c.a.split(":", 1)[1] == c.b.split(":", 1)[1]]
             lines += [f"## Prediction on `{terrain}`: metric(A) − metric(B) of the same model key", "",
