@@ -49,11 +49,12 @@ import enum
 import math
 import re
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import attrs
 import cattrs
+import cattrs.cols
 from cattrs.gen import make_dict_structure_fn
 
 from .errors import ConfigError
@@ -142,7 +143,7 @@ def _make_converter() -> cattrs.Converter:
 
     def strict_float(value, _type):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise TypeError(f"expected a number, got {_describe(value)}")
+            raise TypeError(f"expected a number, got {_describe(value)}{_number_hint(value)}")
         try:
             number = float(value)
         except OverflowError:
@@ -155,7 +156,7 @@ def _make_converter() -> cattrs.Converter:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 return int(value)
-            raise TypeError(f"expected an integer, got {_describe(value)}")
+            raise TypeError(f"expected an integer, got {_describe(value)}{_number_hint(value)}")
         return value
 
     def strict_bool(value, _type):
@@ -209,10 +210,71 @@ def _make_converter() -> cattrs.Converter:
         return structure
 
     conv.register_structure_hook_factory(attrs.has, mapping_guard)
+
+    # cattrs would make a list of letters from a string and call dict() on a list; a user who
+    # writes `models: cnn` or `gaits: forward` gets the shape the key wants instead
+    plain = conv.copy()  # the hooks so far: the guards below hand the value on to them
+
+    def is_collection(t) -> bool:
+        return typing.get_origin(t) in (tuple, list, set, frozenset) or t in (tuple, list, set, frozenset)
+
+    def inner_hook(t):
+        """The structuring of ``t`` past its guard, its elements going back through ``conv`` (so a
+        collection nested in a collection is guarded too) where cattrs has a factory for that."""
+        origin, args = typing.get_origin(t), typing.get_args(t)
+        if origin is list and args:
+            return cattrs.cols.list_structure_factory(t, conv)
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            return cattrs.cols.homogenous_tuple_structure_factory(t, conv)
+        if origin in (dict, Mapping) and len(args) == 2:
+            return cattrs.cols.mapping_structure_factory(t, conv)
+        return plain.get_structure_hook(t)  # bare, fixed-length and set types: their elements are plain values here
+
+    def collection_guard(t):
+        inner = inner_hook(t)
+
+        def structure(value, _type):
+            if isinstance(value, str | bytes | Mapping) or not isinstance(value, Iterable):
+                hint = f" (a list of one is written [{value}])" if isinstance(value, str) else ""
+                raise TypeError(f"expected a list, got {_describe(value)}{hint}")
+            return inner(value, _type)
+
+        return structure
+
+    def is_mapping_type(t) -> bool:
+        return typing.get_origin(t) in (dict, Mapping) or t in (dict, Mapping)
+
+    def dict_guard(t):
+        inner = inner_hook(t)
+
+        def structure(value, _type):
+            if not isinstance(value, Mapping):
+                raise TypeError(f"expected a mapping (key: value, …), got {_describe(value)}")
+            return inner(value, _type)
+
+        return structure
+
+    conv.register_structure_hook_factory(is_collection, collection_guard)
+    conv.register_structure_hook_factory(is_mapping_type, dict_guard)
     return conv
 
 
 _CONVERTER = _make_converter()
+
+
+_YAML11_EXPONENT = re.compile(r"([-+]?\d+)(\.\d*)?[eE]([-+]?)(\d+)")
+
+
+def _number_hint(value: Any) -> str:
+    """Why a number in exponent form stayed a string: YAML 1.1 reads ``1e9`` (no dot) or ``1.0e9``
+    (no exponent sign) as text. Suggests the same number written so that it reads as one."""
+    m = _YAML11_EXPONENT.fullmatch(value.strip()) if isinstance(value, str) else None
+    if m is None:
+        return ""
+    whole, frac, sign, exp = m.groups()
+    if frac not in (None, ".") and sign:  # YAML reads this form as a number: the value was quoted
+        return " (it is quoted: drop the quotes to give a number)"
+    return f" (YAML reads {value.strip()} as text: write {whole}{frac if frac and frac != '.' else '.0'}e{sign or '+'}{exp})"
 
 
 def _describe(value: Any) -> str:

@@ -338,6 +338,15 @@ def parse_override(text: str) -> tuple[list[Any], Any]:
     return parts, parsed
 
 
+def _check_index(text: str, where: list, part: Any, node: list) -> None:
+    """``part`` indexes the list ``node`` (at ``where``), or a ConfigError says how to."""
+    name = ".".join(map(str, where)) or "(top level)"
+    if not isinstance(part, int):
+        raise ConfigError(f"--set {text}: '{name}' is a list of {len(node)} items: give an index, e.g. {name}.0, not {part!r}")
+    if part >= len(node):
+        raise ConfigError(f"--set {text}: index {part} is out of range ('{name}' has {len(node)} items)")
+
+
 def apply_overrides(data: dict, overrides: Sequence[str], lines: LineMap) -> dict:
     data = copy.deepcopy(data)
     for text in overrides:
@@ -346,19 +355,18 @@ def apply_overrides(data: dict, overrides: Sequence[str], lines: LineMap) -> dic
         for i, part in enumerate(parts[:-1]):
             nxt = parts[i + 1]
             if isinstance(node, list):
-                if not isinstance(part, int) or part >= len(node):
-                    raise ConfigError(f"--set {text}: index {part} is out of range (the list has {len(node)} items)")
+                _check_index(text, parts[:i], part, node)
                 node = node[part]
                 continue
             if not isinstance(node, dict):
                 raise ConfigError(f"--set {text}: '{'.'.join(map(str, parts[:i]))}' is not a mapping")
             if part not in node or node[part] is None:
                 node[part] = [] if isinstance(nxt, int) else {}
+                lines[tuple(parts[: i + 1])] = ("--set", 0)  # a key the override brings: its problems are the override's
             node = node[part]
         last = parts[-1]
         if isinstance(node, list):
-            if not isinstance(last, int) or last >= len(node):
-                raise ConfigError(f"--set {text}: index {last} is out of range (the list has {len(node)} items)")
+            _check_index(text, parts[:-1], last, node)
             node[last] = value
         elif isinstance(node, dict):
             node[last] = value
@@ -473,7 +481,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
                 problems.add(("models",), "needs at least one self-model")
             for key, value in raw_models.items():
                 if not isinstance(key, str) or not _safe_name(key):
-                    problems.add(("models", key), "model names use letters, digits, '-', '_' only")
+                    problems.add(("models", key), "model names use letters, digits, '-', '_' and '.' only (not first), as they name folders")
                     continue
                 if _too_long(key):
                     problems.add(("models", key), _too_long(key))
@@ -481,7 +489,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
                 spec = component(value, "self_model", ("models", key))
                 if spec is not None:
                     models[key] = spec
-    stages_raw, stage_settings = _split_stage_settings(data.get("stages", {}) or {}, registry, problems)
+    stages_raw, stage_settings = _split_stage_settings(_section(data, "stages"), registry, problems)
     stages, probs = structure(stages_raw, StagesConfig, ("stages",))
     for p, m in probs:
         problems.add(p, m)
@@ -491,7 +499,7 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
             for p, m in damage_problems(simulator, registry, stages.adapt.damage)[1]:
                 problems.add(p, m)
 
-    study, probs = structure(data.get("study", {}) or {}, StudyConfig, ("study",))
+    study, probs = structure(_section(data, "study"), StudyConfig, ("study",))
     for p, m in probs:
         problems.add(p, m)
 
@@ -518,6 +526,13 @@ def build_scenario(data: dict, lines: LineMap | None = None, *, source: str = ""
         raw=canonical_data(data),
         source=source,
     )
+
+
+def _section(data: Mapping, key: str) -> Any:
+    """A top-level section as written; {} when it is absent or left empty (``key:`` alone). Any
+    other value (a list, a number, a string) goes on as is, for structure() to report."""
+    value = data.get(key)
+    return {} if value is None else value
 
 
 def _split_stage_settings(stages_raw: Any, registry: Registry, problems: _Problems) -> tuple[Any, dict[str, Any]]:
@@ -589,7 +604,13 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
     for i, m in enumerate(stages.train.models or ()):
         if m not in models:
             problems.add(("stages", "train", "models", i), unknown_message("model", m, names).replace("unknown model", "no model named"))
+    trained = _trained(stages, models)
+    untrained = "is not trained (stages.train.models leaves it out): add it there or leave it out here"
+    seen: set[str] = set()
     for i, c in enumerate(stages.control.controllers or ()):
+        if c in seen:
+            problems.add(("stages", "control", "controllers", i), f"{c!r} is listed twice; name each controller once")
+        seen.add(c)
         if c == "open_loop":
             continue
         if not c.startswith("mpc+") or c[4:] not in models:
@@ -598,11 +619,28 @@ def _check_cross_references(stages: StagesConfig, models: dict, textures: tuple,
         elif why := offline_only(models[c[4:]]):
             problems.add(("stages", "control", "controllers", i),
                          f"'{c}': model '{c[4:]}' {why} and cannot run in a live episode; leave it out of the controllers")
+        elif trained is not None and c[4:] not in trained:
+            problems.add(("stages", "control", "controllers", i), f"'{c}': model '{c[4:]}' {untrained}")
     terrain = stages.control.terrain
     if terrain is not None and terrain not in [t.plugin for t in textures]:
         problems.add(("stages", "control", "terrain"), unknown_message("terrain", terrain, [t.plugin for t in textures]) + " (it must be one of `textures:`)")
     if stages.adapt.enabled and stages.adapt.model not in models:
         problems.add(("stages", "adapt", "model"), unknown_message("model", stages.adapt.model, names))
+    elif stages.adapt.enabled and trained is not None and stages.adapt.model not in trained:
+        problems.add(("stages", "adapt", "model"), f"model '{stages.adapt.model}' {untrained}")
+
+
+def _trained(stages: StagesConfig, models: dict) -> set[str] | None:
+    """The model keys the train stage trains (``stages.train.models`` and their bases); None when
+    it trains every model, or when its list or the bases are broken (the train stage reports those)."""
+    if stages.train.models is None:
+        return None
+    from .training_plan import training_order
+
+    try:
+        return set(training_order(models, tuple(m for m in stages.train.models if m in models)))
+    except ConfigError:
+        return None
 
 
 def _check_gait_references(stages: StagesConfig, tasks: tuple, registry: Registry, problems: _Problems) -> None:

@@ -142,6 +142,15 @@ def load_split(collect_dir: Path) -> tuple[Dataset, Split]:
     return ds, Split(**parts)
 
 
+def trained_in(train_dir: Path) -> set[str] | None:
+    """The model keys a train-stage folder holds a checkpoint of; None when it has no models/
+    folder at all (nothing to tell)."""
+    models = Path(train_dir) / "models"
+    if not models.is_dir():
+        return None
+    return {p.name for p in models.iterdir() if (p / CHECKPOINT).is_file()}
+
+
 def load_model(registry, scenario, train_dir: Path, name: str):
     """Load the trained model ``name`` (a key of ``scenario.models``) from a train-stage folder."""
     if name not in scenario.models:

@@ -450,3 +450,82 @@ def test_structure_survives_fuzzed_values():
         for _ in range(20):
             data = {names[int(rng.integers(len(names)))]: values[int(rng.integers(len(values)))] for _ in range(3)} if names else {}
             structure(data, cls)  # returns problems; never raises
+
+
+@pytest.mark.parametrize("override, pieces", [
+    ("stages=[]", ("stages", "expected a mapping", "a list")),
+    ("stages=0", ("stages", "expected a mapping", "int 0")),
+    ("study=[]", ("study", "expected a mapping")),
+    ("stages.control.controllers=open_loop", ("stages.control.controllers", "expected a list", "[open_loop]")),
+    ("stages.train.models=cnn", ("stages.train.models", "expected a list", "[cnn]")),
+    ("stages.gait.gaits=forward", ("stages.gait.gaits", "expected a mapping", "'forward'")),
+    ("stages.gait.gaits=[forward]", ("stages.gait.gaits", "expected a mapping", "a list")),
+    ("stages.collect.gait_mix=forward", ("stages.collect.gait_mix", "expected a mapping")),
+    ("stages.control.controllers=[open_loop, mpc+cnn, open_loop]", ("stages.control.controllers.2", "listed twice")),
+])
+def test_a_section_of_the_wrong_shape_is_refused_not_replaced(override, pieces):
+    """A list, number or string where a mapping or a list belongs is named, never replaced by the
+    defaults or split into letters; a controller named twice is found at validation."""
+    _refused(SMOKE, *pieces, overrides=(override,))
+
+
+def test_controllers_and_the_adapt_model_must_be_trained():
+    line = _refused(SMOKE, "stages.control.controllers.1", "'mpc+cnn'", "not trained",
+                    overrides=("stages.train.models=[action_only]", "stages.control.controllers=[open_loop, mpc+cnn]"))
+    assert "stages.train.models" in line
+    _refused(SMOKE, "stages.adapt.model", "not trained",
+             overrides=("stages.train.models=[action_only]", "stages.control.controllers=[open_loop]",
+                        "stages.adapt.enabled=true", "stages.adapt.model=cnn"))
+    load_scenario(SMOKE, ["stages.train.models=[action_only]"])  # the default controllers are those of the trained models
+    # a base is trained with the model that builds on it (smoke's cnn builds on action_only)
+    load_scenario(SMOKE, ["stages.train.models=[cnn]", "stages.control.controllers=[open_loop, mpc+action_only, mpc+cnn]"])
+
+
+def test_the_default_controllers_are_those_of_the_trained_models(tmp_path):
+    from types import SimpleNamespace
+
+    from egoframe.stage_artifacts import CHECKPOINT
+    from egoframe.stages.control import controller_names
+    from egoframe.training_plan import trained_keys
+
+    for models in ("[action_only, cnn]", "[cnn]"):  # cnn builds on action_only: both are trained either way
+        scn = load_scenario(SMOKE, [f"stages.train.models={models}"])  # the default controllers: valid
+        assert trained_keys(scn) == ["action_only", "cnn"]
+    train = tmp_path / "train"
+    for k in trained_keys(scn):  # what the train stage leaves: one checkpoint per trained model
+        (train / "models" / k).mkdir(parents=True)
+        (train / "models" / k / CHECKPOINT).write_bytes(b"")
+    assert controller_names(SimpleNamespace(scenario=scn, inputs={"train": train})) == ("open_loop", "mpc+action_only", "mpc+cnn")
+
+
+def test_an_override_is_blamed_for_the_keys_it_brings_and_a_list_wants_an_index():
+    line = _refused(SMOKE, "stages.contrl", "did you mean 'control'", overrides=("stages.contrl.episodes=2",))
+    assert line.startswith("--set:"), line
+    with pytest.raises(ConfigError, match=r"'textures' is a list of \d+ items: give an index, e\.g\. textures\.0"):
+        load_scenario(SMOKE, ["textures.x.size=3"])
+    with pytest.raises(ConfigError, match=r"index 9 is out of range \('textures' has \d+ items\)"):
+        load_scenario(SMOKE, ["textures.9.size=3"])
+
+
+def test_a_yaml_1_1_exponent_says_how_to_write_it():
+    line = _refused(SMOKE, "stages.collect.sigma", "YAML reads 1e-1 as text: write 1.0e-1", overrides=("stages.collect.sigma=1e-1",))
+    assert load_scenario(SMOKE, ["stages.collect.sigma=1.0e-1"]).stages.collect.sigma == pytest.approx(0.1), line
+    _refused(SMOKE, "write 1.25e+3", overrides=("stages.collect.sigma=1.25e3",))  # the user's own digits, not rounded
+    assert load_scenario(SMOKE, ["stages.collect.sigma=1.25e+3"]).stages.collect.sigma == 1250.0
+    quoted = _refused(SMOKE, "stages.collect.sigma", "got str '10'", overrides=('stages.collect.sigma="10"',))
+    assert "YAML reads" not in quoted  # quotes, not the exponent rule: no advice about exponents
+    _refused(SMOKE, "got str '1.0e-1'", "it is quoted", overrides=('stages.collect.sigma="1.0e-1"',))
+
+
+@attrs.frozen
+class _Nested:
+    pairs: tuple[tuple[float, float], ...] = ()
+    by_name: dict[str, tuple[float, ...]] = attrs.field(factory=dict)
+
+
+def test_a_string_in_a_nested_collection_is_named_not_split():
+    """A third party's config with collections in collections gets the same guard at every level."""
+    assert structure({"pairs": [[1, 2], "ab"]}, _Nested)[1] == [(("pairs", 1), "expected a list, got str 'ab' (a list of one is written [ab])")]
+    assert structure({"by_name": {"a": "xyz"}}, _Nested)[1][0][0] == ("by_name", "a")
+    assert structure({"by_name": {"a": [1, "q"]}}, _Nested)[1] == [(("by_name", "a", 1), "expected a number, got str 'q'")]
+    assert structure({"pairs": [[1, 2]], "by_name": {"a": [3]}}, _Nested) == (_Nested(((1.0, 2.0),), {"a": (3.0,)}), [])

@@ -69,7 +69,12 @@ def controller_names(ctx: StageContext) -> tuple[str, ...]:
     scn = ctx.scenario
     names = scn.stages.control.controllers
     if names is None:
-        names = ("open_loop",) + tuple(f"mpc+{k}" for k, spec in scn.models.items() if not offline_only(spec))
+        from ..stage_artifacts import trained_in
+
+        folder = (getattr(ctx, "inputs", None) or {}).get("train")
+        trained = trained_in(folder) if folder is not None else None  # stages.train.models may leave some out
+        names = ("open_loop",) + tuple(f"mpc+{k}" for k, spec in scn.models.items()
+                                       if not offline_only(spec) and (trained is None or k in trained))
     for n in names:
         try:
             kind, model = parse_controller(n)

@@ -26,35 +26,7 @@ import attrs
 from ..errors import ConfigError
 from ..seeding import derive_seed
 from ..stage_artifacts import CHECKPOINT, FINITE_ARRAYS, load_model, load_split  # noqa: F401 - re-exported
-
-def base_of(spec) -> str | None:
-    return getattr(spec.config, "base", None) if spec.config is not None else None
-
-
-def training_order(models: dict[str, Any], only: tuple[str, ...] | None = None) -> list[str]:
-    """Model keys with every base before the models that name it; checks the bases exist."""
-    wanted = list(models) if only is None else list(only)
-    for k in wanted:
-        if k not in models:
-            raise ConfigError(f"stages.train.models: '{k}' is not a key of models: (known: {', '.join(models)})")
-    order: list[str] = []
-
-    def visit(k: str, chain: tuple[str, ...]) -> None:
-        if k in order:
-            return
-        if k in chain:
-            raise ConfigError(f"models: base cycle {' → '.join(chain + (k,))}")
-        b = base_of(models[k])
-        if b is not None:
-            if b not in models:
-                raise ConfigError(f"models.{k}.base: '{b}' is not a key of models: (known: {', '.join(models)})")
-            visit(b, chain + (k,))
-        order.append(k)
-
-    for k in wanted:
-        visit(k, ())
-    return order
-
+from ..training_plan import base_of, trained_keys, training_order  # noqa: F401 - re-exported
 
 def _augmenters(ctx) -> list[Any]:
     out = []
