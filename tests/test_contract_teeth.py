@@ -116,6 +116,31 @@ class Undeclared(Forward):
     score_signs = None
 
 
+class ClipsInPlace(Forward):  # scores right, but clips the planner's motion array while at it
+    def reward(self, motion, state):
+        np.clip(motion, -0.01, 0.01, out=motion)
+        return super().reward(motion, state)
+
+
+class RewardCountsCalls(Forward):  # the reward drifts with a hidden call counter
+    calls = 0
+
+    def reward(self, motion, state):
+        self.calls += 1
+        return super().reward(motion, state) + 0.001 * self.calls
+
+
+class ArrivedOnceItMoves(Forward):  # "arrived" everywhere but exactly at the start
+    def arrived(self, state):
+        return bool(state.x != 0 or state.y != 0 or state.yaw != 0)
+
+
+class Unpicklable(Forward):
+    def __init__(self, config):
+        super().__init__(config)
+        self.hook = lambda: None
+
+
 def test_a_reward_nan_only_for_large_turns_is_caught():
     with pytest.raises(AssertionError, match=r"reward is nan for the motion dyaw = \+3\.14 .* must be finite for every motion"):
         check_task(lambda: NanOnBigTurns(TaskConfig()))
@@ -134,6 +159,17 @@ def test_the_declared_direction_is_checked_generically():
     with pytest.warns(UserWarning, match="declares no reward_signs"):
         check_task(lambda: Undeclared(TaskConfig()))
     check_task(lambda: Forward(TaskConfig()))  # the built-in declares its direction and passes
+
+
+def test_a_reward_that_edits_its_input_drifts_with_calls_or_does_not_pickle_is_caught():
+    with pytest.raises(AssertionError, match="changed its motion argument in place"):
+        check_task(lambda: ClipsInPlace(TaskConfig()))
+    with pytest.raises(AssertionError, match="another value for the same motions on a second call"):
+        check_task(lambda: RewardCountsCalls(TaskConfig()))
+    with pytest.raises(AssertionError, match="does not pickle"):
+        check_task(lambda: Unpicklable(TaskConfig()))
+    with pytest.raises(AssertionError, match="a step's wobble from the start"):
+        check_task(lambda: ArrivedOnceItMoves(TaskConfig()))
 
 
 def test_a_task_that_claims_a_vectorised_state_but_reads_one_pose_is_caught():

@@ -7,8 +7,9 @@
 What :func:`check_task` tests, and why:
 
 * **Shape, determinism, row independence** — ``reward`` gives (N,) for (N, 6) motions, the
-  same for the same input on a fresh instance, each row's reward independent of the batch
-  (the planner scores candidates in batches of any size), (0,) for an empty batch; the
+  same for the same input on a second call and on a fresh instance, each row's reward
+  independent of the batch (the planner scores candidates in batches of any size), (0,) for an
+  empty batch, and leaves its motion argument as it was (the planner reuses that array); the
   instance pickles (executors ship it).
 * **Finite everywhere the planner goes** — a reward that is NaN for a few motions poisons the
   planner's choice only on those steps, which a random batch rarely hits. Every row of a grid
@@ -35,8 +36,9 @@ What :func:`check_task` tests, and why:
 * **Episode metrics** — :meth:`~egoframe.interfaces.Task.episode_metrics`, when given, returns
   a dict of finite numbers, deterministic, with the same names for every episode.
 * **Arrival** — :meth:`~egoframe.interfaces.Task.arrived`, when given, answers a bool, the same
-  on a fresh instance, for ordinary and extreme states, and is False at the episode's start (a
-  task accomplished before the first step would make the controller stand for the whole episode).
+  on a fresh instance, for ordinary and extreme states, and is False at the episode's start and
+  within 2 cm of it (a task accomplished before the first step would make the controller stand for
+  the whole episode).
 * **Settling** — :meth:`~egoframe.interfaces.Task.settled`, when given, answers a bool, the same on
   a fresh instance (for ordinary and extreme states, and around the goal of a task that has a
   ``goal``), and is False at the episode's start whether the planned step goes nowhere or a few
@@ -94,6 +96,11 @@ PROBE_STATES = (
     TaskState(1000.0, -1000.0, 100.0),
     TaskState(-1000.0, 1000.0, -100.0),
 )
+
+
+#: poses within a step's wobble (2 cm, 0.1 rad) of the start: no task may count itself arrived there
+NEAR_START = tuple(TaskState(dx, dy, dyaw) for dx, dy, dyaw in
+                   ((0.02, 0.0, 0.0), (-0.02, 0.0, 0.1), (0.0, 0.02, -0.1), (0.0, -0.02, 0.0), (0.014, 0.014, 0.05)))
 
 
 def declared_signs(task: Task, expect: Any = None) -> tuple[dict[str, float] | None, dict[str, float] | None]:
@@ -171,15 +178,27 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
     """Run the Task contract (module docstring) on a task built by ``factory``."""
     task = factory()
     assert isinstance(task, Task), f"factory returned {type(task).__name__}, not a Task"
-    pickle.loads(pickle.dumps(task))
+    try:
+        pickle.loads(pickle.dumps(task))
+    except Exception as exc:  # noqa: BLE001 - whatever pickling raises, the task fails the contract
+        raise AssertionError(f"the task does not pickle ({type(exc).__name__}: {exc}): executors ship it to worker "
+                             "processes; keep its state in plain attributes (no lambdas, open files or local classes)") from exc
     gen = np.random.default_rng(seed)
     motion = gen.normal(0.0, 0.02, size=(17, 6))
     for st in PROBE_STATES[:3]:
+        before = motion.copy()
         r = np.asarray(task.reward(motion, st))
+        assert np.array_equal(motion, before), (
+            "reward changed its motion argument in place: the planner reuses that array after scoring (the tilt cost, the "
+            "turn toward a goal, the pose integration), so a reward must work on a copy")
         assert r.shape == (17,), f"reward returned shape {r.shape}, expected (17,)"
         assert np.all(np.isfinite(r)), f"reward is not finite for small random motions from {st}"
+        again = np.asarray(task.reward(motion, st))
+        assert np.array_equal(r, again), (
+            "reward gives another value for the same motions on a second call: a reward must not depend on how often it was "
+            "called (a planner calls it many times per step)")
         r2 = np.asarray(factory().reward(motion.copy(), st))
-        assert np.array_equal(r, r2), "reward is not deterministic"
+        assert np.array_equal(r, r2), "reward is not deterministic: a fresh instance gives another value for the same motions"
         # row independence: the reward of a row does not depend on the other rows
         r1 = np.asarray(task.reward(motion[3:4], st))
         assert np.allclose(r1, r[3:4]), "reward of one row depends on the other rows of the batch"
@@ -278,6 +297,9 @@ def _check_arrived(task: Task, factory: Callable[[], Task]) -> None:
         assert a == factory().arrived(st), "arrived is not deterministic"
     assert not fn(TaskState()), ("arrived(TaskState()) is True: the task is accomplished at the episode's start, so a "
                                  "controller would stand for the whole episode")
+    for st in NEAR_START:
+        assert not fn(st), (f"arrived({st}) is True, a step's wobble from the start: the task is as good as accomplished "
+                            "before the robot walks, so a controller would stand after its first step")
 
 
 def _check_settled(task: Task, factory: Callable[[], Task]) -> None:
