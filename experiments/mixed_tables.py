@@ -16,6 +16,7 @@ and the control scores with the run's paired comparisons. The block between
 from __future__ import annotations
 
 import argparse
+import shlex
 import json
 import sys
 from pathlib import Path
@@ -28,7 +29,7 @@ sys.path.insert(0, str(REPO))  # a source checkout without an install
 from egoframe.records import MOTION_NAMES  # noqa: E402
 from egoframe.stage_artifacts import load_split  # noqa: E402
 from egoframe.stats import compare_predictions  # noqa: E402
-from experiments.study_tables import _minutes, _stage_seconds, replace_block  # noqa: E402
+from experiments.study_tables import _minutes, _stage_seconds, check_run, replace_block  # noqa: E402
 
 OUTPUTS = ("dx", "dy", "dyaw")
 N_BOOT = 2000
@@ -136,10 +137,10 @@ def main() -> int:
     ap.add_argument("run", type=Path, help="a finished run folder of scenarios/forward_mixed.yaml")
     ap.add_argument("--doc", type=Path, default=REPO / "docs" / "terrain.md")
     args = ap.parse_args()
-    if not (args.run / "metrics.json").is_file():
-        print(f"mixed_tables: no metrics.json in {args.run} (run the scenario first)", file=sys.stderr)
-        return 2
-    cmd = f"python experiments/mixed_tables.py runs/{args.run.parent.name}/{args.run.name}"
+    check_run(args.run, "mixed_tables", lambda scn: None if any(
+        isinstance(t, dict) and t.get("plugin") == "patches" for t in scn.get("textures") or []) else
+        f"is a run of scenario {scn.get('name')!r}, whose ground is not the patches terrain of scenarios/forward_mixed.yaml")
+    cmd = "python experiments/mixed_tables.py " + shlex.join(sys.argv[1:])
     replace_block(args.doc, "mixed", block(args.run, cmd))
     print(f"wrote the mixed block of {args.doc}")
     return 0

@@ -84,13 +84,11 @@ class StanceFrom:
         return np.zeros(np.shape(nominal)[-1]) if t >= self.at else np.clip(np.asarray(nominal, np.float64)[0], -1, 1)
 
 
-def bootstrap_mean(x, n_boot=4000, seed=0):
-    x = np.asarray(x, np.float64)
-    if not len(x):
-        return [float("nan")] * 3
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), (n_boot, len(x)))].mean(axis=1)
-    return [float(x.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))]
+def mean_ci(x) -> list[float]:
+    """[mean, lo, hi] of the values (95 % bootstrap, :func:`egoframe.stats.mean_interval`); NaNs when empty."""
+    from egoframe.stats import mean_interval
+
+    return [float("nan")] * 3 if not len(x) else list(mean_interval(np.asarray(x, np.float64)))
 
 
 def render(doc) -> str:
@@ -290,11 +288,11 @@ def main() -> int:
             run_control_episode(world.sim, world.schedule, StanceFrom(at), gait, seed=int(sd), steps=acfg.steps, task=task, texture=texture)
             for sd in seeds)) for at in stance_from}
         bar.update(len(stance_from) * len(seeds))
-        return {"falls": sum(e["fell"] for e in plain), "y": bootstrap_mean([e["y"] for e in plain]), "detection": detection,
+        return {"falls": sum(e["fell"] for e in plain), "y": mean_ci([e["y"] for e in plain]), "detection": detection,
                 "stance_from": window,
                 "reflex": {"episodes": len(with_reflex), "falls": sum(e["fell"] for e in with_reflex),
                            "trip_steps": [int(e["tripped_at"]) for e in with_reflex if e["tripped_at"] is not None],
-                           "y": bootstrap_mean([e["y"] for e in with_reflex])}}
+                           "y": mean_ci([e["y"] for e in with_reflex])}}
 
     doc = {"run": str(args.run), "settings": {
         "monitor": det.monitor, "model": acfg.model, "statistic": det.statistic, "margin": det.threshold_margin, "lead": args.lead,

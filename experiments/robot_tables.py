@@ -10,6 +10,7 @@ is touched. The block names the command and the runs that made it.
 from __future__ import annotations
 
 import argparse
+import shlex
 import json
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # a source checkout without an install
 
-from experiments.study_tables import _minutes, _stage_seconds, replace_block  # noqa: E402
+from experiments.study_tables import _minutes, _stage_seconds, check_run, replace_block  # noqa: E402
 
 OUTPUT = "dy"  # forward velocity: what the forward task is scored on
 
@@ -127,11 +128,10 @@ def main() -> int:
     ap.add_argument("runs", nargs="+", type=Path, help="finished run folders of the robot scenarios")
     ap.add_argument("--doc", type=Path, default=REPO / "docs" / "world.md")
     args = ap.parse_args()
-    missing = [r for r in args.runs if not (r / "metrics.json").is_file()]
-    if missing:
-        print(f"robot_tables: no metrics.json in {', '.join(map(str, missing))} (run the scenario first)", file=sys.stderr)
-        return 2
-    cmd = "python experiments/robot_tables.py " + " ".join(f"runs/{r.parent.name}/{r.name}" for r in args.runs)
+    for r in args.runs:
+        check_run(r, "robot_tables", lambda scn: None if (scn.get("simulator") or {}).get("plugin") not in (None, "dart") else
+                  "is a run of the built-in dart quadruped, not of a URDF robot scenario (scenarios/a1_forward.yaml and the like)")
+    cmd = "python experiments/robot_tables.py " + shlex.join(sys.argv[1:])
     replace_block(args.doc, "robots", block(args.runs, cmd))
     print(f"wrote the robots block of {args.doc}")
     return 0
