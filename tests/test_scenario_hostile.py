@@ -529,3 +529,20 @@ def test_a_string_in_a_nested_collection_is_named_not_split():
     assert structure({"by_name": {"a": "xyz"}}, _Nested)[1][0][0] == ("by_name", "a")
     assert structure({"by_name": {"a": [1, "q"]}}, _Nested)[1] == [(("by_name", "a", 1), "expected a number, got str 'q'")]
     assert structure({"pairs": [[1, 2]], "by_name": {"a": [3]}}, _Nested) == (_Nested(((1.0, 2.0),), {"a": (3.0,)}), [])
+
+
+@pytest.mark.parametrize(("scenario", "override", "pieces"), [
+    ("smoke.yaml", "tasks.0.a=-5", ("tasks.0.a", "must be > 0")),
+    ("smoke.yaml", "tasks.0.a=0", ("tasks.0.a", "must be > 0")),
+    ("smoke.yaml", "tasks.0.b=-1", ("tasks.0.b", "must be >= 0")),
+    ("goto_grass.yaml", "tasks.0.goal=[1000, 0]", ("tasks.0.goal", "1000 m away", "at most 100 m")),
+    ("goto_grass.yaml", "tasks.0.distance=101", ("tasks.0.distance", "<= 100")),
+])
+def test_task_weights_keep_their_sign_and_a_goal_its_reach(scenario, override, pieces):
+    """A negative score weight would reward the opposite motion, and a goal given as [ahead, left]
+    meets the same 100 m cap as one given by its distance."""
+    _refused(REPO / "scenarios" / scenario, *pieces, overrides=(override,))
+
+
+def test_the_farthest_goal_is_fine():
+    load_scenario(REPO / "scenarios" / "goto_grass.yaml", ["tasks.0.goal=[60, -80]"])

@@ -6,6 +6,9 @@ import attrs
 
 from egoframe.config import check_cross_fields, field
 
+#: the farthest goal, m (about 50 times what an episode of the built-in robot walks)
+MAX_GOAL_M = 100.0
+
 
 @attrs.frozen
 class TaskConfig:
@@ -25,8 +28,8 @@ class TaskConfig:
     ``−a·y − b·|yaw|`` (a = b = 10 as in the supplement).
     """
 
-    a: float = field(10.0, "score constant a of eqs. 8-11 (displacement weight / turn offset)")
-    b: float = field(10.0, "score constant b of eqs. 8-11 (heading weight)")
+    a: float = field(10.0, "score constant a of eqs. 8-11 (displacement weight / turn offset)", gt=0)
+    b: float = field(10.0, "score constant b of eqs. 8-11 (heading weight; 0: the heading does not count)", ge=0)
     progress_weight: float = field(2.0, "weight of the forward (or backward) step displacement in the reward (eqs. 4, 7: 2)", ge=0)
     lateral_weight: float = field(1.0, "weight of |dx| (sideways drift) in the walking rewards (eqs. 4, 7: 1)", ge=0)
     heading_weight: float = field(
@@ -53,10 +56,10 @@ class GotoConfig:
     away from the goal (its closest approach by its own account).
     """
 
-    distance: float = field(1.5, "distance of the goal from the start, m", gt=0, le=100)
+    distance: float = field(1.5, "distance of the goal from the start, m", gt=0, le=MAX_GOAL_M)
     bearing: float = field(0.0, "bearing of the goal, degrees (0: straight ahead; positive: to the left)", ge=-180, le=180)
     goal: tuple[float, float] | None = field(
-        None, "the goal as [ahead, left] metres in the start heading frame (overrides distance and bearing)")
+        None, "the goal as [ahead, left] metres in the start heading frame, at most 100 m away (overrides distance and bearing)")
     radius: float = field(0.3, "success radius around the goal, m", gt=0)
     stop_distance: float = field(
         0.1, "the controller stops and stands once its own estimate is this close to the goal, m (0: it never stops)", ge=0)
@@ -80,6 +83,8 @@ class GotoConfig:
             problems.append(("goal", f"expected [ahead, left] in metres, got {g!r}"))
         else:
             d = math.hypot(*g) if g is not None else self.distance
+            if g is not None and d > MAX_GOAL_M:
+                problems.append(("goal", f"the goal is {d:.4g} m away: at most {MAX_GOAL_M:g} m (as 'distance')"))
             if d <= self.radius:
                 problems.append(("goal" if g is not None else "distance",
                                  f"the goal ({d:.3g} m away) must lie outside the success radius ({self.radius} m)"))
