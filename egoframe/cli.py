@@ -88,7 +88,8 @@ def _parser() -> argparse.ArgumentParser:
         "compare", help="paired comparison of runs that share their test rows and episode seeds",
         description="Compare the same-named self-models (prediction on the same test rows) and controllers (scores on the "
         "same episode seeds) of two or more finished runs, replicate by replicate: the difference, its bootstrap interval and "
-        "a verdict (better / worse / no detectable difference). Runs that do not share their rows or seeds are refused.",
+        "a verdict (better / worse / no detectable difference; 'too few pairs' with one pair, 'not comparable' for NaN). "
+        "Runs that do not share their rows or seeds are refused.",
     )
     c.add_argument("runs", nargs="+", metavar="RUN", help="run folders, e.g. runs/forward_grass/<run-id>")
     c.add_argument("--terrain", default="all", help="terrain of the prediction table (a texture name, heldout_texture or all)")

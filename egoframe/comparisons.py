@@ -13,13 +13,15 @@ episode seeds) — and turns them into :class:`egoframe.stats.Comparison` record
   :func:`egoframe.stats.compare_scores`.
 
 Every interval is a percentile bootstrap at ``study.level`` (95 % by default); a verdict is
-"better"/"worse" only when the interval excludes zero.
+"better"/"worse" only when the interval excludes zero, and there is none (an undefined interval
+and the reason) for a single pair or non-finite values (:meth:`egoframe.stats.Comparison.judged`).
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,7 @@ import numpy as np
 
 from .errors import ArtifactError
 from .records import MOTION_NAMES
-from .stats import Comparison, compare_scores, iqm, mean_interval, verdict
+from .stats import Comparison, compare_scores, flipped, iqm, mean_interval, span
 
 #: the outputs every comparison reports (the supplement's Fig. 2 quantities)
 OUTPUTS = ("dx", "dy", "dyaw")
@@ -107,6 +109,15 @@ def _point(err2: np.ndarray, y: np.ndarray, metric: str) -> np.ndarray:
     return _metric_draws(err2, y, np.ones((1, len(y))), metric)[0]
 
 
+def _nan_interval(draws: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Percentile bounds over axis 0 ignoring NaN draws (an R² whose resample has constant targets);
+    NaN, without numpy's all-NaN warning, where every draw is NaN."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        qlo, qhi = np.nanquantile(draws, [alpha, 1 - alpha], axis=0)
+    return qlo, qhi
+
+
 def prediction_study(
     reps: Sequence[Predictions], models: Sequence[str], *, n_boot: int, level: float, seed: int = 0,
     labels: Sequence[str] | None = None,
@@ -155,7 +166,7 @@ def prediction_study(
                 draws[met][lo : lo + b] = v.mean(axis=1).reshape(b, M, d)
         summ: dict[str, tuple[float, float, float]] = {}
         for met in METRICS:
-            qlo, qhi = np.nanquantile(draws[met], [alpha, 1 - alpha], axis=0)
+            qlo, qhi = _nan_interval(draws[met], alpha)
             for i, lab in enumerate(labels):
                 for j, o in enumerate(OUTPUTS):
                     summ[f"{lab}.{met}.{o}"] = (float(point[met][i, j]), float(qlo[i, j]), float(qhi[i, j]))
@@ -164,13 +175,12 @@ def prediction_study(
         for ia, ib in itertools.combinations(range(M), 2):
             for met in METRICS:
                 diff = draws[met][:, ia] - draws[met][:, ib]
-                qlo, qhi = np.nanquantile(diff, [alpha, 1 - alpha], axis=0)
+                qlo, qhi = _nan_interval(diff, alpha)
                 for j, o in enumerate(OUTPUTS):
                     est = float(point[met][ia, j] - point[met][ib, j])
-                    hib = met == "r2"
-                    out.append((terrain, Comparison(
+                    out.append((terrain, Comparison.judged(
                         a=labels[ia], b=labels[ib], metric=f"{met}.{o}", diff=est, lo=float(qlo[j]), hi=float(qhi[j]), level=level,
-                        higher_is_better=hib, verdict=verdict(float(qlo[j]), float(qhi[j]), hib), n=n_rows, replicates=R,
+                        higher_is_better=met == "r2", n=n_rows, replicates=R,
                     )))
     return summary, out
 
@@ -236,7 +246,7 @@ def _oriented(c: Comparison, a: str, b: str) -> Comparison:
     if (c.a, c.b) == (a, b):
         return c
     p = None if c.p_improvement is None else 1.0 - c.p_improvement
-    return attrs.evolve(c, a=a, b=b, diff=-c.diff, lo=-c.hi, hi=-c.lo, verdict=verdict(-c.hi, -c.lo, c.higher_is_better), p_improvement=p)
+    return attrs.evolve(c, a=a, b=b, diff=-c.diff, lo=-c.hi, hi=-c.lo, verdict=flipped(c.verdict), p_improvement=p)
 
 
 def find(cmps: Sequence[tuple[str, Comparison]], group: str, a: str, b: str, metric: str | None = None) -> Comparison | None:
@@ -249,8 +259,8 @@ def find(cmps: Sequence[tuple[str, Comparison]], group: str, a: str, b: str, met
 def _cell(c: Comparison | None, fmt: str = "{:+.3f}") -> str:
     if c is None:
         return "—"
-    word = {"better": "**better**", "worse": "**worse**"}.get(c.verdict, "no detectable difference")
-    return f"{fmt.format(c.diff)} [{fmt.format(c.lo)}, {fmt.format(c.hi)}] {word}"
+    word = {"better": "**better**", "worse": "**worse**"}.get(c.verdict, c.verdict)
+    return f"{span(c.diff, c.lo, c.hi, fmt)} {word}"
 
 
 def markdown(pred_summary, pred_cmp, ctrl_summary, ctrl_cmp, *, replicates: int, level: float, n_boot: int,

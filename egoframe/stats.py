@@ -34,6 +34,11 @@ ever built (see :func:`weighted_metric`).
 **Verdict.** At ``level`` (default 95 %), an interval entirely on the good side of zero reads
 "better", entirely on the bad side "worse", and one that contains zero "no detectable
 difference" -- not "equal": with more episodes or replicates a small difference may yet show.
+Two samples support no reading, and their interval is reported as undefined (NaN bounds): fewer
+than :data:`MIN_PAIRS` paired observations (one pair resamples to itself, a zero-width interval
+that would read "better" for any non-zero difference), "too few pairs (n=1) for an interval"; and
+a non-finite difference or bound (a model that predicts NaN, an R² of constant targets), "not
+comparable (non-finite values)". :meth:`Comparison.judged` builds every comparison this way.
 
 **Other summaries.** :func:`iqm` is rliable's interquartile mean (the mean of the middle 50 %
 of scores, robust to a few failed episodes yet less noisy than the median).
@@ -54,6 +59,8 @@ import numpy as np
 LEVEL = 0.95
 N_BOOT = 2000
 VERDICTS = ("better", "worse", "no detectable difference")
+NOT_COMPARABLE = "not comparable (non-finite values)"
+MIN_PAIRS = 2  # fewest paired observations (units × replicates) whose bootstrap interval is read
 
 _CHUNK = 250  # bootstrap draws per chunk in compare_predictions (bounds memory)
 _MAX_GATHER = 1 << 22  # most elements gathered at once by the two-level bootstrap of means
@@ -72,17 +79,17 @@ class Comparison:
     hi: float
     level: float
     higher_is_better: bool
-    verdict: str  # A relative to B, one of VERDICTS
+    verdict: str  # A relative to B: one of VERDICTS, or why there is none (see `verdict`)
     n: int  # paired units (episodes or test rows) per replicate
     replicates: int
     p_improvement: float | None = None  # P(A beats B) over paired units; None for prediction metrics
 
     def to_flat(self, prefix: str) -> dict[str, float | str]:
-        """Flat ``{f"{prefix}.diff": ..., ...}`` entries for a metrics table."""
+        """Flat ``{f"{prefix}.diff": ..., ...}`` entries for a metrics table; a difference or bound
+        that is not finite (an undefined interval) is left out rather than written as NaN."""
         flat: dict[str, float | str] = {
-            f"{prefix}.diff": self.diff,
-            f"{prefix}.lo": self.lo,
-            f"{prefix}.hi": self.hi,
+            f"{prefix}.{k}": v for k, v in (("diff", self.diff), ("lo", self.lo), ("hi", self.hi)) if np.isfinite(v)}
+        flat |= {
             f"{prefix}.verdict": self.verdict,
             f"{prefix}.n": self.n,
             f"{prefix}.replicates": self.replicates,
@@ -91,25 +98,59 @@ class Comparison:
             flat[f"{prefix}.p_improvement"] = self.p_improvement
         return flat
 
+    @classmethod
+    def judged(cls, *, diff: float, lo: float, hi: float, higher_is_better: bool, n: int, replicates: int, **fields) -> Comparison:
+        """The comparison with its verdict read from the interval (:func:`verdict`); an interval that
+        supports no reading (too few pairs, non-finite values) is reported as undefined, NaN bounds."""
+        v = verdict(lo, hi, higher_is_better, diff=diff, pairs=n * replicates)
+        if v not in VERDICTS:
+            lo = hi = float("nan")
+        return cls(diff=float(diff), lo=float(lo), hi=float(hi), higher_is_better=bool(higher_is_better), verdict=v, n=n,
+                   replicates=replicates, **fields)
+
     def describe(self, fmt: str = "{:.3g}") -> str:
-        """E.g. ``"+0.12 [95 % CI +0.03, +0.21] → better"``."""
+        """E.g. ``"+0.12 [95 % CI +0.03, +0.21] → better"``; without the bracket when the interval is undefined."""
 
         def signed(v: float) -> str:
             s = fmt.format(v)
             return s if s[:1] in "+-" or not np.isfinite(v) else "+" + s
 
+        if not (np.isfinite(self.lo) and np.isfinite(self.hi)):
+            return f"{signed(self.diff)} → {self.verdict}"
         return f"{signed(self.diff)} [{self.level * 100:g} % CI {signed(self.lo)}, {signed(self.hi)}] → {self.verdict}"
 
 
-def verdict(lo: float, hi: float, higher_is_better: bool) -> str:
-    """Read an interval of A - B: entirely above 0, entirely below 0, or containing 0 (or not finite)."""
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return VERDICTS[2]
+def too_few_pairs(pairs: int) -> str:
+    """The verdict on fewer than MIN_PAIRS paired observations."""
+    return f"too few pairs (n={pairs}) for an interval"
+
+
+def verdict(lo: float, hi: float, higher_is_better: bool, *, diff: float = 0.0, pairs: int = MIN_PAIRS) -> str:
+    """Read an interval of A - B: entirely above 0, entirely below 0, or containing 0 -- one of
+    VERDICTS; or, when it supports no reading, why: :func:`too_few_pairs` for fewer than MIN_PAIRS
+    paired observations, NOT_COMPARABLE for a non-finite difference or bound."""
+    if pairs < MIN_PAIRS:
+        return too_few_pairs(pairs)
+    if not np.isfinite([diff, lo, hi]).all():
+        return NOT_COMPARABLE
     if lo > 0:
         return VERDICTS[0] if higher_is_better else VERDICTS[1]
     if hi < 0:
         return VERDICTS[1] if higher_is_better else VERDICTS[0]
     return VERDICTS[2]
+
+
+def flipped(v: str) -> str:
+    """The verdict of B vs A, given A vs B's: better and worse swap, every other verdict holds."""
+    return {VERDICTS[0]: VERDICTS[1], VERDICTS[1]: VERDICTS[0]}.get(v, v)
+
+
+def span(diff: float, lo: float, hi: float, fmt: str = "{:+.3f}") -> str:
+    """``diff [lo, hi]`` in ``fmt``; the difference alone when the interval is undefined (not finite)."""
+    d = fmt.format(diff) if np.isfinite(diff) else str(float(diff))
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return d
+    return f"{d} [{fmt.format(lo)}, {fmt.format(hi)}]"
 
 
 def _check_boot(n_boot: int, level: float) -> None:
@@ -185,7 +226,7 @@ def compare_scores(
     lo, hi = _interval(_two_level_means(d, int(n_boot), np.random.default_rng(seed)), level)
     signed = d if higher_is_better else -d
     p_improvement = float(np.mean((signed > 0) + 0.5 * (signed == 0)))
-    return Comparison(
+    return Comparison.judged(
         a=a,
         b=b,
         metric=metric,
@@ -193,8 +234,7 @@ def compare_scores(
         lo=float(lo),
         hi=float(hi),
         level=float(level),
-        higher_is_better=bool(higher_is_better),
-        verdict=verdict(lo, hi, higher_is_better),
+        higher_is_better=higher_is_better,
         n=d.shape[1],
         replicates=d.shape[0],
         p_improvement=p_improvement,
@@ -280,7 +320,7 @@ def compare_predictions(
     lo, hi = _interval(stats, level)
 
     return [
-        Comparison(
+        Comparison.judged(
             a=a,
             b=b,
             metric=f"{metric}.{name}",
@@ -289,7 +329,6 @@ def compare_predictions(
             hi=float(hi[j]),
             level=float(level),
             higher_is_better=higher,
-            verdict=verdict(lo[j], hi[j], higher),
             n=n,
             replicates=r,
         )

@@ -93,7 +93,7 @@ def block(run: Path, cmd: str) -> str:
             ea = np.asarray(pred[f"pred/{a}"], np.float64)[idx][:, cols] - y
             eb = np.asarray(pred[f"pred/{b}"], np.float64)[idx][:, cols] - y
             cmps = compare_predictions(a, b, ea, eb, y, metric="r2", outputs=OUTPUTS, n_boot=N_BOOT, seed=1)
-            cells = [f"{c.diff:+.3f} [{c.lo:+.3f}, {c.hi:+.3f}] {('**' + c.verdict + '**') if c.verdict in ('better', 'worse') else 'no detectable difference'}"
+            cells = [f"{c.diff:+.3f} [{c.lo:+.3f}, {c.hi:+.3f}] {('**' + c.verdict + '**') if c.verdict in ('better', 'worse') else c.verdict}"
                      for c in cmps]
             lines.append(f"| {a} − {b} | " + " | ".join(cells) + " |")
         for vis, base, oracle in (("cnn", "action_only", "friction_oracle"), ("cnn_imu", "imu_ekf", "friction_oracle_imu")):

@@ -25,8 +25,6 @@ from egoframe.stats import Comparison, compare_predictions, compare_scores, iqm,
         (-0.1, 0.3, True, "no detectable difference"),
         (0.0, 0.3, True, "no detectable difference"),
         (0.0, 0.0, False, "no detectable difference"),
-        (float("nan"), 0.3, True, "no detectable difference"),
-        (0.1, float("inf"), True, "no detectable difference"),
     ],
 )
 def test_verdict(lo, hi, higher, expected):

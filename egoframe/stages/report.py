@@ -205,7 +205,7 @@ def controllers_of(metrics: dict[str, Any], task: str) -> list[str]:
 def comparison(metrics: dict[str, Any], prefix: str, a: str, b: str, suffix: str = "") -> dict[str, Any] | None:
     """``compare.…`` entry ``<prefix>.<a>_vs_<b><suffix>`` stated as a vs b, whichever order it
     was computed in: {diff, lo, hi, verdict}; None when absent."""
-    from ..stats import VERDICTS
+    from ..stats import flipped
 
     for x, y, sign in ((a, b, 1.0), (b, a, -1.0)):
         key = f"{prefix}.{x}_vs_{y}{suffix}"
@@ -214,7 +214,7 @@ def comparison(metrics: dict[str, Any], prefix: str, a: str, b: str, suffix: str
             v = metrics[f"{key}.verdict"]
             if sign < 0:
                 d, lo, hi = -d, -hi, -lo
-                v = {VERDICTS[0]: VERDICTS[1], VERDICTS[1]: VERDICTS[0]}.get(v, v)
+                v = flipped(v)
             return {"diff": d, "lo": lo, "hi": hi, "verdict": v}
     return None
 
@@ -224,9 +224,19 @@ def _iv(m: float, lo: float, hi: float, fmt: str = "{:.3f}") -> str:
 
 
 def _verdict_words(c: dict[str, Any], fmt: str) -> str:
+    from ..stats import span
+
     v = c["verdict"]
     word = {"better": "**better**", "worse": "**worse**"}.get(v, v)
-    return f"{fmt.format(c['diff'])} [{fmt.format(c['lo'])}, {fmt.format(c['hi'])}], {word}"
+    return f"{span(c['diff'], c['lo'], c['hi'], fmt)}, {word}"
+
+
+def _against(verdict: str) -> str:
+    """How the best stands against the runner-up, by the verdict of their comparison."""
+    from ..stats import VERDICTS
+
+    words = {VERDICTS[0]: "it beats", VERDICTS[1]: "it is worse than", VERDICTS[2]: "it does not detectably beat"}
+    return words.get(verdict, "it cannot be ranked against")
 
 
 def best_model(metrics: dict[str, Any], models: list[str]) -> tuple[str, str | None] | None:
@@ -320,7 +330,7 @@ def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
             if r is not None:
                 cmps = {o: comparison(metrics, "compare.prediction.all", b, r, f".r2.{o}") for o in OUTPUTS}
                 if cmps["dy"] is not None:
-                    beats = {"better": "it beats", "worse": "it is worse than"}.get(cmps["dy"]["verdict"], "it does not detectably beat")
+                    beats = _against(cmps["dy"]["verdict"])
                     text += (f"; {beats} the runner-up `{r}`: R² difference dy {_verdict_words(cmps['dy'], '{:+.3f}')}"
                              + "".join(f"; {o} {_verdict_words(c, '{:+.3f}')}" for o, c in cmps.items() if o != "dy" and c))
                 else:
@@ -359,7 +369,7 @@ def summary_md(ctx: StageContext, metrics: dict[str, Any], plots: dict[str, list
             if r is not None:
                 c = comparison(metrics, f"compare.control.{task}", b, r)
                 if c is not None:
-                    beats = {"better": "it beats", "worse": "it is worse than"}.get(c["verdict"], "it does not detectably beat")
+                    beats = _against(c["verdict"])
                     text += f"; {beats} the runner-up `{r}`: paired difference {_verdict_words(c, '{:+.2f}')}"
             lines += [text + ".", ""]
     else:
