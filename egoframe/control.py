@@ -38,6 +38,7 @@ import attrs
 import numpy as np
 
 from . import planar
+from .errors import PluginError
 from .interfaces import Planner, ScoreFn, SelfModel, Simulator, Task, TaskState
 from .records import Observation, motion_target
 from .rollout import StepController, run_steps
@@ -119,6 +120,17 @@ def goal_turn(goal: Sequence[float], state: TaskState, dyaw: np.ndarray) -> np.n
     return fade * (err(np.asarray(state.yaw, np.float64)) - err(state.yaw + np.asarray(dyaw, np.float64)))
 
 
+def _finite_motion(motion: np.ndarray, model: SelfModel, method: str) -> np.ndarray:
+    """``motion``, or a PluginError naming the model when a prediction is NaN or infinite: the
+    planner would rank such candidates last without a word and plan blind."""
+    bad = ~np.isfinite(motion)
+    if bad.any():
+        raise PluginError(f"self-model {getattr(model, 'name', type(model).__name__)!r}: {method} gave NaN or infinite motion "
+                          f"for {int(bad.any(axis=-1).sum())} of {len(motion)} candidate steps; predictions must be finite "
+                          "(egoframe.testing.check_self_model probes for this)")
+    return motion
+
+
 def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: float = 1.0, score_on: str = "step",
                   tilt_cost: float = 0.0, goal_heading: float = 0.0) -> ScoreFn:
     """A :data:`ScoreFn` over action sequences (N, H, n_joints): the sum over the horizon of the
@@ -158,12 +170,12 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
             motion = np.asarray(model.predict_span(seqs[:, 0]), dtype=np.float64)
             if motion.shape != (n, 6):
                 raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
-            return reward(motion, state)
+            return reward(_finite_motion(motion, model, "predict_span"), state)
         # every step of every sequence has the same context: one batched prediction of all N·H steps
         motions = np.asarray(model.predict(seqs.reshape(n * horizon, seqs.shape[2])), dtype=np.float64)
         if motions.shape != (n * horizon, 6):
             raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motions.shape}, expected ({n * horizon}, 6)")
-        motions = motions.reshape(n, horizon, 6)
+        motions = _finite_motion(motions, model, "predict").reshape(n, horizon, 6)
         total = np.array(reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose
         vectorised = getattr(task, "vectorised_state", False)  # (a duck-typed task may lack the attribute)

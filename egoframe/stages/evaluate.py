@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..dataset import control_dt_of
+from ..errors import PluginError
 from ..records import MOTION_NAMES
 from ..stage_artifacts import CHECKPOINT, load_model, load_split
 
@@ -88,6 +89,24 @@ def _trajectory(ds, rows: np.ndarray, n: int) -> np.ndarray:
     return np.sort(r)[:n]
 
 
+def checked_predictions(pred, key: str, plugin: str, n: int) -> np.ndarray:
+    """``pred`` as an (n, 6) float array, or a PluginError naming the model when its shape is
+    another or a value is NaN or infinite (every metric and figure after it would be meaningless)."""
+    try:
+        out = np.asarray(pred, np.float64)
+    except (TypeError, ValueError) as exc:
+        raise PluginError(f"self-model {key!r} (plugin {plugin!r}): predict_rows returned no numeric array ({exc})") from None
+    if out.shape != (n, len(MOTION_NAMES)):
+        raise PluginError(f"self-model {key!r} (plugin {plugin!r}): predict_rows gave shape {out.shape} for {n} rows, "
+                          f"want {(n, len(MOTION_NAMES))} (one {'/'.join(MOTION_NAMES)} row per row asked)")
+    bad = ~np.isfinite(out)
+    if bad.any():
+        raise PluginError(f"self-model {key!r} (plugin {plugin!r}): predict_rows gave {int(bad.any(axis=1).sum())} of {n} rows "
+                          "with NaN or infinite values; predictions must be finite (egoframe.testing.check_self_model probes "
+                          "for this)")
+    return out
+
+
 def run(ctx) -> None:
     ds, split = load_split(ctx.inputs["collect"])
     train_dir = Path(ctx.inputs["train"])
@@ -99,7 +118,7 @@ def run(ctx) -> None:
     for key in keys:
         model = load_model(ctx.registry, ctx.scenario, train_dir, key)
         ctx.log.info("evaluating %s on %d rows", key, len(all_rows))
-        preds[key] = np.asarray(model.predict_rows(ds, all_rows))
+        preds[key] = checked_predictions(model.predict_rows(ds, all_rows), key, ctx.scenario.models[key].plugin, len(all_rows))
     flat: dict[str, float] = {}
     for terrain, rows in subsets.items():
         pos = np.searchsorted(all_rows, rows)

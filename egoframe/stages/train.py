@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import attrs
+import numpy as np
 
 from ..errors import ConfigError
 from ..seeding import derive_seed
@@ -53,6 +54,16 @@ def set_determinism(threads: int | None) -> int:
     return n
 
 
+def frames_seen(ds, rows, probes: int = 64) -> bool:
+    """Whether the camera frames of ``rows`` show anything: ``probes`` transitions, evenly spaced,
+    hold a non-zero pixel (a disabled camera records zeros)."""
+    rows = np.asarray(rows, np.int64)
+    if not len(rows):
+        return True
+    pick = rows[np.unique(np.linspace(0, len(rows) - 1, min(probes, len(rows))).astype(np.int64))]
+    return bool(np.any(ds.context_frames(pick)))
+
+
 def run(ctx) -> None:
     cfg = ctx.scenario.stages.train
     threads = set_determinism(cfg.threads)
@@ -64,6 +75,10 @@ def run(ctx) -> None:
     for key in order:
         spec = ctx.scenario.models[key]
         model = ctx.build(spec)
+        if getattr(model, "uses_frames", False) and not frames_seen(ds, split.train):
+            raise ConfigError(f"models.{key}: plugin '{spec.plugin}' learns from the camera frames, but every frame of the "
+                              "training data is blank (all zeros: is the simulator's camera off, e.g. simulator.camera.enabled: "
+                              "false?); turn the camera on, or train only models that do not read frames (stages.train.models)")
         b = base_of(spec)
         if b is not None:
             if not model.supports("set_base"):

@@ -1,0 +1,76 @@
+"""A plugin that returns NaN or the wrong shape stops the stage with an error naming it, instead
+of running to the end on meaningless numbers: a task's reward in the gait objective, a
+self-model's offline predictions (evaluate) and its online predictions (the MPC's score)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from egoframe.control import make_score_fn
+from egoframe.errors import PluginError
+from egoframe.interfaces import TaskState
+from egoframe.stages import gait
+from egoframe.stages.evaluate import checked_predictions
+from egoframe.world import WorldSpec
+from tests import stage_helpers as h
+
+
+class NanReward:
+    """Forward's reward, but NaN for a step that moves backward."""
+
+    name = "nan_reward"
+
+    def reward(self, motion, state):
+        m = np.asarray(motion, np.float64)
+        return np.where(m[:, 1] < 0, np.nan, m[:, 1])
+
+
+def test_a_nan_reward_for_a_finite_motion_names_the_task():
+    reg = h.registry()
+    sc = h.scenario(tasks=("forward",))
+    ws = WorldSpec.from_scenario(sc, reg, textures=False)
+    g = reg.build("gait", sc.gait.plugin, sc.gait.config)
+    params = np.asarray(g.params, np.float64)
+    with pytest.raises(PluginError, match=r"task NanReward: reward nan for the finite step motion"):
+        for seed in range(4):  # one of the fake world's noisy episodes steps backward
+            gait.gait_episode(ws, g, params, seed, 12, NanReward(), sigma=0.5)
+
+
+def test_a_non_finite_objective_is_an_error_not_a_ranking():
+    assert gait.finite_objectives([1.0, 2], "forward") == [1.0, 2.0]
+    with pytest.raises(PluginError, match=r"task 'forward': candidate 1 scored nan \(2 of 3"):
+        gait.finite_objectives([1.0, float("nan"), float("inf")], "forward")
+
+
+def test_predictions_of_the_wrong_shape_or_not_finite_name_the_model():
+    good = np.zeros((4, 6))
+    assert checked_predictions(good.tolist(), "m", "ridge", 4).dtype == np.float64
+    with pytest.raises(PluginError, match=r"self-model 'm' \(plugin 'ridge'\): predict_rows gave shape \(4, 3\)"):
+        checked_predictions(np.zeros((4, 3)), "m", "ridge", 4)
+    bad = good.copy()
+    bad[2, 5] = np.nan
+    with pytest.raises(PluginError, match=r"gave 1 of 4 rows with NaN"):
+        checked_predictions(bad, "m", "ridge", 4)
+    with pytest.raises(PluginError, match="no numeric array"):
+        checked_predictions([["a"] * 6] * 4, "m", "ridge", 4)
+
+
+class Forward:
+    def reward(self, motion, state):
+        return np.asarray(motion, np.float64)[:, 1]
+
+
+class NanModel:
+    name = "nan_model"
+
+    def predict(self, candidates):
+        m = np.zeros((len(candidates), 6))
+        m[0, 1] = np.nan
+        return m
+
+
+def test_the_planner_does_not_plan_blind_on_nan_predictions():
+    score = make_score_fn(NanModel(), Forward(), TaskState())
+    with pytest.raises(PluginError, match=r"self-model 'nan_model': predict gave NaN or infinite motion for 1 of 6"):
+        score(np.zeros((3, 2, 12)))
