@@ -41,13 +41,27 @@ def multi(reg, tmp_path_factory):
     return out
 
 
-def _objective(reg, sc, params, task_name):
+def _objective(reg, sc, params, task_name, sigma=0.0):
     """The gait stage's objective of ``params`` under task ``task_name`` (the stage's own rollout seeds)."""
     cfg = sc.stages.gait
     ws = WorldSpec.from_scenario(sc, reg, textures=False)
     seeds = [derive_seed(sc.seed, "gait", "rollout", k) for k in range(cfg.rollout_episodes)]
     return gait.evaluate_candidate(ws, reg.build("gait", sc.gait.plugin, sc.gait.config), np.asarray(params), seeds,
-                                   cfg.rollout_steps, reg.build("task", task_name), cfg.fall_penalty, cfg.reward_scale)
+                                   cfg.rollout_steps, reg.build("task", task_name), cfg.fall_penalty, cfg.reward_scale, sigma)
+
+
+def test_a_noise_aware_climb_scores_its_candidates_under_the_same_noise(reg, tmp_path):
+    """stages.gait.rollout_sigma: every candidate is scored under the action noise drawn from the
+    rollout seeds (the same noise for each: common random numbers); 0 is the noise-blind objective."""
+    stage = {**ONE_GEN, "rollout_sigma": 0.1}
+    sc = h.scenario(tasks=("forward",), gait_stage=stage)
+    h.run_stage(gait, sc, reg, tmp_path)
+    doc = json.loads((tmp_path / "gait.json").read_text())
+    assert doc["rollout_sigma"] == 0.1
+    noisy = _objective(reg, sc, doc["params"], "forward", 0.1)
+    assert doc["reward"] == pytest.approx(noisy, rel=1e-12, abs=1e-12)
+    assert noisy == _objective(reg, sc, doc["params"], "forward", 0.1)  # the noise comes from the seeds
+    assert noisy != _objective(reg, sc, doc["params"], "forward")
 
 
 def test_a_gait_per_task_climbed_on_its_own_reward(reg, multi):

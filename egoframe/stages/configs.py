@@ -30,6 +30,10 @@ class GaitStageConfig:
     population: int = field(20, "population per generation (supplement §3: 20)", ge=2, le=MAX_POPULATION)
     rollout_steps: int = field(200, "control steps per candidate rollout (supplement §3: 200)", ge=1, le=MAX_STEPS)
     rollout_episodes: int = field(1, "rollouts (seeds) averaged per candidate", ge=1, le=MAX_ROLLOUTS)
+    rollout_sigma: float = field(
+        0.0, "std of the action noise (eq. 3) in the candidate rollouts, drawn from the rollout seeds (the same for every "
+        "candidate): 0 (the supplement's objective) climbs the gait that walks best without noise; the planner's "
+        "sigma (stages.control.sigma) climbs the one that walks best when the MPC perturbs it", ge=0, le=1)
     wall_time_s: float | None = field(None, "stop after this many seconds (None: no limit)", gt=0)
     objective: str | None = field(
         None,
@@ -78,7 +82,8 @@ def gait_entry_problems(gaits: dict, objective: str | None) -> list[tuple[tuple,
 
 @attrs.frozen
 class CollectStageConfig:
-    episodes: int = field(200, "episodes to collect (over all textures)", ge=1, le=MAX_EPISODES)
+    episodes: int = field(200, "episodes to collect (over all textures; at least 3: the split gives the training, "
+                          "validation and test parts an episode each)", ge=3, le=MAX_EPISODES)
     max_steps: int = field(100, "steps per episode at most (episodes end early on a fall)", ge=1, le=MAX_STEPS)
     sigma: float = field(0.2, "std of the Gaussian action noise around the gait (eq. 3)", ge=0)
     shards: int | None = field(None, "collection shards (default: 2 per worker)", ge=1, le=MAX_SHARDS)

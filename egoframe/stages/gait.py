@@ -38,13 +38,14 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, PluginError
 from ..gait_objective import task_step_reward
 from ..interfaces import GaitGenerator, Job, Task
 from ..rollout import run_episode
@@ -88,7 +89,13 @@ class _Tracker:
         dyaw = float(m[5])
         self.yaw += dyaw
         if self.task is not None:
-            self.reward += task_step_reward(self.task, [dx, dy, m[2], m[3], m[4], dyaw], x, y, self.scale)
+            motion = [dx, dy, m[2], m[3], m[4], dyaw]
+            r = task_step_reward(self.task, motion, x, y, self.scale)
+            if not math.isfinite(r) and all(math.isfinite(v) for v in (*motion, x, y)):
+                raise PluginError(f"task {type(self.task).__name__}: reward {r!r} for the finite step motion "
+                                  f"{np.round(motion, 4).tolist()} from ({x:.3f}, {y:.3f}); a reward must be finite for every "
+                                  "motion (egoframe.testing.check_task probes for this)")
+            self.reward += r
 
     @property
     def displacement(self) -> np.ndarray:
@@ -149,10 +156,22 @@ def gait_episode(
     }
 
 
-def evaluate_candidate(world_spec, gait, params, seeds, steps, task, fall_penalty, reward_scale=50.0) -> float:
-    """Job: mean objective of one candidate over the rollout seeds."""
-    rs = [gait_episode(world_spec, gait, params, s, steps, task, 0.0, False, fall_penalty, reward_scale)["reward"] for s in seeds]
+def evaluate_candidate(world_spec, gait, params, seeds, steps, task, fall_penalty, reward_scale=50.0, sigma=0.0) -> float:
+    """Job: mean objective of one candidate over the rollout seeds (with action noise ``sigma``
+    drawn from each seed: every candidate meets the same noise)."""
+    rs = [gait_episode(world_spec, gait, params, s, steps, task, sigma, False, fall_penalty, reward_scale)["reward"] for s in seeds]
     return float(np.mean(rs))
+
+
+def finite_objectives(values, task_plugin: str) -> list[float]:
+    """``values`` as floats, or a PluginError naming the task when one is NaN or infinite: the
+    hill climbing would rank such a candidate arbitrarily (NaN compares false with every reward)."""
+    out = [float(v) for v in values]
+    bad = [k for k, v in enumerate(out) if not math.isfinite(v)]
+    if bad:
+        raise PluginError(f"gait objective of task {task_plugin!r}: candidate {bad[0]} scored {out[bad[0]]!r} ({len(bad)} of "
+                          f"{len(out)} candidates not finite): the simulator's motion of a rollout was not finite")
+    return out
 
 
 # ---------------------------------------------------------------- verification
@@ -311,11 +330,12 @@ def optimise_one(ctx, i: int, name: str, task_spec: ComponentSpec, world_spec, e
 
     def evaluate(batch):
         jobs = [
-            Job(evaluate_candidate, (world_spec, gait, np.asarray(p), seeds, cfg.rollout_steps, task, cfg.fall_penalty, cfg.reward_scale),
+            Job(evaluate_candidate, (world_spec, gait, np.asarray(p), seeds, cfg.rollout_steps, task, cfg.fall_penalty, cfg.reward_scale,
+                                     cfg.rollout_sigma),
                 key=f"{name}-candidate-{i}")
             for i, p in enumerate(batch)
         ]
-        return ex.map(jobs)
+        return finite_objectives(ex.map(jobs), task_spec.plugin)
 
     t0 = time.perf_counter()
     given = None
@@ -363,6 +383,7 @@ def optimise_one(ctx, i: int, name: str, task_spec: ComponentSpec, world_spec, e
         "seconds": seconds,
         "generations_per_min": (60.0 * len(history) / seconds) if seconds > 0 and history else None,
         "rollout_steps": cfg.rollout_steps,
+        "rollout_sigma": float(cfg.rollout_sigma),
         "info": {k: v for k, v in info.items() if isinstance(v, int | float | str | list | bool)},
         "verify": verify,
         "privileged": "the objective and the verification read the simulator's true torso pose (offline gait design)",
