@@ -74,3 +74,22 @@ def test_the_planner_does_not_plan_blind_on_nan_predictions():
     score = make_score_fn(NanModel(), Forward(), TaskState())
     with pytest.raises(PluginError, match=r"self-model 'nan_model': predict gave NaN or infinite motion for 1 of 6"):
         score(np.zeros((3, 2, 12)))
+
+
+class _Frames:
+    def __init__(self, frames):
+        self.frames = frames
+
+    def context_frames(self, rows):
+        return self.frames[np.asarray(rows)]
+
+
+def test_blank_frames_are_told_apart_from_a_picture():
+    from egoframe.stages.train import frames_seen
+
+    blank = np.zeros((500, 5, 8, 8), np.uint8)
+    assert not frames_seen(_Frames(blank), np.arange(500))
+    seen = blank.copy()
+    seen[::7, 0, 3, 3] = 200  # a picture shows somewhere in every few transitions
+    assert frames_seen(_Frames(seen), np.arange(500))
+    assert frames_seen(_Frames(blank), np.arange(0))  # no rows: nothing to tell
