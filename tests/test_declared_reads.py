@@ -86,7 +86,7 @@ def test_the_real_gait_and_collect_stages_read_only_what_they_declare(tmp_path):
     reg = h.registry()
     sc = h.scenario(tasks=("forward", "backward"))  # a gait per task, mixed in the data
     sc = attrs.evolve(sc, stages=attrs.evolve(sc.stages, gait=attrs.evolve(sc.stages.gait, generations=1, population=2, verify_episodes=1),
-                                              collect=attrs.evolve(sc.stages.collect, episodes=3, holdout_episodes=1, shards=1)))
+                                              collect=attrs.evolve(sc.stages.collect, episodes=2, holdout_episodes=1, shards=1)))
 
     def run(module, name, out, inputs):
         ctx = StageContext(sc, reg, out, inputs, sc.seed, logging.getLogger("t"), reads=READS[name], stage=name)
@@ -97,5 +97,5 @@ def test_the_real_gait_and_collect_stages_read_only_what_they_declare(tmp_path):
 
     run(gait, "gait", tmp_path / "gait", {})
     summary = run(collect, "collect", tmp_path / "collect", {"gait": tmp_path / "gait"})
-    assert summary["episodes"] == 4 and set(summary["per_gait_episodes"]) == {"forward", "backward"}
+    assert summary["episodes"] == 3 and set(summary["per_gait_episodes"]) == {"forward", "backward"}
     assert "scenario" not in summary["provenance"]  # the name is no input of collect: it is not recorded

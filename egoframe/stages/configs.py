@@ -82,8 +82,8 @@ def gait_entry_problems(gaits: dict, objective: str | None) -> list[tuple[tuple,
 
 @attrs.frozen
 class CollectStageConfig:
-    episodes: int = field(200, "episodes to collect (over all textures; at least 3: the split gives the training, "
-                          "validation and test parts an episode each)", ge=3, le=MAX_EPISODES)
+    episodes: int = field(200, "episodes to collect (over all textures; training needs at least 3: the split gives the "
+                          "training, validation and test parts an episode each)", ge=1, le=MAX_EPISODES)
     max_steps: int = field(100, "steps per episode at most (episodes end early on a fall)", ge=1, le=MAX_STEPS)
     sigma: float = field(0.2, "std of the Gaussian action noise around the gait (eq. 3)", ge=0)
     shards: int | None = field(None, "collection shards (default: 2 per worker)", ge=1, le=MAX_SHARDS)

@@ -54,6 +54,15 @@ def set_determinism(threads: int | None) -> int:
     return n
 
 
+def check_split(split) -> None:
+    """A ConfigError naming stages.collect.episodes when the split leaves nothing to train on,
+    to validate on or to test on (fewer than 3 episodes on the training textures)."""
+    empty = [part for part in ("train", "val", "test") if not len(getattr(split, part))]
+    if empty:
+        raise ConfigError(f"stages.collect.episodes: the collected episodes leave the {' and '.join(empty)} part of the split "
+                          "empty; training and evaluation need at least 3 (one each to train, validate and test)")
+
+
 def frames_seen(ds, rows, probes: int = 64) -> bool:
     """Whether the camera frames of ``rows`` show anything: ``probes`` transitions, evenly spaced,
     hold a non-zero pixel (a disabled camera records zeros)."""
@@ -68,6 +77,7 @@ def run(ctx) -> None:
     cfg = ctx.scenario.stages.train
     threads = set_determinism(cfg.threads)
     ds, split = load_split(ctx.inputs["collect"])
+    check_split(split)
     order = training_order(ctx.scenario.models, cfg.models)
     aug = _augmenters(ctx) if ctx.scenario.randomizers else []
     summary: dict[str, Any] = {}

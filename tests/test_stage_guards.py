@@ -1,6 +1,8 @@
-"""A plugin that returns NaN or the wrong shape stops the stage with an error naming it, instead
-of running to the end on meaningless numbers: a task's reward in the gait objective, a
-self-model's offline predictions (evaluate) and its online predictions (the MPC's score)."""
+"""What a stage is given that would make its figures meaningless stops it with an error naming
+the culprit, instead of running to the end: a task's NaN reward in the gait objective, a
+self-model's offline predictions (evaluate) and online predictions (the MPC's score) of the
+wrong shape or not finite, blank camera frames for a model that learns from them, a split
+with an empty part."""
 
 from __future__ import annotations
 
@@ -93,3 +95,14 @@ def test_blank_frames_are_told_apart_from_a_picture():
     seen[::7, 0, 3, 3] = 200  # a picture shows somewhere in every few transitions
     assert frames_seen(_Frames(seen), np.arange(500))
     assert frames_seen(_Frames(blank), np.arange(0))  # no rows: nothing to tell
+
+
+def test_a_split_with_an_empty_part_says_how_many_episodes_to_collect():
+    from egoframe.dataset import Split
+    from egoframe.errors import ConfigError
+    from egoframe.stages.train import check_split
+
+    rows = np.arange(5)
+    check_split(Split(train=rows, val=rows, test=rows))
+    with pytest.raises(ConfigError, match=r"stages.collect.episodes: .* leave the val and test part of the split empty; .* at least 3"):
+        check_split(Split(train=rows, val=rows[:0], test=rows[:0]))
