@@ -387,3 +387,24 @@ def test_a_plan_precision_that_changes_the_predictions_is_caught(ds):
                 check_plan_precision(m, ds, ep, seed=0)
         else:
             check_plan_precision(m, ds, ep, seed=0)  # the sound model passes
+
+
+# ------------------------------------------------------------------ randomizer knobs
+class _SetsKnob(Randomizer):  # module level: the suite pickles it
+    moment = "episode"
+
+    def __init__(self, knob="friction", value=0.7):
+        self.knob, self.value = knob, value
+
+    def sample(self, rng):
+        return {"u": float(rng.uniform(0.5, 1.0))}
+
+    def apply(self, knobs, values):
+        setattr(knobs, self.knob, self.value)
+
+
+@pytest.mark.parametrize(("knob", "value"), [("friction", math.nan), ("friction", -1.0), ("torque_scale", -1.0)])
+def test_a_randomizer_that_sets_a_knob_out_of_range_is_caught(knob, value):
+    check_randomizer(_SetsKnob)  # a sound one passes
+    with pytest.raises(AssertionError, match=rf"set a knob out of its range .*knobs\.{knob} = {value}"):
+        check_randomizer(lambda: _SetsKnob(knob, value))

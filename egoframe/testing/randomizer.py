@@ -45,6 +45,7 @@ def check_randomizer(
     draws: int = 20,
     varies: bool = True,
     frames_per_step: int = 5,
+    n_joints: int | None = None,
 ) -> None:
     """Run the Randomizer contract on a randomizer built by ``factory``.
 
@@ -53,9 +54,13 @@ def check_randomizer(
     the same generator seed, and (``varies``) not always the same over ``draws`` seeds;
     world randomizers change at least one :class:`WorldKnobs` field, also when given the values
     after a JSON round trip (as read back from an episode record), and ``knobs.reset()``
-    restores the defaults; frame randomizers return a new uint8 frame of the same shape,
-    leave the input untouched, act on one 2-D frame (not across frames) and change a textured
-    frame for some draw; the instance pickles and the copy draws the same values.
+    restores the defaults; for every one of the ``draws`` the knobs they set stay in range
+    (:func:`egoframe.randomization.knob_problems`: finite, friction > 0, torque limit, torque
+    scale and position noise >= 0, texture crop in (0, 1], torque values one or one per joint —
+    ``n_joints`` when given), as the schedule checks them in a run; frame randomizers return a
+    new uint8 frame of the same shape, leave the input untouched, act on one 2-D frame (not
+    across frames) and change a textured frame for some draw; the instance pickles and the copy
+    draws the same values.
 
     Frame index: a frame randomizer is told which frame of the control step it transforms
     (``apply_frame(frame, values, index=k)``, k = 0 … ``frames_per_step`` − 1, the way egoframe
@@ -93,6 +98,8 @@ def check_randomizer(
 
     values = json.loads(samples[0])
     if r.moment in ("episode", "step"):
+        from ..randomization import knob_problems
+
         knobs = WorldKnobs()
         before = _knob_state(knobs)
         r.apply(knobs, values)
@@ -100,6 +107,14 @@ def check_randomizer(
         assert after != before, f"apply() changed no WorldKnobs field (values {values!r})"
         knobs.reset()
         assert _knob_state(knobs) == before, "knobs.reset() did not restore the defaults after apply()"
+        for s, text in enumerate(samples):
+            knobs = WorldKnobs()
+            r.apply(knobs, json.loads(text))
+            problems = knob_problems(knobs, n_joints)
+            assert not problems, (
+                f"apply() set a knob out of its range for the draw of seed {s} (values {text}): "
+                f"{'; '.join(m for _k, m in problems)} — a run stops there"
+            )
     else:
         rng = np.random.default_rng(123)
         frame = rng.integers(0, 256, frame_shape, dtype=np.uint8)

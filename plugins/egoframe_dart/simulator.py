@@ -20,6 +20,7 @@ import numpy as np
 from egoframe.errors import ConfigError
 from egoframe.interfaces import Simulator
 from egoframe.interfaces.randomizer import WorldKnobs
+from egoframe.randomization import check_knobs
 from egoframe.records import Observation, motion_target
 from egoframe.sensors.ground_camera import (
     GroundCamera,
@@ -139,6 +140,10 @@ class DartSimulator(Simulator):
 
     def reset(self, seed: int) -> Observation:
         cfg = self.config
+        # every knob in its range (finite; friction > 0, torque limit/scale and noise >= 0, crop in
+        # (0, 1], one torque value or one per joint): a knob set by hand is named here (a
+        # randomizer's, by the schedule, right after it set it)
+        check_knobs(self.knobs, self.n_joints, "dart")
         ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFFFFFFFFFF, 0x44415254])
         noise_ss, imu_ss = ss.spawn(2)
         self._rng = np.random.default_rng(noise_ss)
@@ -174,6 +179,7 @@ class DartSimulator(Simulator):
             raise ValueError(f"dart: action must have {self.n_joints} values, got shape {np.shape(action)}")
         if self.step_hook is not None:
             self.step_hook(self._step_index)
+        check_knobs(self.knobs, self.n_joints, "dart")  # the step knobs may have changed
         if self._done_obs is not None and self._done_obs.unstable:
             self._step_index += 1
             return self._done_obs  # physics is gone: keep reporting the flagged observation
@@ -231,9 +237,7 @@ class DartSimulator(Simulator):
             robot.joints[cfg.damage.frozen_joint].setActuatorType(dart.dynamics.ActuatorType.LOCKED)
         ground, gshape = build_ground(cfg.ground_size)
         self._ground_shape = gshape
-        mu = float(self.knobs.friction) if self.knobs.friction is not None else cfg.friction
-        if not mu > 0:
-            raise ConfigError(f"dart: friction knob must be > 0, got {mu}")
+        mu = float(self.knobs.friction) if self.knobs.friction is not None else cfg.friction  # > 0: check_knobs
         for sn in [gshape, *robot.collision_shape_nodes]:
             sn.getDynamicsAspect().setFrictionCoeff(mu)
         self._friction = mu
@@ -293,9 +297,7 @@ class DartSimulator(Simulator):
         c = self.config.camera
         k = self.knobs
         if self._ground_map is not None:
-            crop = float(k.texture_crop)
-            if not 0 < crop <= 1:
-                raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
+            crop = float(k.texture_crop)  # in (0, 1]: check_knobs
             placement = Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation)))
             self._ground_map[2] = world_to_texel(self._texture.texel_size, placement)
             self._update_foot_friction()
@@ -321,8 +323,6 @@ class DartSimulator(Simulator):
         self._camera = hit
         k = self.knobs
         crop = float(k.texture_crop)
-        if not 0 < crop <= 1:
-            raise ConfigError(f"dart: texture_crop knob must be in (0, 1], got {crop}")
         self._camera.set_placement(Placement(crop, float(k.texture_rotation), tuple(map(float, k.texture_translation))))
 
     def _find_feet(self) -> None:

@@ -127,8 +127,8 @@ class PositionNoiseConfig:
 @attrs.frozen
 class FrictionConfig:
     probability: float = _p(1.0)
-    low: float = field(0.5, "smallest ground friction coefficient", ge=0)
-    high: float = field(0.99, "largest ground friction coefficient", ge=0)
+    low: float = field(0.5, "smallest ground friction coefficient (> 0: a world without friction cannot be simulated)", gt=0)
+    high: float = field(0.99, "largest ground friction coefficient", gt=0)
 
     def __attrs_post_init__(self):
         _range_check()(self, None, None)
