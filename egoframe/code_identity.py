@@ -29,7 +29,8 @@ The core package ``egoframe`` itself is never hashed: its code is identified by
 ``egoframe.__version__`` and the pipeline's ``ARTIFACT_VERSION`` (hashing it would
 invalidate every cache on every commit of the core). Files a plugin reads at run time
 (data files, meshes) are not followed; configuration fields naming input files are hashed
-by content separately (``egoframe.pipeline.FILE_FIELDS``).
+by content separately (``egoframe.pipeline.FILE_FIELDS``), and the dart simulator carries its
+URDF's meshes into the keys itself (``DartConfig.urdf_files_digest``).
 
 Cost: the first identity of a package reads and hashes its files; later calls in the same
 process only ``stat`` them (a file whose size and modification time are unchanged keeps its

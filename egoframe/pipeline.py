@@ -81,7 +81,8 @@ Safety guarantees
 * **Input files.** Stage keys hash the *content* of the files a configuration names in the
   fields listed in :data:`FILE_FIELDS` (``path`` of an image texture, ``urdf`` of the dart
   simulator), wherever such a field appears in the sections the stage reads: an edited image
-  reruns collect. Files a URDF itself refers to (meshes) are not followed. A plugin whose
+  reruns collect. Files a file refers to are not followed here: the dart simulator's
+  configuration carries a digest of its URDF's meshes (``urdf_files_digest``). A plugin whose
   configuration names an input file should call that field ``path`` (or add its name to
   :data:`FILE_FIELDS`). Scenarios without such fields keep the keys they had.
 * **Concurrency.** A stage key is computed under an exclusive lock

@@ -157,6 +157,9 @@ class DartConfig:
     fall_height_fraction: float | None = field(
         None, "the episode also ends (fallen) when the base sinks below this fraction of its height at spawn (None: 0.5 "
         "for a URDF robot; the built-in robot's tilt test alone)", gt=0, lt=1)
+    urdf_files_digest: str | None = field(
+        None, "filled in by egoframe, not by hand (a value written here is replaced): sha256 of the URDF and of every mesh "
+        "file it names, so that an edited mesh reruns the stages that read the simulator (None without urdf)")
 
     @property
     def fall_height(self) -> float | None:
@@ -172,6 +175,15 @@ class DartConfig:
 
     def __attrs_post_init__(self):
         check_cross_fields(self.cross_field_problems())
+        # stage keys hash the resolved configuration (and the content of the file `urdf` names), not
+        # the files a URDF refers to: this field carries their content into the keys (and into the
+        # run's scenario.yaml). Memoised per file, so it costs a few stat calls after the first time.
+        digest = None
+        if self.urdf is not None:
+            from .urdf_info import urdf_files_digest
+
+            digest = urdf_files_digest(self.urdf)
+        object.__setattr__(self, "urdf_files_digest", digest)
 
     def cross_field_problems(self) -> list[tuple[str, str]]:
         """The rules between fields (each reported at the key to change), checked whenever a
@@ -224,7 +236,9 @@ class DartConfig:
         are not cross-field rules): the file exists and parses; every mesh it names exists (a
         ``package://`` or relative path is resolved against the URDF's folder); every
         ``joint_map`` name is a movable joint; ``camera_link`` and ``base_link`` are links;
-        ``joint_neutral`` lies within each joint's limits."""
+        ``joint_neutral`` lies within each joint's limits; every link's mass and inertia are
+        finite, not negative, and not zero on a body that moves on its own
+        (:meth:`~egoframe_dart.urdf_info.UrdfInfo.inertia_problems`)."""
         if self.urdf is None:
             return []
         from .urdf_info import read_urdf, resolve_urdf
@@ -239,6 +253,7 @@ class DartConfig:
             shown = ", ".join(f"{m.filename!r} (link {m.link}, {m.role}: looked for {m.path})" for m in missing[:5])
             more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
             out.append((("urdf",), f"{info.path.name} names mesh files that do not exist: {shown}{more}"))
+        out += [(("urdf",), problem) for problem in info.inertia_problems()]
         movable = info.movable_joints
         for i, name in enumerate(self.joint_map or ()):
             if name not in movable:

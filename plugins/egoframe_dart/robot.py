@@ -139,14 +139,19 @@ def build_quadruped(spec: RobotSpec, damage: DamageConfig | None = None) -> Robo
     return RobotModel(skel, torso, torso, joints, dofs, shapes)
 
 
-#: parsed URDFs (path, size, mtime) → the skeleton as loaded; each reset clones it instead of
-#: parsing the file and its meshes again (a mesh robot's parse costs more than its settle)
+#: parsed URDFs (path, size, mtime, and those of each mesh it names) → the skeleton as loaded;
+#: each reset clones it instead of parsing the file and its meshes again (a mesh robot's parse
+#: costs more than its settle), and an edited mesh is parsed afresh
 _PARSED: dict[tuple, object] = {}
 
 
+def _stamp(path: Path) -> tuple:
+    st = path.stat()
+    return str(path.resolve()), st.st_size, st.st_mtime_ns
+
+
 def _parsed(p: Path, info):
-    st = p.stat()
-    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    key = (_stamp(p), *sorted({_stamp(m.path) for m in info.meshes if m.path is not None}))
     skel = _PARSED.get(key)
     if skel is None:
         loader = dart.utils.DartLoader()
@@ -167,7 +172,8 @@ def load_urdf(path: str, joint_map, camera_link: str | None = None, base_link: s
     reads it). ``joint_map`` names the movable joints in action order. Position limits are
     switched on (DART leaves them off after loading), every collision shape gets a dynamics
     aspect (so friction can be set on it), and each joint's URDF effort limit is kept
-    (``RobotModel.efforts``). A missing mesh is named before DART is asked to parse."""
+    (``RobotModel.efforts``). A missing mesh, and a link mass or inertia DART cannot simulate
+    (:meth:`~egoframe_dart.urdf_info.UrdfInfo.inertia_problems`), are named before DART is asked to parse."""
     if not joint_map:
         raise ConfigError("dart: urdf given without joint_map: list the robot's joints in action order")
     info = read_urdf(resolve_urdf(path))
@@ -177,6 +183,9 @@ def load_urdf(path: str, joint_map, camera_link: str | None = None, base_link: s
         m = missing[0]
         raise ConfigError(f"dart: urdf: {p.name}: mesh file {m.filename!r} (link {m.link}) not found; looked for {m.path}"
                           + (f" (and {len(missing) - 1} more missing)" if len(missing) > 1 else ""))
+    inertia = info.inertia_problems()
+    if inertia:
+        raise ConfigError(f"dart: urdf: {inertia[0]}")
     skel = _parsed(p, info).clone()
     names = [skel.getJoint(i).getName() for i in range(skel.getNumJoints())]
     joints = []
