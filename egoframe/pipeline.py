@@ -447,6 +447,10 @@ class Pipeline:
         for stage in self.stages:
             if not self._enabled(stage):
                 log.info("stage %s: disabled", stage.name)
+                if self.until == stage.name:  # nothing to run, but the run still ends here
+                    log.info("stopping at stage %s (--until; the stage is disabled)", stage.name)
+                    self._run_replicates(log)
+                    break
                 continue
             if stage.final:  # after every other stage: the replicates first
                 self._run_replicates(log)
@@ -649,7 +653,10 @@ class Pipeline:
                     log.exception("stage %s: closing its executor failed", tag)
             partial = folder_size(tmp)
             shutil.rmtree(tmp, ignore_errors=True)
-            log.exception("stage %s failed", tag)
+            if isinstance(exc, Exception):
+                log.exception("stage %s failed", tag)  # `egoframe runs` reads this line: the run failed
+            else:
+                log.warning("stage %s interrupted (%s)", tag, type(exc).__name__)
             if isinstance(exc, Exception) and is_disk_full(exc):
                 raise DiskFullError(self._disk_full_message(tag, partial)) from exc
             raise

@@ -6,8 +6,11 @@ the resolved ``scenario.yaml`` (seed, models), ``run.log`` (when the last attemp
 its status:
 
 * ``running`` — a live egoframe process holds the run's lock;
+* ``failed`` — the last attempt's log says a stage failed (an error);
+* ``stopped`` — the last attempt stopped where ``--until`` asked (a later ``egoframe report``
+  does not make it complete: the stages after it never ran);
 * ``interrupted`` — no ``stages.json`` or no ``report.md``, or either is older than the last
-  attempt's ``scenario.yaml`` (that attempt did not finish: Ctrl-C, kill, an error, ``--until``);
+  attempt's ``scenario.yaml`` (that attempt did not finish: Ctrl-C, kill);
 * ``budget-limited`` — finished, but a training stopped on a wall-clock cap (not reproducible);
 * ``complete`` — finished.
 
@@ -33,7 +36,9 @@ from .artifacts import pid_alive
 from .errors import EgoframeError
 
 _START = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)\S* INFO \S+: egoframe \S+: scenario \S+ \((.*)\), run \S+\s*$")
-STATUSES = ("complete", "budget-limited", "interrupted", "running")
+STATUSES = ("complete", "budget-limited", "stopped", "failed", "interrupted", "running")
+_FAILED = re.compile(r"^\S+ \S+ ERROR \S+: stage .+ failed\s*$")
+_STOPPED = re.compile(r"^\S+ \S+ INFO \S+: stopping (after|at) stage \S+ \(--until")
 
 
 @attrs.frozen
@@ -86,6 +91,24 @@ def last_start(run_dir: Path) -> tuple[_dt.datetime | None, str | None]:
     return found
 
 
+def last_outcome(run_dir: Path) -> str | None:
+    """"failed" or "stopped" when ``run.log``'s last attempt logged a failed stage or a stop at
+    ``--until``; None otherwise (or without a log)."""
+    outcome = None
+    try:
+        with open(run_dir / "run.log", errors="replace") as f:
+            for line in f:
+                if _START.match(line):
+                    outcome = None
+                elif _FAILED.match(line):
+                    outcome = "failed"
+                elif outcome is None and _STOPPED.match(line):
+                    outcome = "stopped"
+    except OSError:
+        pass
+    return outcome
+
+
 def _mtime(path: Path) -> float | None:
     try:
         return path.stat().st_mtime
@@ -105,6 +128,9 @@ def run_status(run_dir: Path, metrics: dict[str, Any] | None = None) -> str:
             pid = 0
         if pid > 0 and pid_alive(pid):
             return "running"
+    outcome = last_outcome(run_dir)
+    if outcome is not None:
+        return outcome
     began = _mtime(run_dir / "scenario.yaml")
     stages, report = _mtime(run_dir / "stages.json"), _mtime(run_dir / "report.md")
     if stages is None or report is None or (began is not None and (stages < began or report < began)):

@@ -72,6 +72,12 @@ def test_force_and_until(tmp_path, fake_stages):
     assert fake.CALLS == ["gait", "collect"]
 
 
+def test_until_a_disabled_stage_stops_there(tmp_path, fake_stages):
+    run_dir = _run(tmp_path, until="adapt")  # adapt is off in this scenario: nothing to run, and no report after it
+    assert fake.CALLS == ["gait", "collect", "train", "evaluate", "control"]
+    assert not (run_dir / "report.md").exists() and (run_dir / "stages.json").exists()
+
+
 def test_unknown_stage_names_are_user_errors(tmp_path, fake_stages):
     from egoframe.errors import ConfigError
 

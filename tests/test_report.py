@@ -488,3 +488,20 @@ def test_a_damage_scenario_leads_with_detection_and_recovery():
     text = "\n".join(damage_summary(m))
     assert text.startswith("### Damage: detection and recovery")
     assert "16.90 ± 1.00" in text and "| 0.64 |" in text and "8.6" in text and "standard deviation" in text
+
+
+def test_a_stopped_or_failed_attempt_says_so_and_a_later_start_forgets_it(runs, tmp_path):
+    from egoframe.runs import run_status
+
+    run = tmp_path / "smoke" / "x"
+    shutil.copytree(runs / "smoke" / "done", run, symlinks=True)
+    log = run / "run.log"
+    text = log.read_text()
+    start = next(line for line in text.splitlines() if ": egoframe " in line and ", run " in line)
+    assert run_status(run) == "complete"
+    log.write_text(text + "2026-01-01 00:00:01,000 INFO egoframe: stopping after stage collect (--until)\n")
+    assert run_status(run) == "stopped"  # even with the report.md of an earlier attempt or of `egoframe report`
+    log.write_text(text + "2026-01-01 00:00:01,000 ERROR egoframe: stage train r1 failed\nTraceback ...\n")
+    assert run_status(run) == "failed"
+    log.write_text(log.read_text() + start + "\n")  # a new attempt began: its own outcome counts
+    assert run_status(run) != "failed"
