@@ -99,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
         "runs", help="list past runs: scenario, run id, seed, date, wall time, headline figures, status",
         description="List the run folders under a runs root (<root>/<scenario>/<run-id>/): scenario, run id, seed, when the "
         "last attempt started, its wall time, the best model's R² of dy and the best controller's score, and the status: "
-        "complete, budget-limited (a training stopped on a wall-clock cap), interrupted (no stages.json or report) or running.",
+        "complete, budget-limited (a training stopped on a wall-clock cap), stopped (at --until), failed (a stage raised an "
+        "error), interrupted (no stages.json or report) or running.",
     )
     rs.add_argument("root", nargs="?", default="runs", metavar="DIR", help="runs root folder (default: ./runs)")
     rp = sub.add_parser(
