@@ -2,10 +2,12 @@
 
     python experiments/verify_gait.py [scenario.yaml] [key=value ...] [--seed N] [--save FILE]
     python experiments/verify_gait.py --table FILE [FILE ...]
+    python experiments/verify_gait.py --paired FILE [FILE ...] --against FILE [FILE ...]
 
 Prints the gait's parameters and the stage's ``verify`` block (20 episodes of 56 steps clean, 20 ×
 collect.max_steps with σ noise, with and without the randomizers). ``--save`` also writes them,
-with the scenario and the overrides, as JSON; ``--table`` prints one markdown row per saved file.
+with the scenario and the overrides, as JSON; ``--table`` prints one markdown row per saved file;
+``--paired A… --against B…`` the paired differences A − B (the k-th files paired: the same seed).
 The stage runs in a temporary folder: nothing is cached or kept there. Its seed is the one the
 pipeline gives the gait stage, so that the climb is the one `egoframe run` makes; ``--seed``
 replaces it (the hill climbing's outcome depends on it: a sweep over seeds shows by how much).
@@ -59,6 +61,37 @@ def table(paths: list[Path]) -> str:
     return "\n".join(lines)
 
 
+#: (label, path into the verify block, scale, format, higher is better) of the paired table
+QUANTITIES = (
+    ("no noise: forward, m/s", ("forward_speed_mps",), 1.0, "{:+.3f}", True),
+    ("σ: forward, mm/s", ("with_noise", "forward_speed_mps"), 1000.0, "{:+.1f}", True),
+    ("σ: falls, percentage points", ("with_noise", "fall_rate"), 100.0, "{:+.0f}", False),
+    ("σ + randomizers: forward, mm/s", ("with_noise_randomized", "forward_speed_mps"), 1000.0, "{:+.1f}", True),
+    ("σ + randomizers: falls, percentage points", ("with_noise_randomized", "fall_rate"), 100.0, "{:+.0f}", False),
+)
+
+
+def paired(group_a: list[Path], group_b: list[Path], n_boot: int = 2000) -> str:
+    """Markdown: A − B of each quantity, the k-th file of A paired with the k-th of B (the same
+    climbing seed), with the 95 % bootstrap interval over the pairs and its verdict."""
+    from egoframe.stats import compare_scores
+
+    docs = [[json.loads(p.read_text())["verify"] for p in g] for g in (group_a, group_b)]
+
+    def value(v, path):
+        for k in path:
+            v = v[k]
+        return float(v)
+
+    lines = [f"| A − B, {len(group_a)} pairs | mean [95 % interval] | verdict |", "|---|---|---|"]
+    for label, path, scale, fmt, higher in QUANTITIES:
+        a, b = ([scale * value(v, path) for v in g] for g in docs)
+        c = compare_scores("A", "B", a, b, higher_is_better=higher, n_boot=n_boot)
+        span = f"{fmt.format(c.diff)} [{fmt.format(c.lo)}, {fmt.format(c.hi)}]" if c.lo == c.lo else fmt.format(c.diff)
+        lines.append(f"| {label} | {span} | {c.verdict} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario", nargs="?", default=str(REPO / "scenarios" / "forward_rug.yaml"))
@@ -66,7 +99,18 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seed", type=int, help="the gait stage's seed (default: the pipeline's)")
     ap.add_argument("--save", type=Path, metavar="FILE", help="also write the measurement as JSON")
     ap.add_argument("--table", type=Path, nargs="+", metavar="FILE", help="print the table of saved measurements and exit")
+    ap.add_argument("--paired", type=Path, nargs="+", metavar="FILE", help="saved measurements A (with --against: B, in the same "
+                    "order, e.g. the same seeds): print A − B per quantity with its 95 %% bootstrap interval, and exit")
+    ap.add_argument("--against", type=Path, nargs="+", metavar="FILE", help="saved measurements B of --paired")
     args = ap.parse_args(argv)
+    if args.paired or args.against:
+        if not (args.paired and args.against) or len(args.paired) != len(args.against):
+            ap.error("--paired and --against take the same number of files (the k-th of each paired)")
+        missing = [str(p) for p in (*args.paired, *args.against) if not p.is_file()]
+        if missing:
+            ap.error(f"no such file: {', '.join(missing)}")
+        print(paired(args.paired, args.against))
+        return 0
     if args.table:
         missing = [str(p) for p in args.table if not p.is_file()]
         if missing:

@@ -43,3 +43,23 @@ def test_a_table_script_refuses_a_run_of_another_scenario(tmp_path, script, doc_
     p = subprocess.run([sys.executable, str(REPO / "experiments" / script), str(tmp_path / "missing"), *args],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode != 0 and "not a finished run folder" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def _measurement(path: Path, clean: float, noisy: float, falls: float) -> Path:
+    part = {"forward_speed_mps": noisy, "fall_rate": falls}
+    path.write_text(json.dumps({"scenario": "scenarios/forward_rug.yaml", "overrides": [], "seed": None, "reward": 1.0,
+                                "verify": {"forward_speed_mps": clean, "lateral_over_forward": 0.1, "fall_rate": 0.0,
+                                           "with_noise": part, "with_noise_randomized": part}}))
+    return path
+
+
+def test_verify_gait_pairs_measurements_seed_by_seed(tmp_path):
+    a = [_measurement(tmp_path / f"a{k}.json", 0.15, 0.080 + 0.001 * k, 0.05) for k in range(4)]
+    b = [_measurement(tmp_path / f"b{k}.json", 0.15, 0.060 + 0.001 * k, 0.05) for k in range(4)]
+    run = [sys.executable, str(REPO / "experiments" / "verify_gait.py")]
+    out = subprocess.run([*run, "--paired", *map(str, a), "--against", *map(str, b)], capture_output=True, text=True, check=True).stdout
+    rows = {line.split(" | ")[0].strip("| "): line for line in out.splitlines()[2:]}
+    assert "+20.0 [+20.0, +20.0] | better" in rows["σ: forward, mm/s"]  # every pair 20 mm/s apart
+    assert "no detectable difference" in rows["no noise: forward, m/s"]
+    bad = subprocess.run([*run, "--paired", *map(str, a), "--against", *map(str, b[:3])], capture_output=True, text=True)
+    assert bad.returncode == 2 and "the same number of files" in bad.stderr
