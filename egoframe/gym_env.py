@@ -176,11 +176,15 @@ def make_env(robot: str = "dart", *, texture: str | None = "grass", texture_seed
     ``simulator_config`` overrides), the ``texture`` plugin's tile ``texture_seed`` (None: a
     plain ground) and the named randomizers with their default settings. The entry point of
     the registered ids; errors name the plugin and its valid choices (``ConfigError``)."""
+    from .errors import PluginError
     from .registry import default_registry
+    from .testing.texture import texture_image_problem
 
     reg = default_registry()
     sim = reg.build("simulator", robot, dict(simulator_config or {}))
     tex = reg.build("texture", texture, {}).generate(int(texture_seed)) if texture is not None else None
+    if tex is not None and (problem := texture_image_problem(tex)) is not None:
+        raise PluginError(f"texture {texture!r}: generate({int(texture_seed)}) returned an unusable image: {problem}")
     rs = [reg.build("randomizer", name, {}) for name in randomizers]
     return EgoframeEnv(sim, texture=tex, randomizers=rs, reward_fn=reward_fn, render_mode=render_mode)
 

@@ -23,6 +23,7 @@ from typing import Any
 import attrs
 
 from .config import structure_or_raise
+from .errors import PluginError
 from .interfaces import Randomizer, Simulator, Texture, TextureImage
 from .randomization import RandomizationSchedule
 from .registry import Registry, resolve
@@ -150,12 +151,32 @@ class World:
             if name not in self.textures:
                 raise KeyError(f"unknown texture '{name}'; this world has: {', '.join(self.textures) or '(none)'}")
             img = self.textures[name].generate(int(seed))
+            self._check_image(name, int(seed), img)
             self._images[key] = img
             while len(self._images) > self.spec.texture_cache:
                 self._images.popitem(last=False)
         else:
             self._images.move_to_end(key)
         return img
+
+    def _check_image(self, name: str, seed: int, img: object) -> None:
+        """A generated image must follow the Texture contract's image rules
+        (:func:`egoframe.testing.texture.texture_image_problem`: uint8 (H, W) or (H, W, 3) pixels of
+        at least 2×2 texels, a texel size in 10 µm … 10 cm); else a PluginError naming the texture,
+        raised here rather than deep in the simulator that would render it."""
+        from .testing.texture import texture_image_problem
+
+        problem = texture_image_problem(img)
+        if problem is None:
+            return
+        spec = next((t for t in self.spec.textures if t.label == name), None)
+        plugin = f"texture '{name}'" if spec is None or spec.name == name else f"texture '{name}' (plugin '{spec.name}')"
+        factory = getattr(spec, "factory", None)
+        if factory is not None and not isinstance(factory, str):
+            factory = f"{getattr(factory, '__module__', '?')}:{getattr(factory, '__qualname__', type(factory).__name__)}"
+        where = f" ({factory})" if factory else ""
+        raise PluginError(f"{plugin}{where}: generate({seed}) returned an unusable image: {problem} "
+                          "(egoframe.testing.check_texture runs these checks on a texture plugin)")
 
     def use_texture(self, name: str | None, seed: int = 0) -> None:
         """Ground image for the next reset (None: the simulator's plain ground)."""

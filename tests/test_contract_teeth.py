@@ -408,3 +408,125 @@ def test_a_randomizer_that_sets_a_knob_out_of_range_is_caught(knob, value):
     check_randomizer(_SetsKnob)  # a sound one passes
     with pytest.raises(AssertionError, match=rf"set a knob out of its range .*knobs\.{knob} = {value}"):
         check_randomizer(lambda: _SetsKnob(knob, value))
+
+
+# ------------------------------------------------------------------ self-models: online path, inputs, pickling
+def _online_variants():
+    from egoframe_baselines.ridge import RidgeModel
+
+    class NanOnline(RidgeModel):  # offline fine, online always NaN: broken, but it reads no label
+        def predict(self, candidates):
+            return np.full_like(np.asarray(super().predict(candidates), np.float64), np.nan)
+
+        def predict_span(self, candidates):
+            return np.full_like(np.asarray(super().predict_span(candidates), np.float64), np.nan)
+
+    class ZeroesCandidates(RidgeModel):  # "normalises" the planner's candidates in place
+        def predict(self, candidates):
+            out = super().predict(candidates)
+            candidates[...] = 0
+            return out
+
+    class ClipsActionInObserve(RidgeModel):
+        def observe(self, obs, action):
+            np.clip(action, -0.5, 0.5, out=action)
+            super().observe(obs, action)
+
+    return NanOnline, ZeroesCandidates, ClipsActionInObserve
+
+
+def test_a_model_whose_online_predictions_are_nan_is_told_so_not_blamed_for_labels(ds):
+    from egoframe_baselines.ridge import RidgeConfig
+
+    nan_online, _, _ = _online_variants()
+    with pytest.raises(AssertionError, match=r"online predict\(\) gave non-finite values at 12 of 12 steps") as err:
+        check_self_model(lambda: nan_online(RidgeConfig(span=1)), lambda: ds)
+    assert "privileged fields never read" in str(err.value) and "reads them" not in str(err.value)
+
+
+def test_a_model_that_modifies_its_input_is_told_it_must_not(ds):
+    from egoframe_baselines.ridge import RidgeConfig
+
+    _, zeroes, clips = _online_variants()
+    with pytest.raises(AssertionError, match=r"predict\(candidates\) modified its input array in place .*must not modify its input"):
+        check_self_model(lambda: zeroes(RidgeConfig(span=1)), lambda: ds)
+    with pytest.raises(AssertionError, match=r"observe\(observation, action\) modified its input array in place"):
+        check_self_model(lambda: clips(RidgeConfig(span=1)), lambda: ds)
+
+
+def test_a_model_need_not_pickle_only_its_checkpoint_must_carry_it(ds):
+    """egoframe never pickles a self-model (executor jobs carry world specs, gaits and tasks; a
+    trained model travels as a checkpoint), so the suite does not demand it: a model holding a
+    lambda passes, as long as save → load restores it (check_checkpoints)."""
+    import pickle
+
+    from egoframe_baselines.ridge import RidgeConfig, RidgeModel
+
+    class HoldsALambda(RidgeModel):
+        def __init__(self, config):
+            super().__init__(config)
+            self._scale = lambda x: x
+
+    with pytest.raises(Exception):  # noqa: B017,PT011 - whatever pickle raises for a local class / lambda
+        pickle.dumps(HoldsALambda(RidgeConfig(span=1)))
+    check_self_model(lambda: HoldsALambda(RidgeConfig(span=1)), lambda: ds)
+
+
+# ------------------------------------------------------------------ tasks: the reward's type
+class RewardAsList(Forward):
+    def reward(self, motion, state):
+        return super().reward(motion, state).tolist()
+
+
+class RewardAsInts(Forward):
+    def reward(self, motion, state):
+        return np.round(1000 * super().reward(motion, state)).astype(np.int64)
+
+
+def test_a_reward_that_is_not_a_float_array_is_caught():
+    with pytest.raises(AssertionError, match=r"reward returned a list for 17 motions .*not a numpy array.*shape \(N,\)"):
+        check_task(lambda: RewardAsList(TaskConfig()))
+    with pytest.raises(AssertionError, match=r"reward returned an array of int64 .*returns floats"):
+        check_task(lambda: RewardAsInts(TaskConfig()))
+
+
+# ------------------------------------------------------------------ textures: the world checks what generate() gives
+_BAD_IMAGES = {
+    "float": (lambda img: TextureImage(img.pixels / 255.0, img.texel_size), r"pixels must be uint8 .*got float64"),
+    "rgba": (lambda img: TextureImage(np.dstack([img.pixels] * 4), img.texel_size), r"\(H, W, 3\) RGB, got \(64, 64, 4\)"),
+    "one texel": (lambda img: TextureImage(img.pixels[:1, :1], img.texel_size), r"pixels too small: \(1, 1\)"),
+    "nan texel": (lambda img: TextureImage(img.pixels, math.nan), r"texel_size must be a positive number of metres, got nan"),
+    "huge texel": (lambda img: TextureImage(img.pixels, 1e9), r"texel_size 1000000000\.0 m per texel is outside the plausible range"),
+    "not an image": (lambda img: img.pixels, r"must return a TextureImage, got ndarray"),
+}
+
+
+class BrokenImage(Waves):
+    def __init__(self, config=None, breaks=None):
+        super().__init__(config)
+        self.breaks = breaks
+
+    def generate(self, seed):
+        return _BAD_IMAGES[self.breaks][0](super().generate(seed))
+
+
+@pytest.mark.parametrize("breaks", sorted(_BAD_IMAGES))
+def test_the_world_refuses_a_texture_image_the_contract_refuses(breaks):
+    from egoframe.errors import PluginError
+    from egoframe.world import BuiltSpec, World, WorldSpec
+
+    from tests.fakes import FakeSimConfig
+
+    message = _BAD_IMAGES[breaks][1]
+    with pytest.raises(AssertionError, match=message):  # the contract suite ...
+        check_texture(lambda: BrokenImage(breaks=breaks))
+    sim = BuiltSpec("simulator", "fake", "fake", "tests.fakes:FakeSimulator", FakeSimConfig())
+
+    def spec(factory):
+        return WorldSpec(sim, (BuiltSpec("texture", "waves", "waves#2", factory, WaveConfig()),))
+
+    World(spec(Waves)).use_texture("waves#2", 3)  # a sound texture goes through
+    world = World(spec(lambda cfg: BrokenImage(cfg, breaks)))
+    with pytest.raises(PluginError, match=r"texture 'waves#2' \(plugin 'waves'\).*generate\(3\) returned an unusable image: .*" + message):
+        world.use_texture("waves#2", 3)  # ... and the world, with the same rule, before any simulator renders it
+    assert world.sim._texture is None

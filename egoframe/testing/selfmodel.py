@@ -18,9 +18,13 @@ Use from pytest::
 * :func:`check_span` — ``predict_span_rows`` has the right shape and is finite; it equals
   ``predict_rows`` for a span-1 model and is not just the next-step prediction for a model
   declaring ``span``;
-* :func:`check_online` (not for an ``offline_only`` model) — the privileged fields online (below);
-  offline ``predict_rows`` agrees with the online ``observe``/``predict`` path along an
-  episode; a batch of N candidates equals N single calls (1e-5); the same for the span;
+* :func:`check_online` (not for an ``offline_only`` model) — online predictions are finite
+  (checked before the privileged fields: a model never finite online is broken, not reading
+  labels); the privileged fields online (below); offline ``predict_rows`` agrees with the
+  online ``observe``/``predict`` path along an episode; a batch of N candidates equals N single
+  calls (1e-5); the same for the span. Every ``observe``/``predict``/``predict_span`` call of
+  the suite gets read-only arrays: a model that writes to its input fails with a message saying
+  it must not (the planner executes the candidate it scored best from the array it scored);
 * :func:`check_memory` (a model declaring ``memory``) — the memory frames change the
   predictions they should, and no others;
 * :func:`check_plan_precision` (a model declaring ``plan_precision``, online) — batches of
@@ -36,6 +40,12 @@ Use from pytest::
   keeps them finite and not much worse, and the result survives save → load;
 * :func:`check_training_augmentation` (``training_augmentation``) — a frame randomizer given to
   the model is applied to training frames only and changes the fitted model.
+
+**Not checked: pickling.** egoframe never pickles a self-model: executor jobs carry world specs,
+gaits, tasks and the odometry, and a trained model reaches another stage or process only as a
+checkpoint (``save`` → ``load``, which never unpickles: :func:`check_checkpoints`). A model may
+hold unpicklable state (a lambda, a lock, an open file) as long as its checkpoint carries what
+it needs.
 
 **Privileged data** (a model reads only what the robot senses — frames, IMU, joint positions —
 and the actions; never the true pose or motion): the online path is run three times along
@@ -206,6 +216,50 @@ def privileged_nan_copy(ds: Dataset, path: Path, *, ground: bool = True) -> Data
     return Dataset(path)
 
 
+def _read_only(a) -> np.ndarray:
+    """A read-only copy of ``a`` (same dtype): what the suite hands ``predict`` and ``observe``."""
+    out = np.array(a, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+def _explain_in_place(model, call: str, exc: ValueError) -> AssertionError | None:
+    """The AssertionError for a ``ValueError`` raised by writing to a read-only input (None for any other)."""
+    if "read-only" not in str(exc):
+        return None
+    why = ("the planner scores its candidate actions through it and then executes the one it scored best, from the same "
+           "array" if call.startswith("predict") else "the control loop keeps the observation and the executed action")
+    return AssertionError(
+        f"{_name(model)}.{call} modified its input array in place ({exc}; the suite passes read-only arrays): "
+        f"{call.split('(')[0]}() must not modify its input — {why}; copy an array before editing it"
+    )
+
+
+def _predict(model, candidates, *, span: bool = False) -> np.ndarray:
+    """``model.predict`` (or ``predict_span``) on a read-only copy of ``candidates``; an in-place
+    write to them becomes an AssertionError saying predict must not modify its input."""
+    method = "predict_span" if span else "predict"
+    try:
+        return np.asarray(getattr(model, method)(_read_only(candidates)))
+    except ValueError as exc:
+        err = _explain_in_place(model, f"{method}(candidates)", exc)
+        if err is None:
+            raise
+        raise err from exc
+
+
+def _observe(model, obs, action) -> None:
+    """``model.observe`` with a read-only action (the observation's arrays are the dataset's,
+    read-only); an in-place write becomes an AssertionError."""
+    try:
+        model.observe(obs, _read_only(action))
+    except ValueError as exc:
+        err = _explain_in_place(model, "observe(observation, action)", exc)
+        if err is None:
+            raise
+        raise err from exc
+
+
 def _online(model, observations, produced_by, actions, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Online predictions (next step and span) along an episode; a read of a privileged field
     (``SensedObservation`` raises) becomes an AssertionError naming it."""
@@ -215,9 +269,9 @@ def _online(model, observations, produced_by, actions, what: str) -> tuple[np.nd
     out, out_span = [], []
     for k, a in enumerate(actions):
         try:
-            model.observe(observations[k], produced_by[k])
-            out.append(np.asarray(model.predict(np.asarray(a)[None]))[0])
-            out_span.append(np.asarray(model.predict_span(np.asarray(a)[None]))[0])
+            _observe(model, observations[k], produced_by[k])
+            out.append(_predict(model, np.asarray(a)[None])[0])
+            out_span.append(_predict(model, np.asarray(a)[None], span=True)[0])
         except PrivilegedAccessError as exc:
             raise AssertionError(
                 f"the self-model read a privileged field online ({what}, step {k}): {exc}. A self-model may read only "
@@ -363,7 +417,8 @@ def check_online(model, ds: Dataset, ep: int, *, seed: int) -> None:
     ``base_pose`` and ``motion`` raise when read (:class:`~egoframe.control.SensedObservation`,
     what the control loop hands a model), (2) with those fields NaN, (3) with the true values;
     a model that reads them fails (1) with a message naming the field, or gives non-finite or
-    different predictions in (2) than in (3). Then: online ``predict`` / ``predict_span`` equal
+    different predictions in (2) than in (3). Predictions that are not finite in (1) or (3)
+    fail first, as such (the model's online path is broken, whatever it reads). Then: online ``predict`` / ``predict_span`` equal
     ``predict_rows`` / ``predict_span_rows`` along the episode (1e-5); a batch of N candidates
     equals N single calls (1e-5) and has shape (N, 6), for both."""
     from ..control import SensedObservation
@@ -374,9 +429,19 @@ def check_online(model, ds: Dataset, ep: int, *, seed: int) -> None:
     ep_actions = [np.asarray(ds.action[r]) for r in ep_rows]
     true_obs, _, _ = episode_observations(ds, ep, privileged="true")
     nan_obs, _, _ = episode_observations(ds, ep, privileged="nan")
-    _online(model, [SensedObservation(o) for o in true_obs], produced_by, ep_actions, "its base_pose and motion raise when read")
+    sensed = _online(model, [SensedObservation(o) for o in true_obs], produced_by, ep_actions, "its base_pose and motion raise when read")
     nan_pred, nan_span = _online(model, nan_obs, produced_by, ep_actions, "base_pose and motion are NaN")
     true_pred, true_span = _online(model, true_obs, produced_by, ep_actions, "the true base_pose and motion")
+    # finite first: a model whose online predictions are never finite does not read the privileged fields, it is broken
+    for (step, span), fields in ((sensed, "never read (they raise when read)"), ((true_pred, true_span), "true")):
+        for values, method in ((step, "predict"), (span, "predict_span")):
+            bad = np.flatnonzero(~np.all(np.isfinite(values.reshape(len(values), -1)), axis=1))
+            if len(bad):
+                raise AssertionError(
+                    f"online {method}() gave non-finite values at {len(bad)} of {len(values)} steps of episode {ep} (first at step "
+                    f"{int(bad[0])}: {values[bad[0]].tolist()}) with the observations' privileged fields {fields}: online "
+                    "predictions must be finite (offline predict_rows was; observe/predict is the path the controller uses)"
+                )
     assert np.all(np.isfinite(nan_pred)) and np.all(np.isfinite(nan_span)), (
         "online predictions are not finite when the observations' privileged fields (base_pose, motion) are NaN: the model "
         "reads them (a self-model may use only frames, IMU and joint positions)"
@@ -394,19 +459,19 @@ def check_online(model, ds: Dataset, ep: int, *, seed: int) -> None:
     online, online_span = [], []
     rng = np.random.default_rng(seed)
     for k, r in enumerate(ep_rows):
-        model.observe(observations[k], produced_by[k])
-        online.append(np.asarray(model.predict(np.asarray(ds.action[r])[None]))[0])
-        online_span.append(np.asarray(model.predict_span(np.asarray(ds.action[r])[None]))[0])
+        _observe(model, observations[k], produced_by[k])
+        online.append(_predict(model, np.asarray(ds.action[r])[None])[0])
+        online_span.append(_predict(model, np.asarray(ds.action[r])[None], span=True)[0])
         if k == 1:
             cands = np.clip(rng.normal(0, 0.5, (7, ds.action.shape[1])), -1, 1).astype(np.float32)
-            batch = np.asarray(model.predict(cands))
+            batch = _predict(model, cands)
             assert batch.shape == (7, 6), f"predict shape {batch.shape}"
-            singles = np.vstack([np.asarray(model.predict(c[None])) for c in cands])
+            singles = np.vstack([_predict(model, c[None]) for c in cands])
             np.testing.assert_allclose(batch, singles, atol=1e-5, rtol=1e-5, err_msg="a batch of N candidates differs from N single calls")
-            batch_span = np.asarray(model.predict_span(cands))
+            batch_span = _predict(model, cands, span=True)
             assert batch_span.shape == (7, 6), f"predict_span shape {batch_span.shape}, expected (7, 6) for 7 candidates"
             assert np.all(np.isfinite(batch_span)), "predict_span gave non-finite values"
-            singles_span = np.vstack([np.asarray(model.predict_span(c[None])) for c in cands])
+            singles_span = np.vstack([_predict(model, c[None], span=True) for c in cands])
             np.testing.assert_allclose(batch_span, singles_span, atol=1e-5, rtol=1e-5, err_msg="predict_span: a batch differs from single calls")
     np.testing.assert_allclose(np.array(online), offline, atol=1e-5, rtol=1e-4, err_msg="online predictions differ from predict_rows")
     np.testing.assert_allclose(np.array(online_span), offline_span, atol=1e-5, rtol=1e-4, err_msg="online span predictions differ from predict_span_rows")
@@ -440,11 +505,11 @@ def check_plan_precision(model, ds: Dataset, ep: int, *, seed: int) -> None:
             model.set_plan_precision("fp32")
             model.start_episode()
             for j in range(k + 1):
-                model.observe(observations[j], produced_by[j])
-            ref, ref_span = np.asarray(model.predict(cands)), np.asarray(model.predict_span(cands))
-            one = np.asarray(model.predict(cands[:1]))
+                _observe(model, observations[j], produced_by[j])
+            ref, ref_span = _predict(model, cands), _predict(model, cands, span=True)
+            one = _predict(model, cands[:1])
             model.set_plan_precision("bf16")
-            low, low_span = np.asarray(model.predict(cands)), np.asarray(model.predict_span(cands))
+            low, low_span = _predict(model, cands), _predict(model, cands, span=True)
             assert low.shape == (64, 6) and low_span.shape == (64, 6), f"bf16 predictions have shapes {low.shape}, {low_span.shape}"
             assert np.all(np.isfinite(low)) and np.all(np.isfinite(low_span)), "bf16 candidate predictions are not finite"
             assert low.dtype in (np.float32, np.float64) and low_span.dtype in (np.float32, np.float64), (
@@ -457,10 +522,10 @@ def check_plan_precision(model, ds: Dataset, ep: int, *, seed: int) -> None:
                     f"{what} of 64 candidates under plan precision bf16 differs from float32 by {typical:.3g} (median) and "
                     f"{worst:.3g} (largest) of the candidates' spread (at most 0.05 and 0.5): the low-precision path computes "
                     "something else")
-            np.testing.assert_array_equal(np.asarray(model.predict(cands[:1])), one,
+            np.testing.assert_array_equal(_predict(model, cands[:1]), one,
                                           err_msg="a one-row prediction changed under plan precision bf16 (it must stay float32)")
             model.set_plan_precision("fp32")
-            np.testing.assert_array_equal(np.asarray(model.predict(cands)), ref, err_msg="back under fp32 the predictions differ")
+            np.testing.assert_array_equal(_predict(model, cands), ref, err_msg="back under fp32 the predictions differ")
     finally:
         model.set_plan_precision("fp32")
 
@@ -474,8 +539,8 @@ def _online_with_first_frames(model, ds: Dataset, ep: int, invert_first: bool) -
     model.start_episode()
     out = []
     for k, r in enumerate(ep_rows):
-        model.observe(observations[k], produced_by[k])
-        out.append(np.asarray(model.predict(np.asarray(ds.action[r])[None]))[0])
+        _observe(model, observations[k], produced_by[k])
+        out.append(_predict(model, np.asarray(ds.action[r])[None])[0])
     return np.array(out)
 
 
@@ -680,8 +745,8 @@ def check_training_augmentation(factory, fitted, ds: Dataset, split, ep: int, *,
         observations, produced_by, ep_rows = episode_observations(ds, ep)
         m.start_episode()
         for k in range(min(3, len(ep_rows))):
-            m.observe(observations[k], produced_by[k])
-            m.predict(np.asarray(ds.action[ep_rows[k]])[None])
+            _observe(m, observations[k], produced_by[k])
+            _predict(m, np.asarray(ds.action[ep_rows[k]])[None])
     assert aug.calls == 0, f"{_name(m)} applied its training augmentation at prediction time ({aug.calls} frames)"
     assert not np.array_equal(pred, np.asarray(fitted.predict_rows(ds, rows))), (
         f"{_name(m)} declares training_augmentation, but training with every frame inverted gave the same model as without: "

@@ -6,7 +6,10 @@
 
 What :func:`check_task` tests, and why:
 
-* **Shape, determinism, row independence** — ``reward`` gives (N,) for (N, 6) motions, the
+* **Shape, determinism, row independence** — ``reward`` gives a numpy array of floats of shape
+  (N,) for (N, 6) motions, as :meth:`egoframe.interfaces.Task.reward` declares (not a list, a
+  scalar or an (N, 1) column: egoframe's own callers convert with ``np.asarray``, but a
+  plugin's planner or a user's code may index, sum or broadcast it as that array), the
   same for the same input on a second call and on a fresh instance, each row's reward
   independent of the batch (the planner scores candidates in batches of any size), (0,) for an
   empty batch, and leaves its motion argument as it was (the planner reuses that array); the
@@ -174,6 +177,18 @@ def _check_vectorised_state(task: Task, probes: np.ndarray, labels: list[str]) -
                 "pose for row i (or leave vectorised_state False)")
 
 
+def check_reward_value(r: Any, n: int, what: str) -> np.ndarray:
+    """``r``, one call's rewards for ``n`` motions (``what``: which), must be what
+    :meth:`~egoframe.interfaces.Task.reward` declares: a numpy array of floats of shape (n,)."""
+    assert isinstance(r, np.ndarray), (
+        f"reward returned a {type(r).__name__} for {what}, not a numpy array: Task.reward returns an np.ndarray of floats of "
+        f"shape (N,), one reward per motion row (e.g. np.asarray(rewards, dtype=np.float64))")
+    assert r.shape == (n,), f"reward returned shape {r.shape} for {what}, expected ({n},): one reward per motion row"
+    assert np.issubdtype(r.dtype, np.floating), (
+        f"reward returned an array of {r.dtype} for {what}: Task.reward returns floats (e.g. .astype(np.float64))")
+    return r
+
+
 def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0) -> None:
     """Run the Task contract (module docstring) on a task built by ``factory``."""
     task = factory()
@@ -187,11 +202,11 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
     motion = gen.normal(0.0, 0.02, size=(17, 6))
     for st in PROBE_STATES[:3]:
         before = motion.copy()
-        r = np.asarray(task.reward(motion, st))
+        r = task.reward(motion, st)
         assert np.array_equal(motion, before), (
             "reward changed its motion argument in place: the planner reuses that array after scoring (the tilt cost, the "
             "turn toward a goal, the pose integration), so a reward must work on a copy")
-        assert r.shape == (17,), f"reward returned shape {r.shape}, expected (17,)"
+        check_reward_value(r, 17, f"17 motions from {st}")
         assert np.all(np.isfinite(r)), f"reward is not finite for small random motions from {st}"
         again = np.asarray(task.reward(motion, st))
         assert np.array_equal(r, again), (
@@ -202,22 +217,20 @@ def check_task(factory: Callable[[], Task], *, expect: Any = None, seed: int = 0
         # row independence: the reward of a row does not depend on the other rows
         r1 = np.asarray(task.reward(motion[3:4], st))
         assert np.allclose(r1, r[3:4]), "reward of one row depends on the other rows of the batch"
-    r0 = np.asarray(task.reward(np.zeros((0, 6)), TaskState()))
-    assert r0.shape == (0,), "reward of an empty batch must have shape (0,)"
+    check_reward_value(task.reward(np.zeros((0, 6)), TaskState()), 0, "an empty batch of motions")
 
     # finite for every probe motion, from every probe state, batched and one by one
     probes, labels = probe_motions()
     for st in PROBE_STATES:
-        r = np.asarray(task.reward(probes, st), dtype=np.float64)
-        assert r.shape == (len(probes),), f"reward returned shape {r.shape} for {len(probes)} motions"
+        r = check_reward_value(task.reward(probes, st), len(probes), f"the {len(probes)} probe motions from {st}").astype(np.float64)
         for i in np.flatnonzero(~np.isfinite(r)):
             raise AssertionError(
                 f"reward is {r[i]} for the motion {labels[i]} ({probes[i].tolist()}) from {st}: a reward must be finite for "
                 "every motion a planner may propose (NaN there poisons the choice of action on exactly those steps)"
             )
         for i in range(len(probes)):
-            one = np.asarray(task.reward(probes[i : i + 1], st), dtype=np.float64)
-            assert one.shape == (1,) and np.isfinite(one[0]), f"reward of the single motion {labels[i]} from {st} is {one}"
+            one = check_reward_value(task.reward(probes[i : i + 1], st), 1, f"the single motion {labels[i]} from {st}")
+            assert np.isfinite(one[0]), f"reward of the single motion {labels[i]} from {st} is {one}"
     for args in [(0.0, 0.0, 0.0), (0.1, 1.0, 0.2), (-0.3, -2.0, -4.0), (1000.0, -1000.0, 100.0), (-1000.0, 1000.0, -100.0)]:
         s = task.score(*args)
         assert isinstance(s, float) and np.isfinite(s), f"score{args} = {s!r} is not a finite float"

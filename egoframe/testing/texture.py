@@ -14,6 +14,7 @@ What :func:`check_texture` tests is listed in its docstring.
 
 from __future__ import annotations
 
+import numbers
 import pickle
 import random
 import warnings
@@ -92,23 +93,47 @@ def generate_checked(tex: Texture, seed: int) -> TextureImage:
     return img
 
 
-def _check_image(img: TextureImage, where: str) -> None:
-    assert isinstance(img, TextureImage), f"{where}: generate() must return a TextureImage, got {type(img).__name__}"
+#: the smallest tile side (texels) a texture may give: a 1-texel tile is one flat colour
+MIN_SIDE = 2
+
+
+def texture_image_problem(img: Any) -> str | None:
+    """What is wrong with ``img`` as the result of ``Texture.generate`` (None: nothing).
+
+    The rules every consumer relies on, shared by :func:`check_texture` and by the world that
+    generates textures for an episode (:meth:`egoframe.world.World.texture_image`, which raises a
+    :class:`~egoframe.errors.PluginError` naming the texture): a :class:`TextureImage` whose
+    ``pixels`` are a uint8 numpy array (H, W) or (H, W, 3) with H, W >= :data:`MIN_SIDE`, whose
+    ``texel_size`` is a finite number of metres per texel inside :data:`TEXEL_RANGE`, and whose
+    ``gray()`` is uint8 (H, W)."""
+    if not isinstance(img, TextureImage):
+        return f"generate() must return a TextureImage, got {type(img).__name__}"
     p = img.pixels
-    assert isinstance(p, np.ndarray), f"{where}: pixels must be a numpy array, got {type(p).__name__}"
-    assert p.dtype == np.uint8, f"{where}: pixels must be uint8, got {p.dtype}"
-    assert p.ndim == 2 or (p.ndim == 3 and p.shape[2] == 3), f"{where}: pixels must be (H, W) or (H, W, 3), got {p.shape}"
-    assert p.shape[0] >= 2 and p.shape[1] >= 2, f"{where}: pixels too small: {p.shape}"
+    if not isinstance(p, np.ndarray):
+        return f"pixels must be a numpy array, got {type(p).__name__}"
+    if p.dtype != np.uint8:
+        return f"pixels must be uint8 (0 … 255 grey levels), got {p.dtype}"
+    if not (p.ndim == 2 or (p.ndim == 3 and p.shape[2] == 3)):
+        return f"pixels must be (H, W) grayscale or (H, W, 3) RGB, got {p.shape}"
+    if p.shape[0] < MIN_SIDE or p.shape[1] < MIN_SIDE:
+        return f"pixels too small: {p.shape} (at least {MIN_SIDE}×{MIN_SIDE} texels)"
     ts = img.texel_size
-    assert isinstance(ts, float | int) and np.isfinite(ts) and ts > 0, f"{where}: texel_size must be a positive number of metres, got {ts!r}"
+    if isinstance(ts, bool) or not isinstance(ts, numbers.Real) or not np.isfinite(ts) or ts <= 0:
+        return f"texel_size must be a positive number of metres, got {ts!r}"
     lo, hi = TEXEL_RANGE
-    assert lo <= ts <= hi, (
-        f"{where}: texel_size {ts!r} m per texel is outside the plausible range [{lo:g}, {hi:g}] m for a ground texture "
-        f"(the tile would be {p.shape[1] * ts:.3g} m across): texel_size is in metres — was it given in millimetres, or "
-        "micrometres?"
-    )
+    if not lo <= ts <= hi:
+        return (f"texel_size {ts!r} m per texel is outside the plausible range [{lo:g}, {hi:g}] m for a ground texture "
+                f"(the tile would be {p.shape[1] * ts:.3g} m across): texel_size is in metres — was it given in millimetres, "
+                "or micrometres?")
     g = img.gray()
-    assert g.dtype == np.uint8 and g.shape == p.shape[:2], f"{where}: gray() must give uint8 {p.shape[:2]}"
+    if not isinstance(g, np.ndarray) or g.dtype != np.uint8 or g.shape != p.shape[:2]:
+        return f"gray() must give uint8 {p.shape[:2]}, got {getattr(g, 'dtype', type(g).__name__)} {np.shape(g)}"
+    return None
+
+
+def _check_image(img: TextureImage, where: str) -> None:
+    problem = texture_image_problem(img)
+    assert problem is None, f"{where}: {problem}"
 
 
 def check_texture(
@@ -124,9 +149,11 @@ def check_texture(
 
     Checks, and why:
 
-    * **pixels and scale**: uint8 (H, W) or (H, W, 3) pixels, not constant; ``texel_size`` a
-      positive number of metres inside :data:`TEXEL_RANGE` (a scale 1000× off — millimetres
-      given as metres — makes the robot's camera see a blur or a single texel);
+    * **pixels and scale** (:func:`texture_image_problem`, which the world also applies to every
+      texture it generates): uint8 (H, W) or (H, W, 3) pixels of at least :data:`MIN_SIDE` texels
+      a side, not constant; ``texel_size`` a positive number of metres inside
+      :data:`TEXEL_RANGE` (a scale 1000× off — millimetres given as metres — makes the robot's
+      camera see a blur or a single texel);
     * **determinism**: the same seed gives the same pixels on a fresh instance (after
       ``clear_cache()`` when given, so a cache cannot hide non-determinism); different seeds
       give different pixels (``seeds_differ``);
