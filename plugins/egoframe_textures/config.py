@@ -19,7 +19,8 @@ class ProceduralConfig:
     """Fields shared by every procedural texture."""
 
     size: int = field(2048, "tile side in texels (the tile is square and repeats seamlessly)", ge=64, le=8192)
-    texel_size: float = field(0.0025, "metres per texel (default tile: 2048 × 2.5 mm = 5.12 m)", gt=0)
+    texel_size: float = field(0.0025, "metres per texel (default tile: 2048 × 2.5 mm = 5.12 m; 10 µm to 10 cm, the "
+                              "texture contract's range)", ge=1e-5, le=0.1)
     cache_dir: str | None = field(
         None, "folder for an on-disk cache of generated tiles, relative to the working directory and inside it (no '..', "
         "not absolute; default: $EGOFRAME_TEXTURE_CACHE, which may be anywhere, else none)"
@@ -80,7 +81,8 @@ class GrassConfig(ProceduralConfig):
 @attrs.frozen
 class ImageConfig:
     path: str = field(help="picture file: PNG, JPEG, BMP, TIFF or WebP, 16 to 8192 px a side, at most 256 MiB")
-    texel_size: float = field(0.0025, "metres per pixel of the picture", gt=0)
+    texel_size: float = field(0.0025, "metres per pixel of the picture (10 µm to 10 cm, the texture contract's range)",
+                              ge=1e-5, le=0.1)
     grayscale: bool = field(False, "load as grayscale instead of RGB")
     tile: str = field(
         "repeat",
