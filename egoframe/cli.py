@@ -224,7 +224,7 @@ def _cmd_plugins(args) -> int:
     rows = [("KIND", "NAME", "PLUGIN", "DISTRIBUTION", "VERSION", "STATUS")]
     if args.kind != "stage":
         for c in reg.components(args.kind):
-            rows.append((c.kind, c.name, c.plugin, c.distribution, c.version, "ok"))
+            rows.append((c.kind, c.name, c.plugin, c.distribution, c.version, f"broken: {c.problem}" if c.problem else "ok"))
         for (kind, name), comps in sorted(reg.conflicts().items()):
             if args.kind in (None, kind):
                 who = " / ".join(c.distribution for c in comps)
@@ -239,6 +239,11 @@ def _cmd_plugins(args) -> int:
         print("\nbroken plugins (not loaded; the others work):")
         for p in broken:
             print(f"  {p.plugin} ({p.distribution} {p.version}): broken: {p.error}")
+    unusable = [c for c in reg.components(args.kind) if c.problem] if args.kind != "stage" else []
+    if unusable:
+        print("\nbroken components (a scenario that uses one is refused; the rest of their plugin works):")
+        for c in unusable:
+            print(f"  {c.broken_message()}")
     return 0
 
 
@@ -266,7 +271,7 @@ def _cmd_describe(args) -> int:
     from .registry import default_registry
 
     reg = default_registry()
-    comp = reg.get(args.kind, args.name)
+    comp = reg.verify(args.kind, args.name)  # a broken component: one line naming it, its plugin and what to do
     print(f"{comp.kind} '{comp.name}' — from plugin '{comp.plugin}' ({comp.distribution} {comp.version})")
     if comp.description:
         print(textwrap.fill(comp.description, width=96, initial_indent="  ", subsequent_indent="  "))
@@ -288,8 +293,15 @@ def _cmd_describe(args) -> int:
 
 def _cmd_validate(args) -> int:
     from .errors import ConfigError
+    from .pipeline import stage_table
+    from .registry import default_registry
     from .scenario import load_scenario
 
+    try:  # what `run` checks before any stage: the registered stages form a pipeline
+        stage_table(default_registry())
+        refused = ""
+    except EgoframeError as exc:
+        refused = str(exc)
     failures = 0
     for path in args.scenarios:
         try:
@@ -297,6 +309,10 @@ def _cmd_validate(args) -> int:
         except ConfigError as exc:
             failures += 1
             print(f"egoframe: error: {exc}", file=sys.stderr)
+            continue
+        if refused:
+            failures += 1
+            print(f"egoframe: error: {path}: the pipeline refuses to run it: {refused}", file=sys.stderr)
             continue
         print(f"{path}: ok (scenario '{scn.name}': {len(scn.textures)} textures, {len(scn.models)} models, {len(scn.tasks)} tasks)")
     return 2 if failures else 0

@@ -343,7 +343,9 @@ def _collect(exc: BaseException, cls: Any, path: tuple, out: list, data: Any) ->
         out.extend((path + k, m) for k, m in exc.fields)
         return
     if isinstance(exc, KeyError):
-        out.append((path + (exc.args[0],) if exc.args else path, "required key is missing"))
+        # cattrs notes the missing field on the error (the caller has put it on the path already)
+        noted = bool(exc.args) and _note_of(exc) is not None and path[-1:] == (exc.args[0],)
+        out.append((path if noted or not exc.args else path + (exc.args[0],), "required key is missing"))
         return
     if isinstance(exc, ValueError) and "must be" in str(exc):
         text = str(exc)

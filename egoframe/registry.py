@@ -80,6 +80,85 @@ def plugin_timeout() -> float:
     return value
 
 
+# The checks of a component's references (module docstring). Plain Python and the standard
+# library only: the same text runs here and, prepended to its code, in the probe subprocess.
+_CHECKS_CODE = r'''
+import importlib
+import importlib.util
+import sys
+
+
+def ref_problem(ref, deep):
+    """(object or None, "" or the error text) of a factory or config reference. A "module:attr"
+    text is imported when ``deep`` or when its module is imported already; else its module is only
+    looked for (found, not run), and the object is None. An object is returned as it is."""
+    if not isinstance(ref, str):
+        return ref, ""
+    module, _, attr = ref.partition(":")
+    try:
+        if not deep and module not in sys.modules:
+            if importlib.util.find_spec(module) is None:
+                raise ModuleNotFoundError("No module named %r" % module)
+            return None, ""
+        obj = importlib.import_module(module)
+        for part in attr.split(".") if attr else ():
+            obj = getattr(obj, part)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - any failure of a plugin's module is a problem of it
+        text = " ".join(str(exc).split())
+        return None, "%s: %s" % (type(exc).__name__, text[:300]) if text else type(exc).__name__
+    return obj, ""
+
+
+def lacks(obj, methods):
+    """The names of ``methods`` (an interface's abstract methods) that ``obj`` has not."""
+    return [m for m in methods if not hasattr(obj, m)]
+
+
+def component_problem(factory, config, interface, deep_factory, deep_config):
+    """"" or what is wrong with a component's factory and config class ("; " between the two).
+    ``interface``: (name, abstract methods) of its kind's interface, or None."""
+    problems = []
+    obj, error = ref_problem(factory, deep_factory)
+    if error:
+        problems.append("cannot import its factory %r (%s)" % (factory, error))
+    elif obj is not None and not callable(obj):
+        problems.append("its factory %r is %s, not a class or function" % (factory, type(obj).__name__))
+    elif isinstance(obj, type) and interface is not None:
+        missing = lacks(obj, interface[1])
+        abstract = sorted(getattr(obj, "__abstractmethods__", None) or ())
+        if missing:
+            problems.append("its factory %r is not a %s: it neither subclasses egoframe.interfaces.%s nor has %s"
+                            % (factory, interface[0], interface[0], ", ".join(m + "()" for m in missing)))
+        elif abstract:
+            problems.append("its factory %r is an abstract %s: it does not implement %s"
+                            % (factory, interface[0], ", ".join(m + "()" for m in abstract)))
+    if config is not None:
+        cls, error = ref_problem(config, deep_config)
+        if error:
+            problems.append("cannot import its config class %r (%s)" % (config, error))
+        elif cls is not None and not (isinstance(cls, type) and getattr(cls, "__attrs_attrs__", None) is not None):
+            problems.append("its config %r is not an attrs class (declare it with @attrs.frozen and egoframe.config.field, "
+                            "see CONTRIBUTING.md)" % (config,))
+    return "; ".join(problems)
+'''
+_CHECKS: dict[str, Any] = {}
+exec(compile(_CHECKS_CODE, "<egoframe.registry checks>", "exec"), _CHECKS)  # noqa: S102 - our own text
+
+#: kind → (interface name, its abstract methods): what a factory class must have
+INTERFACES: dict[str, tuple[str, tuple[str, ...]]] = {
+    kind: (cls.__name__, tuple(sorted(getattr(cls, "__abstractmethods__", ())))) for kind, cls in KINDS.items()
+}
+
+
+def component_problem(kind: str, factory: Any, config: Any, *, deep_factory: bool = False, deep_config: bool = False) -> str:
+    """"" or what is wrong with a component's factory and config class (module docstring).
+    ``deep_factory`` / ``deep_config``: import the reference even where its module is not
+    imported yet (else such a module is only looked for)."""
+    return _CHECKS["component_problem"](factory, config, INTERFACES.get(kind), deep_factory, deep_config)
+
+
 def resolve(ref: Any) -> Any:
     """Resolve ``"module:attr"`` to the object (objects are returned unchanged)."""
     if not isinstance(ref, str):
@@ -106,6 +185,19 @@ class Component:
     #: known from the probe subprocess only: its plugin is imported here on ``Registry.get``
     #: (``factory`` and ``config`` are then "module:attr" texts, for display)
     deferred: bool = False
+    #: "" or why the component cannot be used (module docstring): ``egoframe plugins`` lists it
+    #: as broken, :meth:`Registry.get` refuses it
+    problem: str = ""
+
+    def who(self) -> str:
+        """``texture 'grass' (plugin 'textures', egoframe 0.1.0)`` for messages."""
+        return f"{self.kind.replace('_', ' ')} '{self.name}' (plugin '{self.plugin}', {self.distribution} {self.version})"
+
+    def broken_message(self) -> str:
+        """The one-line error of a broken component: what is wrong and what to do."""
+        return (f"{self.who()} is broken: {self.problem}; fix plugin '{self.plugin}' (its egoframe_register hook or "
+                f"the code it names) or reinstall {self.distribution}, or leave {self.kind.replace('_', ' ')} '{self.name}' "
+                "out of the scenario")
 
     def config_class(self) -> type | None:
         return None if self.config is None else resolve(self.config)
@@ -134,13 +226,22 @@ class Registrar:
         self._distribution = distribution
         self._version = version
         self._deferred = deferred
+        #: an installed plugin's (an entry point's) components are checked as they are added
+        self._checked = (plugin, distribution) in registry._installed
 
     def add(self, kind: str, name: str, factory: Any, *, config: Any = None, description: str = "") -> None:
+        self._add(kind, name, factory, config, description, None)
+
+    def _add(self, kind: str, name: str, factory: Any, config: Any, description: str, problem: str | None) -> None:
+        """``problem``: what the probe subprocess found (a deferred component), or None: check it here."""
         if kind not in KINDS:
             raise PluginError(f"plugin '{self._plugin}' registers unknown kind '{kind}'; known kinds: {', '.join(KINDS)}")
         if not isinstance(name, str) or not name.isidentifier():
             raise PluginError(f"plugin '{self._plugin}': component name {name!r} must be an identifier")
-        comp = Component(kind, name, factory, config, description, self._plugin, self._distribution, self._version, self._deferred)
+        if problem is None:
+            problem = component_problem(kind, factory, config) if self._checked and not self._deferred else ""
+        comp = Component(kind, name, factory, config, description, self._plugin, self._distribution, self._version, self._deferred,
+                         str(problem or ""))
         self._registry._add(comp)
 
     def add_stage(self, stage: Any) -> None:
@@ -164,6 +265,10 @@ class Registry:
         self.plugins: list[PluginStatus] = []
         #: probed plugins not imported in this process yet: (plugin, distribution) → entry point
         self._deferred: dict[tuple[str, str], EntryPoint] = {}
+        #: (plugin, distribution) of the plugins loaded from entry points: their components are checked
+        self._installed: set[tuple[str, str]] = set()
+        #: (kind, name) of the components :meth:`verify` has checked
+        self._verified: set[tuple[str, str]] = set()
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -194,10 +299,10 @@ class Registry:
                 reg._apply_probe(ep, outcome)
         reg.plugins.sort(key=lambda p: (p.plugin, p.distribution))
         if strict:
-            broken = [p for p in reg.plugins if p.status != "ok"]
+            broken = [f"{p.plugin} ({p.distribution}): {p.error}" for p in reg.plugins if p.status != "ok"]
+            broken += [f"{c.plugin} ({c.distribution}): {c.kind} '{c.name}': {c.problem}" for c in reg.components() if c.problem]
             if broken:
-                lines = "; ".join(f"{p.plugin} ({p.distribution}): {p.error}" for p in broken)
-                raise PluginError(f"broken plugins (EGOFRAME_STRICT_PLUGINS is set): {lines}")
+                raise PluginError(f"broken plugins (EGOFRAME_STRICT_PLUGINS is set): {'; '.join(broken)}")
         return reg
 
     def _apply_probe(self, ep: EntryPoint, outcome: dict[str, Any]) -> None:
@@ -211,11 +316,12 @@ class Registry:
         if outcome["event"] != "ok":
             self.plugins.append(PluginStatus(ep.name, dist, version, "broken", outcome["error"]))
             return
+        self._installed.add((ep.name, dist))
         try:
             _warn_api(outcome.get("api"), ep.name, dist)
             registrar = Registrar(self, ep.name, dist, version, deferred=True)
-            for kind, name, factory, config, description in outcome["components"]:
-                registrar.add(kind, name, factory, config=config, description=description)
+            for kind, name, factory, config, description, *problem in outcome["components"]:
+                registrar._add(kind, name, factory, config, description, problem[0] if problem else "")
             for row in outcome.get("stages") or ():
                 registrar.add_stage(row)
         except Exception as exc:  # noqa: BLE001 - same isolation as an in-process registration
@@ -259,6 +365,7 @@ class Registry:
     def load_entry_point(self, ep: EntryPoint) -> None:
         dist = ep.dist.name if ep.dist is not None else "?"
         version = ep.dist.version if ep.dist is not None else "?"
+        self._installed.add((ep.name, dist))
         try:
             module = ep.load()
         except BaseException as exc:  # noqa: BLE001 - isolate any failure of a plugin import
@@ -388,13 +495,32 @@ class Registry:
                 msg += "; not loaded (broken): " + "; ".join(f"plugin '{p.plugin}' ({p.distribution}): {p.error}" for p in broken)
             raise PluginError(msg)
         comp = self._components[key]
+        if comp.problem:  # (a probed plugin's: known without importing it here)
+            raise PluginError(comp.broken_message())
         if comp.deferred:  # probed in a subprocess: import its plugin here, now that it is needed
             self._materialize(comp.plugin, comp.distribution)
             return self.get(kind, name)
         return comp
 
+    def verify(self, kind: str, name: str) -> Component:
+        """:meth:`get`, with the component of an installed plugin checked in full (module
+        docstring): its config class imported, and a third-party plugin's factory; a
+        :class:`PluginError` naming the component, its plugin and what to do when one cannot be
+        used. What a command a scenario uses goes through (:meth:`config_class`, :meth:`build`)."""
+        comp = self.get(kind, name)
+        key = (kind, name)
+        if key in self._verified or (comp.plugin, comp.distribution) not in self._installed:
+            return comp
+        problem = component_problem(kind, comp.factory, comp.config, deep_factory=comp.distribution != BUILTIN_DISTRIBUTION, deep_config=True)
+        self._verified.add(key)
+        if problem:
+            comp = attrs.evolve(comp, problem=problem)
+            self._components[key] = comp
+            raise PluginError(comp.broken_message())
+        return comp
+
     def config_class(self, kind: str, name: str) -> type | None:
-        return self.get(kind, name).config_class()
+        return self.verify(kind, name).config_class()
 
     def code_identity(self, kind: str, name: str) -> dict[str, Any] | None:
         """What identifies the code of ``kind``/``name`` in stage keys: its distribution, version
@@ -413,11 +539,23 @@ class Registry:
         (structured and validated) or None (the defaults)."""
         from .config import structure_or_raise
 
-        comp = self.get(kind, name)
+        comp = self.verify(kind, name)
         cfg_cls = comp.config_class()
         if cfg_cls is not None and not isinstance(config, cfg_cls):
             config = structure_or_raise(config or {}, cfg_cls, what=f"{kind} '{name}' configuration")
-        obj = comp.factory_callable()(config) if cfg_cls is not None else comp.factory_callable()()
+        try:
+            factory = comp.factory_callable()
+        except Exception as exc:  # noqa: BLE001 - a plugin's module: one clear error, also from a worker
+            raise PluginError(attrs.evolve(comp, problem=f"cannot import its factory {comp.factory!r} "
+                                                         f"({type(exc).__name__}: {exc})").broken_message()) from None
+        obj = factory(config) if cfg_cls is not None else factory()
+        interface = KINDS[kind]
+        if (comp.plugin, comp.distribution) in self._installed and not isinstance(obj, interface):
+            missing = _CHECKS["lacks"](obj, INTERFACES[kind][1])
+            if missing:
+                raise PluginError(attrs.evolve(comp, problem=(
+                    f"its factory {comp.factory!r} does not produce a {interface.__name__}: it returned "
+                    f"{type(obj).__name__}, which lacks {', '.join(m + '()' for m in missing)}")).broken_message())
         try:
             obj.name = name
         except AttributeError:
@@ -455,7 +593,7 @@ def _needs_probe(ep: EntryPoint) -> bool:
 # module, then each entry point in turn, and reports on a private copy of stdout: one JSON
 # line per event ("ready", "start", "imported", "ok" | "error", "done"). File descriptor 1
 # points to /dev/null, so a plugin printing at import cannot garble the report.
-_PROBE_CODE = r"""
+_PROBE_CODE = _CHECKS_CODE + r"""
 import json, os, sys
 spec = json.loads(sys.argv[1])
 sys.path[:] = spec["path"]
@@ -518,7 +656,9 @@ for name, value in spec["eps"]:
 
     class Recorder:
         def add(self, kind, name, factory, *, config=None, description=""):
-            rows.append([kind, name, ref(factory), ref(config), str(description)])
+            interface = spec["interfaces"].get(kind) if isinstance(kind, str) else None
+            problem = component_problem(factory, config, interface, False, False)
+            rows.append([kind, name, ref(factory), ref(config), str(description), problem])
 
         def add_stage(self, stage):
             stages.append(stage_row(stage))
@@ -565,6 +705,7 @@ class PluginProbe:
         spec = {
             "path": list(sys.path),
             "group": ENTRY_POINT_GROUP,
+            "interfaces": INTERFACES,
             "eps": [[self.eps[i].name, self.eps[i].value] for i in self._todo],
         }
         try:
