@@ -106,3 +106,27 @@ def test_a_split_with_an_empty_part_says_how_many_episodes_to_collect():
     check_split(Split(train=rows, val=rows, test=rows))
     with pytest.raises(ConfigError, match=r"stages.collect.episodes: .* leave the val and test part of the split empty; .* at least 3"):
         check_split(Split(train=rows, val=rows[:0], test=rows[:0]))
+
+
+def test_a_subclass_without_its_own_config_cls_is_told_at_load(tmp_path):
+    import attrs
+
+    from egoframe.config import field
+    from egoframe.errors import ArtifactError
+    from egoframe.testing.selfmodel import make_synthetic_dataset
+    from egoframe_baselines.ridge import RidgeConfig, RidgeModel
+
+    @attrs.frozen
+    class ModeConfig(RidgeConfig):
+        mode: str = field("a", "a setting of the subclass")
+
+    class ModeRidge(RidgeModel):  # forgets config_cls = ModeConfig
+        pass
+
+    ds = make_synthetic_dataset(tmp_path / "ds", episodes=6, steps=10, size=16)
+    rows = np.arange(len(ds.motion))
+    m = ModeRidge(ModeConfig())
+    m.fit(ds, rows[:40], rows[40:], seed=0)
+    m.save(tmp_path / "m.npz")
+    with pytest.raises(ArtifactError, match=r"ModeRidge.config_cls \(RidgeConfig\).*set its config_cls to that class"):
+        ModeRidge.load(tmp_path / "m.npz")

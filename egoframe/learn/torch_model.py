@@ -821,7 +821,9 @@ class TorchSelfModel(SelfModel):
             stored.pop("control_dt")  # the old fallback setting: the period now comes from the data (meta "control_dt")
         cfg, problems = structure(cls._checkpoint_config(stored), cls.config_cls)
         if problems:
-            raise ArtifactError(f"{path}: checkpoint configuration does not fit this version: {problems}")
+            raise ArtifactError(f"{path}: checkpoint configuration does not fit {cls.__name__}.config_cls "
+                                f"({cls.config_cls.__name__}): {problems}; a checkpoint of an older version: train the model again; "
+                                "a subclass with a configuration of its own: set its config_cls to that class")
         model = cls(cfg)
         model.name = meta.get("plugin") or ""
         try:

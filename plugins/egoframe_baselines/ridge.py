@@ -463,7 +463,9 @@ class RidgeModel(SelfModel):
         stored.pop("control_dt", None)  # the old fallback setting: the period now comes from the data (meta "control_dt")
         cfg, problems = structure(stored, cls.config_cls)
         if problems:
-            raise ArtifactError(f"{path}: checkpoint configuration does not fit this version: {problems}")
+            raise ArtifactError(f"{path}: checkpoint configuration does not fit {cls.__name__}.config_cls "
+                                f"({cls.config_cls.__name__}): {problems}; a checkpoint of an older version: train the model again; "
+                                "a subclass with a configuration of its own: set its config_cls to that class")
         model = cls(cfg)
         model.name = meta.get("plugin") or cls.name
         try:
