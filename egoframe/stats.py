@@ -145,6 +145,23 @@ def flipped(v: str) -> str:
     return {VERDICTS[0]: VERDICTS[1], VERDICTS[1]: VERDICTS[0]}.get(v, v)
 
 
+def flat_comparison(metrics: dict, prefix: str, a: str, b: str, suffix: str = "") -> dict | None:
+    """``compare.…`` entry ``<prefix>.<a>_vs_<b><suffix>`` stated as a vs b, whichever order it
+    was computed in: {diff, lo, hi, verdict}, a bound that :meth:`Comparison.to_flat` left out
+    (an undefined interval) NaN; None when absent. Every reader of a flat comparison goes
+    through this (the report, the adapt report, the docs-table scripts)."""
+    for x, y, sign in ((a, b, 1.0), (b, a, -1.0)):
+        key = f"{prefix}.{x}_vs_{y}{suffix}"
+        if f"{key}.verdict" in metrics:
+            d, lo, hi = (metrics.get(f"{key}.{f}", float("nan")) for f in ("diff", "lo", "hi"))
+            v = metrics[f"{key}.verdict"]
+            if sign < 0:
+                d, lo, hi = -d, -hi, -lo
+                v = flipped(v)
+            return {"diff": d, "lo": lo, "hi": hi, "verdict": v}
+    return None
+
+
 def span(diff: float, lo: float, hi: float, fmt: str = "{:+.3f}") -> str:
     """``diff [lo, hi]`` in ``fmt``; the difference alone when the interval is undefined (not finite)."""
     d = fmt.format(diff) if np.isfinite(diff) else str(float(diff))

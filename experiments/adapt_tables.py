@@ -20,6 +20,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from egoframe.stats import flat_comparison, span  # noqa: E402
 from experiments.study_tables import replace_block  # noqa: E402
 
 DAMAGES = (("shank50", "right-hind shank 50 %"), ("shank35", "right-hind shank 35 %"),
@@ -27,12 +28,12 @@ DAMAGES = (("shank50", "right-hind shank 50 %"), ("shank35", "right-hind shank 3
 
 
 def _cmp(m, key) -> str:
-    k = f"adaptation.compare.{key}"
-    if f"{k}.diff" not in m:
+    a, _, b = key.partition("_vs_")
+    c = flat_comparison(m, "adaptation.compare", a, b)
+    if c is None:
         return "—"
-    v = m[f"{k}.verdict"]
-    v = f"**{v}**" if v in ("better", "worse") else "no detectable difference"
-    return f"{m[k + '.diff']:+.2f} [{m[k + '.lo']:+.2f}, {m[k + '.hi']:+.2f}] {v}"
+    v = f"**{c['verdict']}**" if c["verdict"] in ("better", "worse") else c["verdict"]
+    return f"{span(c['diff'], c['lo'], c['hi'], '{:+.2f}')} {v}"
 
 
 def block(runs: Path, run_id: str, cmd: str) -> str:

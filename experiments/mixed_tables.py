@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))  # a source checkout without an install
 
 from egoframe.records import MOTION_NAMES  # noqa: E402
 from egoframe.stage_artifacts import load_split  # noqa: E402
-from egoframe.stats import compare_predictions  # noqa: E402
+from egoframe.stats import compare_predictions, flat_comparison, span  # noqa: E402
 from experiments.study_tables import _minutes, _stage_seconds, check_run, replace_block  # noqa: E402
 
 OUTPUTS = ("dx", "dy", "dyaw")
@@ -93,7 +93,7 @@ def block(run: Path, cmd: str) -> str:
             ea = np.asarray(pred[f"pred/{a}"], np.float64)[idx][:, cols] - y
             eb = np.asarray(pred[f"pred/{b}"], np.float64)[idx][:, cols] - y
             cmps = compare_predictions(a, b, ea, eb, y, metric="r2", outputs=OUTPUTS, n_boot=N_BOOT, seed=1)
-            cells = [f"{c.diff:+.3f} [{c.lo:+.3f}, {c.hi:+.3f}] {('**' + c.verdict + '**') if c.verdict in ('better', 'worse') else c.verdict}"
+            cells = [f"{span(c.diff, c.lo, c.hi)} {('**' + c.verdict + '**') if c.verdict in ('better', 'worse') else c.verdict}"
                      for c in cmps]
             lines.append(f"| {a} − {b} | " + " | ".join(cells) + " |")
         for vis, base, oracle in (("cnn", "action_only", "friction_oracle"), ("cnn_imu", "imu_ekf", "friction_oracle_imu")):
@@ -119,16 +119,9 @@ def block(run: Path, cmd: str) -> str:
         lines += ["", "| A − B (paired per episode) | difference [95 % interval] | verdict |", "|---|---|---|"]
         for a, b in (("mpc+cnn_imu", "mpc+imu_ekf"), ("mpc+cnn", "mpc+imu_ekf"), ("mpc+cnn", "mpc+action_only"),
                      ("mpc+action_only", "mpc+imu_ekf"), ("mpc+cnn", "open_loop"), ("mpc+imu_ekf", "open_loop"), ("mpc+cnn_imu", "open_loop")):
-            for x, z, sign in ((a, b, 1), (b, a, -1)):
-                k = f"compare.control.forward.{x}_vs_{z}"
-                if f"{k}.diff" in metrics:
-                    d, lo, hi = (sign * metrics[f"{k}.{f}"] for f in ("diff", "lo", "hi"))
-                    lo, hi = min(lo, hi), max(lo, hi)
-                    v = metrics[f"{k}.verdict"]
-                    if sign < 0 and v in ("better", "worse"):
-                        v = "worse" if v == "better" else "better"
-                    lines.append(f"| {a} − {b} | {d:+.3f} [{lo:+.3f}, {hi:+.3f}] | {v} |")
-                    break
+            c = flat_comparison(metrics, "compare.control.forward", a, b)
+            if c is not None:
+                lines.append(f"| {a} − {b} | {span(c['diff'], c['lo'], c['hi'])} | {c['verdict']} |")
     return "\n".join(lines)
 
 

@@ -20,6 +20,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from egoframe.comparisons import HEADLINE_MODELS, OUTPUTS  # noqa: E402
+from egoframe.stats import flat_comparison, span  # noqa: E402
 
 
 def _load(run: Path) -> tuple[dict, dict]:
@@ -34,18 +35,11 @@ def _ci(m: dict, key: str, fmt: str = "{:.3f}") -> str:
 
 def _cmp(m: dict, group: str, a: str, b: str, tail: str, fmt: str = "{:+.3f}") -> str:
     """A comparison cell, stated as a vs b whichever order the run stored it in."""
-    for x, y, sign in ((a, b, 1), (b, a, -1)):
-        k = f"compare.{group}.{x}_vs_{y}{tail}"
-        if f"{k}.diff" in m:
-            d, lo, hi = (sign * m[f"{k}.{f}"] + 0.0 for f in ("diff", "lo", "hi"))  # + 0.0: no "-0.00"
-            if sign < 0:
-                lo, hi = hi, lo
-            v = m[f"{k}.verdict"]
-            if sign < 0 and v in ("better", "worse"):
-                v = "worse" if v == "better" else "better"
-            word = f"**{v}**" if v in ("better", "worse") else "no detectable difference"
-            return f"{fmt.format(d)} [{fmt.format(lo)}, {fmt.format(hi)}] {word}"
-    return "—"
+    c = flat_comparison(m, f"compare.{group}", a, b, tail)
+    if c is None:
+        return "—"
+    word = f"**{c['verdict']}**" if c["verdict"] in ("better", "worse") else c["verdict"]
+    return f"{span(c['diff'] + 0.0, c['lo'] + 0.0, c['hi'] + 0.0, fmt)} {word}"  # + 0.0: no "-0.00"
 
 
 def _minutes(s: float) -> str:

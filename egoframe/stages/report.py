@@ -32,6 +32,7 @@ from typing import Any
 from ..errors import EgoframeError
 from ..pipeline_context import StageContext
 from ..scenario import scenario_to_data
+from ..stats import flat_comparison as comparison
 
 
 #: last key parts of metrics that measure time or speed: the only metrics that may differ between
@@ -200,23 +201,6 @@ def task_order(ctx: StageContext, metrics: dict[str, Any]) -> list[str]:
 def controllers_of(metrics: dict[str, Any], task: str) -> list[str]:
     pre, post = f"control.{task}.", ".score_mean"
     return [k[len(pre) : -len(post)] for k in metrics if k.startswith(pre) and k.endswith(post)]
-
-
-def comparison(metrics: dict[str, Any], prefix: str, a: str, b: str, suffix: str = "") -> dict[str, Any] | None:
-    """``compare.…`` entry ``<prefix>.<a>_vs_<b><suffix>`` stated as a vs b, whichever order it
-    was computed in: {diff, lo, hi, verdict}; None when absent."""
-    from ..stats import flipped
-
-    for x, y, sign in ((a, b, 1.0), (b, a, -1.0)):
-        key = f"{prefix}.{x}_vs_{y}{suffix}"
-        if f"{key}.verdict" in metrics:
-            d, lo, hi = (metrics.get(f"{key}.{f}", math.nan) for f in ("diff", "lo", "hi"))
-            v = metrics[f"{key}.verdict"]
-            if sign < 0:
-                d, lo, hi = -d, -hi, -lo
-                v = flipped(v)
-            return {"diff": d, "lo": lo, "hi": hi, "verdict": v}
-    return None
 
 
 def _iv(m: float, lo: float, hi: float, fmt: str = "{:.3f}") -> str:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ...odometry import Calibration, online_alarms, rmse_per_output
 from ...records import MOTION_NAMES
-from ...stats import compare_scores, ratio_interval
+from ...stats import compare_scores, flat_comparison as comparison, ratio_interval, span
 from .monitor import MonitoredEpisode, alarms
 
 
@@ -310,9 +310,9 @@ def markdown(m: dict[str, Any], o: Outcome, scn) -> str:
         "",
         "| A − B (paired over the same seeds) | score difference [95 % interval] | verdict |",
         "|---|---|---|",
-        *[f"| {a} − {b} | {_f(m[f'{k}.diff'])} [{_f(m[f'{k}.lo'])}, {_f(m[f'{k}.hi'])}] | {m[f'{k}.verdict']} |"
+        *[f"| {a} − {b} | {span(c['diff'], c['lo'], c['hi'], '{:.2f}')} | {c['verdict']} |"
           for a, b in (("adapted", "damaged"), ("regait_only", "damaged"), ("adapted", "regait_only"))
-          for k in [f"adaptation.compare.{a}_vs_{b}"] if f"{k}.diff" in m],
+          if (c := comparison(m, "adaptation.compare", a, b)) is not None],
         "",
         f"Detection (monitored under {'the open-loop gait' if o.open_loop else 'the MPC'}; "
         f"scores above from MPC episodes on the same seeds): {_statistic_words(calib)}, threshold {_f(calib.threshold)} "
