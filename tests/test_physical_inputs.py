@@ -172,7 +172,6 @@ def test_a_bad_link_mass_is_refused_naming_the_file_the_link_and_the_value(tmp_p
     ('ixx="0.001" iyy="0.001" izz="1e400" ixy="0" ixz="0" iyz="0"', "izz '1e400' is not a finite number"),
     ('ixx="0.001" iyy="0.001" izz="0.001" ixy="inf" ixz="0" iyz="0"', "ixy 'inf' is not a finite number"),
     ('ixx="0.001" iyy="0.001" izz="0.001"', "ixy is missing"),
-    ('ixx="0.001" iyy="0" izz="0.001" ixy="0" ixz="0" iyz="0"', "iyy 0"),  # zero, on a moving link
 ])
 def test_a_bad_inertia_is_refused(tmp_path, inertia, said):
     text = _snake(tmp_path / "i.urdf", base_geometry='<box size="0.3 0.1 0.05"/>').read_text()
@@ -335,3 +334,12 @@ def test_the_randomizer_contract_catches_a_bad_knob_on_some_draws_only():
     check_randomizer(SetsKnob)  # a sound one passes
     with pytest.raises(AssertionError, match=r"for the draw of seed \d+ .*knobs\.torque_scale = -1\.0"):
         check_randomizer(lambda: SetsKnob("torque_scale", -1.0, every=5))
+
+
+def test_a_zero_moment_of_inertia_on_a_link_with_mass_is_accepted(tmp_path):
+    """Such URDFs simulate (pybullet_data's laikago.urdf has all-zero inertias on massive links)."""
+    text = _snake(tmp_path / "i.urdf", base_geometry='<box size="0.3 0.1 0.05"/>').read_text()
+    first = 'ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"'
+    at = text.index(first, text.index('<link name="l3"'))
+    (tmp_path / "i.urdf").write_text(text[:at] + 'ixx="0.001" iyy="0" izz="0.001" ixy="0" ixz="0" iyz="0"' + text[at + len(first):])
+    assert _problems(tmp_path / "i.urdf") == []

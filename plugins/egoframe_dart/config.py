@@ -237,7 +237,7 @@ class DartConfig:
         ``package://`` or relative path is resolved against the URDF's folder); every
         ``joint_map`` name is a movable joint; ``camera_link`` and ``base_link`` are links;
         ``joint_neutral`` lies within each joint's limits; every link's mass and inertia are
-        finite, not negative, and not zero on a body that moves on its own
+        finite and not negative, and no mass is zero on a body that moves on its own
         (:meth:`~egoframe_dart.urdf_info.UrdfInfo.inertia_problems`)."""
         if self.urdf is None:
             return []

@@ -114,13 +114,13 @@ class UrdfInfo:
         * everywhere: a ``<mass>`` or an ``<inertia>`` value that is not a finite number, a
           negative mass, a negative ``ixx``/``iyy``/``izz`` (DART's URDF parser turns a value
           it cannot read into a massless or inertia-less body and goes on);
-        * a mass of exactly 0, or a zero ``ixx``/``iyy``/``izz``, only where the link moves as
-          a body of its own: DART welds the links joined by ``fixed`` joints into one rigid
-          body, so a massless frame (an ``imu_link``, a foot marker) is fine when something
-          welded to it has a positive mass and inertia; a link that nothing with mass is welded
-          to — on a revolute, prismatic, continuous, floating or planar joint, or the root —
-          would be a massless moving body (DART warns "can cause ... segfault"; its joints
-          freeze or the physics blows up).
+        * a mass of exactly 0 only where the link moves as a body of its own: a massless frame
+          (an ``imu_link``, a foot marker) fixed by ``fixed`` joints to a link with mass moves
+          with it and is fine; a link that nothing with mass is fixed to — on a revolute,
+          prismatic, continuous, floating or planar joint, or the root — would be a massless
+          moving body (DART warns "can cause ... segfault"; its joints freeze or the physics
+          blows up). A zero moment of inertia on a link with mass is accepted: such URDFs
+          (pybullet_data's ``laikago.urdf``) simulate.
         """
         name = self.path.name
         bad: dict[str, list[str]] = {}
@@ -141,7 +141,7 @@ class UrdfInfo:
             if problems:
                 bad[link] = problems
                 continue
-            zeros = [f"{k} {values[k][0]}" for k in ("mass", *_DIAGONAL) if values[k][1] == 0]
+            zeros = [f"mass {values['mass'][0]}"] if values["mass"][1] == 0 else []  # a zero inertia alone runs (pybullet's laikago)
             if zeros:
                 zero[link] = zeros
             else:
@@ -156,13 +156,13 @@ class UrdfInfo:
         if moving:
             shown = ", ".join(f"'{link}' ({self._how_attached(link)}; {', '.join(zero[link])})" for link in moving[:4])
             more = f" and {len(moving) - 4} more" if len(moving) > 4 else ""
-            out.append(f"{name}: links that move as bodies of their own have a zero mass or moment of inertia: {shown}{more}; "
-                       "DART cannot simulate a massless (or inertia-less) moving body: give each a positive mass and ixx, iyy, "
-                       "izz, or attach it by a fixed joint to a link that has them")
+            out.append(f"{name}: links that move as bodies of their own have a zero mass: {shown}{more}; DART cannot simulate "
+                       "a massless moving body: give each a positive mass, or attach it by a fixed joint to a link that has one")
         return out
 
     def _welded(self, link: str) -> set[str]:
-        """The links DART welds into one rigid body with ``link`` (joined through fixed joints)."""
+        """The links that move as one rigid body with ``link`` (joined through fixed joints, which
+        DART loads as weld joints)."""
         group, todo = {link}, [link]
         while todo:
             here = todo.pop()
@@ -197,8 +197,9 @@ _INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
 def _strict_float(text: str | None) -> float | None:
     """The number ``text`` spells, as URDF parsers read it (no surrounding blanks), or None
     when it is absent, not a number, NaN or infinite."""
-    if text is None or text != text.strip():
+    if text is None:
         return None
+    text = text.strip()
     try:
         v = float(text)
     except ValueError:
