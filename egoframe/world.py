@@ -166,7 +166,7 @@ class World:
         raised here rather than deep in the simulator that would render it."""
         from .testing.texture import texture_image_problem
 
-        problem = texture_image_problem(img)
+        problem = texture_image_problem(img, gray=False)  # gray() is the contract's to check: a pass over the tile
         if problem is None:
             return
         spec = next((t for t in self.spec.textures if t.label == name), None)

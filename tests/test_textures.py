@@ -190,3 +190,15 @@ def test_image_repeat_of_a_non_tileable_picture_is_caught(registry, tmp_path):
         assert_tileable(img.pixels)
     mirrored = registry.build("texture", "image", {"path": str(path), "tile": "mirror"}).generate(0)
     assert_tileable(mirrored.pixels)
+
+
+def test_an_image_downscaled_past_the_texel_range_is_refused_at_validation(tmp_path):
+    import cv2
+
+    from egoframe_textures.config import MAX_TEXEL_M, ImageConfig
+
+    path = tmp_path / "big.png"
+    cv2.imwrite(str(path), np.full((400, 400, 3), 128, np.uint8))
+    assert ImageConfig(path=str(path), texel_size=0.001, max_size=16).scenario_checks() == []  # 0.025 m a pixel
+    (key, msg), = ImageConfig(path=str(path), texel_size=0.01, max_size=16).scenario_checks()
+    assert key == ("max_size",) and "0.25 m" in msg and f"more than {MAX_TEXEL_M:g} m" in msg

@@ -97,7 +97,7 @@ def generate_checked(tex: Texture, seed: int) -> TextureImage:
 MIN_SIDE = 2
 
 
-def texture_image_problem(img: Any) -> str | None:
+def texture_image_problem(img: Any, *, gray: bool = True) -> str | None:
     """What is wrong with ``img`` as the result of ``Texture.generate`` (None: nothing).
 
     The rules every consumer relies on, shared by :func:`check_texture` and by the world that
@@ -105,7 +105,8 @@ def texture_image_problem(img: Any) -> str | None:
     :class:`~egoframe.errors.PluginError` naming the texture): a :class:`TextureImage` whose
     ``pixels`` are a uint8 numpy array (H, W) or (H, W, 3) with H, W >= :data:`MIN_SIDE`, whose
     ``texel_size`` is a finite number of metres per texel inside :data:`TEXEL_RANGE`, and whose
-    ``gray()`` is uint8 (H, W)."""
+    ``gray()`` is uint8 (H, W) (``gray=False`` skips this last rule, a pass over every texel: the
+    world checks each image it generates and leaves it to the contract)."""
     if not isinstance(img, TextureImage):
         return f"generate() must return a TextureImage, got {type(img).__name__}"
     p = img.pixels
@@ -125,6 +126,8 @@ def texture_image_problem(img: Any) -> str | None:
         return (f"texel_size {ts!r} m per texel is outside the plausible range [{lo:g}, {hi:g}] m for a ground texture "
                 f"(the tile would be {p.shape[1] * ts:.3g} m across): texel_size is in metres — was it given in millimetres, "
                 "or micrometres?")
+    if not gray:
+        return None
     g = img.gray()
     if not isinstance(g, np.ndarray) or g.dtype != np.uint8 or g.shape != p.shape[:2]:
         return f"gray() must give uint8 {p.shape[:2]}, got {getattr(g, 'dtype', type(g).__name__)} {np.shape(g)}"

@@ -12,6 +12,10 @@ from pathlib import PurePath
 import attrs
 
 from egoframe.config import check_cross_fields, field
+from egoframe.testing.texture import TEXEL_RANGE
+
+#: metres per texel a texture may have (the texture contract's rule, checked again at generation)
+MIN_TEXEL_M, MAX_TEXEL_M = TEXEL_RANGE
 
 
 @attrs.frozen
@@ -20,7 +24,7 @@ class ProceduralConfig:
 
     size: int = field(2048, "tile side in texels (the tile is square and repeats seamlessly)", ge=64, le=8192)
     texel_size: float = field(0.0025, "metres per texel (default tile: 2048 × 2.5 mm = 5.12 m; 10 µm to 10 cm, the "
-                              "texture contract's range)", ge=1e-5, le=0.1)
+                              "texture contract's range)", ge=MIN_TEXEL_M, le=MAX_TEXEL_M)
     cache_dir: str | None = field(
         None, "folder for an on-disk cache of generated tiles, relative to the working directory and inside it (no '..', "
         "not absolute; default: $EGOFRAME_TEXTURE_CACHE, which may be anywhere, else none)"
@@ -81,8 +85,8 @@ class GrassConfig(ProceduralConfig):
 @attrs.frozen
 class ImageConfig:
     path: str = field(help="picture file: PNG, JPEG, BMP, TIFF or WebP, 16 to 8192 px a side, at most 256 MiB")
-    texel_size: float = field(0.0025, "metres per pixel of the picture (10 µm to 10 cm, the texture contract's range)",
-                              ge=1e-5, le=0.1)
+    texel_size: float = field(0.0025, "metres per pixel of the picture (10 µm to 10 cm, the texture contract's range, "
+                              "also after a downscale to max_size)", ge=MIN_TEXEL_M, le=MAX_TEXEL_M)
     grayscale: bool = field(False, "load as grayscale instead of RGB")
     tile: str = field(
         "repeat",
@@ -101,9 +105,14 @@ class ImageConfig:
         from .image import BadPicture, check_picture, picture_path
 
         try:
-            check_picture(picture_path(self.path))
+            _fmt, w, h = check_picture(picture_path(self.path))
         except BadPicture as exc:
             return [(("path",), str(exc))]
+        if max(w, h) > self.max_size:  # downscaled: each pixel then covers more ground
+            texel = self.texel_size * w / max(1, round(w * self.max_size / max(w, h)))
+            if texel > MAX_TEXEL_M:
+                return [(("max_size",), f"downscaling the {w}×{h} px picture to {self.max_size} px makes a pixel {texel:.3g} m, "
+                                        f"more than {MAX_TEXEL_M:g} m: raise max_size or lower texel_size")]
         return []
 
 
