@@ -448,7 +448,8 @@ class Pipeline:
             if not self._enabled(stage):
                 log.info("stage %s: disabled", stage.name)
                 if self.until == stage.name:  # nothing to run, but the run still ends here
-                    log.info("stopping at stage %s (--until; the stage is disabled)", stage.name)
+                    if self._stops_early(stage):
+                        log.info("stopping at stage %s (--until; the stage is disabled)", stage.name)
                     self._run_replicates(log)
                     break
                 continue
@@ -461,12 +462,25 @@ class Pipeline:
             else:
                 self._run_cached(stage, key, log)
             if self.until == stage.name:
-                log.info("stopping after stage %s (--until)", stage.name)
+                if self._stops_early(stage):  # `egoframe runs` reads this line: the run stopped short
+                    log.info("stopping after stage %s (--until)", stage.name)
                 if not stage.final:
                     self._run_replicates(log)
                 break
         self._write_stages_json()
         return self.run_dir
+
+    def _stops_early(self, stage: StageDef) -> bool:
+        """Whether an enabled stage comes after ``stage`` (one whose ``enabled`` fails counts):
+        ``--until`` it then leaves the run short of its end."""
+        later = self.stages[[s.name for s in self.stages].index(stage.name) + 1 :]
+        for s in later:
+            try:
+                if self._enabled(s):
+                    return True
+            except Exception:  # noqa: BLE001 - a broken stage beyond --until: the run does not reach it
+                return True
+        return False
 
     # ------------------------------------------------------------- replicates
     def _run_replicates(self, log: logging.Logger) -> None:
@@ -934,6 +948,11 @@ class Pipeline:
         log = logging.getLogger(f"egoframe.run.{self.scenario.name}.{self.run_id}")
         log.setLevel(logging.INFO)
         log.propagate = False
+        path = os.path.abspath(self.run_dir / "run.log")
+        for old in list(log.handlers):  # the same scenario and run id under another runs root, earlier in this process
+            if getattr(old, "baseFilename", None) != path:
+                log.removeHandler(old)
+                old.close()
         if not log.handlers:
             self._check_inside(self.run_dir / "run.log", self.root)
             handler = logging.FileHandler(self.run_dir / "run.log")

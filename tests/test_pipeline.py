@@ -78,6 +78,14 @@ def test_until_a_disabled_stage_stops_there(tmp_path, fake_stages):
     assert not (run_dir / "report.md").exists() and (run_dir / "stages.json").exists()
 
 
+def test_until_the_last_stage_is_a_whole_run(tmp_path, fake_stages):
+    from egoframe.runs import run_status
+
+    run_dir = _run(tmp_path, until="report")
+    assert (run_dir / "report.md").exists() and run_status(run_dir) == "complete"
+    assert run_status(_run(tmp_path, until="collect", run_id="r2")) == "stopped"
+
+
 def test_unknown_stage_names_are_user_errors(tmp_path, fake_stages):
     from egoframe.errors import ConfigError
 
