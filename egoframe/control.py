@@ -169,12 +169,14 @@ def make_score_fn(model: SelfModel, task: Task, state: TaskState, *, discount: f
         if score_on == "span" and horizon == 1 and getattr(model, "span", 1) > 1:
             motion = np.asarray(model.predict_span(seqs[:, 0]), dtype=np.float64)
             if motion.shape != (n, 6):
-                raise ValueError(f"model {getattr(model, 'name', '?')} predicted span shape {motion.shape}, expected ({n}, 6)")
+                raise PluginError(f"self-model {getattr(model, 'name', type(model).__name__)!r}: predict_span gave shape "
+                                  f"{motion.shape}, want ({n}, 6)")
             return reward(_finite_motion(motion, model, "predict_span"), state)
         # every step of every sequence has the same context: one batched prediction of all N·H steps
         motions = np.asarray(model.predict(seqs.reshape(n * horizon, seqs.shape[2])), dtype=np.float64)
         if motions.shape != (n * horizon, 6):
-            raise ValueError(f"model {getattr(model, 'name', '?')} predicted shape {motions.shape}, expected ({n * horizon}, 6)")
+            raise PluginError(f"self-model {getattr(model, 'name', type(model).__name__)!r}: predict gave shape {motions.shape}, "
+                              f"want ({n * horizon}, 6)")
         motions = _finite_motion(motions, model, "predict").reshape(n, horizon, 6)
         total = np.array(reward(motions[:, 0], state), dtype=np.float64)  # a copy: summed into below
         x, y, yaw = np.full(n, state.x), np.full(n, state.y), np.full(n, state.yaw)  # every candidate's own pose

@@ -3,8 +3,11 @@ the adapt stage (:mod:`egoframe.stages.gait` explains the objective; :mod:`egofr
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .errors import PluginError
 from .interfaces import Task, TaskState
 
 
@@ -16,4 +19,17 @@ def task_step_reward(task: Task, motion: np.ndarray, x: float, y: float, scale: 
     return scale * float(np.asarray(task.reward(row, TaskState(float(x), float(y), 0.0)), np.float64)[0])
 
 
-__all__ = ["task_step_reward"]
+def finite_objectives(values, task_plugin: str, what: str = "motion") -> list[float]:
+    """``values`` as floats, or a PluginError when one is NaN or infinite: a hill climbing would
+    rank such a candidate arbitrarily (NaN compares false with every reward). A task's reward of
+    a finite motion is checked where it is summed (:class:`egoframe.stages.gait._Tracker`), so a
+    non-finite objective here comes from the rollout's ``what`` (the simulator's, or an estimate)."""
+    out = [float(v) for v in values]
+    bad = [k for k, v in enumerate(out) if not math.isfinite(v)]
+    if bad:
+        raise PluginError(f"gait objective of task {task_plugin!r}: candidate {bad[0]} scored {out[bad[0]]!r} ({len(bad)} of "
+                          f"{len(out)} candidates not finite): the {what} of a rollout, or the task's reward of it, was not finite")
+    return out
+
+
+__all__ = ["finite_objectives", "task_step_reward"]

@@ -74,9 +74,14 @@ QUANTITIES = (
 def paired(group_a: list[Path], group_b: list[Path], n_boot: int = 2000) -> str:
     """Markdown: A − B of each quantity, the k-th file of A paired with the k-th of B (the same
     climbing seed), with the 95 % bootstrap interval over the pairs and its verdict."""
-    from egoframe.stats import compare_scores
+    from egoframe.stats import compare_scores, span
 
-    docs = [[json.loads(p.read_text())["verify"] for p in g] for g in (group_a, group_b)]
+    saved = [[json.loads(p.read_text()) for p in g] for g in (group_a, group_b)]
+    for pa, pb, da, db in zip(group_a, group_b, *saved, strict=True):
+        if da.get("seed") != db.get("seed"):
+            raise SystemExit(f"verify_gait: {pa} (seed {da.get('seed')}) is paired with {pb} (seed {db.get('seed')}): give "
+                             "--paired and --against in the same seed order; nothing was printed")
+    docs = [[d["verify"] for d in g] for g in saved]
 
     def value(v, path):
         for k in path:
@@ -87,8 +92,7 @@ def paired(group_a: list[Path], group_b: list[Path], n_boot: int = 2000) -> str:
     for label, path, scale, fmt, higher in QUANTITIES:
         a, b = ([scale * value(v, path) for v in g] for g in docs)
         c = compare_scores("A", "B", a, b, higher_is_better=higher, n_boot=n_boot)
-        span = f"{fmt.format(c.diff)} [{fmt.format(c.lo)}, {fmt.format(c.hi)}]" if c.lo == c.lo else fmt.format(c.diff)
-        lines.append(f"| {label} | {span} | {c.verdict} |")
+        lines.append(f"| {label} | {span(c.diff, c.lo, c.hi, fmt)} | {c.verdict} |")
     return "\n".join(lines)
 
 

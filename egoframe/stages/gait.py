@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, PluginError
-from ..gait_objective import task_step_reward
+from ..gait_objective import finite_objectives, task_step_reward  # noqa: F401 - finite_objectives re-exported
 from ..interfaces import GaitGenerator, Job, Task
 from ..rollout import run_episode
 from ..scenario_schema import ComponentSpec, task_labels
@@ -161,17 +161,6 @@ def evaluate_candidate(world_spec, gait, params, seeds, steps, task, fall_penalt
     drawn from each seed: every candidate meets the same noise)."""
     rs = [gait_episode(world_spec, gait, params, s, steps, task, sigma, False, fall_penalty, reward_scale)["reward"] for s in seeds]
     return float(np.mean(rs))
-
-
-def finite_objectives(values, task_plugin: str) -> list[float]:
-    """``values`` as floats, or a PluginError naming the task when one is NaN or infinite: the
-    hill climbing would rank such a candidate arbitrarily (NaN compares false with every reward)."""
-    out = [float(v) for v in values]
-    bad = [k for k, v in enumerate(out) if not math.isfinite(v)]
-    if bad:
-        raise PluginError(f"gait objective of task {task_plugin!r}: candidate {bad[0]} scored {out[bad[0]]!r} ({len(bad)} of "
-                          f"{len(out)} candidates not finite): the simulator's motion of a rollout was not finite")
-    return out
 
 
 # ---------------------------------------------------------------- verification

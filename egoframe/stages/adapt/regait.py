@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ...control import Controller, run_control_episode
-from ...gait_objective import task_step_reward
+from ...gait_objective import finite_objectives, task_step_reward
 from ...interfaces import Job
 from ...odometry import Odometry, OnlineOdometry
 from ...records import step_motions
@@ -134,7 +134,8 @@ def reoptimize_gait(ctx, cfg, population: int, world_spec, gait, odometry, task,
         res = ex.map(jobs)
         tried.extend(res)
         params_tried.extend(np.asarray(p, np.float64) for p in batch)
-        return [r[cfg.fitness] for r in res]
+        return finite_objectives([r[cfg.fitness] for r in res], getattr(task, "name", None) or type(task).__name__,
+                                 "estimated motion" if cfg.fitness == "odometry" else "motion")
 
     def progress(gen, best):
         ctx.log.info("adapt: gait generation %d on the damaged robot: best %s fitness %.1f", gen, cfg.fitness, best)
