@@ -20,7 +20,7 @@ from egoframe_dart.config import CameraConfig, DartConfig
 from egoframe_dart.urdf_info import read_urdf, resolve_urdf, urdf_files_digest
 
 from tests.fakes import FakeSimulator
-from tests.urdf_quad import JOINTS, OCTAHEDRON_OBJ, write_urdf
+from tests.urdf_quad import JOINTS, OCTAHEDRON_OBJ, write_package_robot, write_urdf
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKE_JOINTS = tuple(f"j{i}" for i in range(12))
@@ -94,12 +94,8 @@ def test_an_edited_mesh_reruns_the_stages_that_read_the_simulator(tmp_path):
 
 
 def test_package_and_relative_mesh_names_are_followed(tmp_path):
+    urdf = write_package_robot(tmp_path)
     pkg = tmp_path / "quadpkg"
-    (pkg / "meshes").mkdir(parents=True)
-    (pkg / "urdf").mkdir()
-    (pkg / "meshes" / "foot.obj").write_text(OCTAHEDRON_OBJ)
-    urdf = pkg / "urdf" / "q.urdf"
-    write_urdf(urdf, mesh_foot="package://quadpkg/meshes/foot.obj")
     d1 = urdf_files_digest(str(urdf))
     (pkg / "meshes" / "foot.obj").write_text(OCTAHEDRON_OBJ.replace("0.012", "0.02"))
     assert urdf_files_digest(str(urdf)) != d1

@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import attrs
@@ -25,6 +24,7 @@ from egoframe.errors import ConfigError, PluginError
 from egoframe.registry import Registry, component_problem
 from egoframe.scenario import load_scenario
 from tests.conftest import REPO, cli_env, run_cli
+from tests.plugin_dists import make_distribution
 
 PLUGIN_PY = '''
     import attrs
@@ -129,19 +129,6 @@ DEEP = {
     "deep_not_texture": "its factory '{pkg}.components:NotATexture' is not a Texture",
     "deep_cfg_not_attrs": "its config '{pkg}.components:NotAttrs' is not an attrs class",
 }
-
-
-def make_distribution(root: Path, pkg: str, files: dict[str, str], version: str = "0.3.0") -> Path:
-    """A real (metadata-only) distribution ``pkg`` under ``root``, its ``egoframe`` entry point ``pkg.plugin``."""
-    (root / pkg).mkdir(parents=True)
-    (root / pkg / "__init__.py").write_text("")
-    for name, text in files.items():
-        (root / pkg / name).write_text(textwrap.dedent(text).replace("{pkg}", pkg))
-    info = root / f"{pkg}-{version}.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {pkg}\nVersion: {version}\n")
-    (info / "entry_points.txt").write_text(f"[egoframe]\n{pkg} = {pkg}.plugin\n")
-    return root
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ import ast
 import importlib
 import json
 import sys
-import textwrap
 import types
 from importlib import metadata as md
 from pathlib import Path
@@ -25,6 +24,7 @@ from egoframe.stage_def import StageDef
 from tests import fake_components
 from tests import pipeline_fake_stages as fake
 from tests.conftest import cli_env, run_cli
+from tests.plugin_dists import make_distribution
 
 BUILTIN = ("gait", "collect", "train", "evaluate", "control", "odometry", "adapt", "report")
 
@@ -74,16 +74,9 @@ ROWS_PLUGIN = '''
 '''
 
 
-def make_distribution(root: Path, pkg: str, files: dict[str, str], version: str = "0.2.0") -> md.EntryPoint:
-    """A real (metadata-only) distribution ``pkg`` under ``root`` whose ``egoframe`` entry point is ``pkg.plugin``."""
-    (root / pkg).mkdir(parents=True)
-    (root / pkg / "__init__.py").write_text("")
-    for name, text in files.items():
-        (root / pkg / name).write_text(textwrap.dedent(text).replace("{pkg}", pkg))
-    info = root / f"{pkg}-{version}.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {pkg}\nVersion: {version}\n")
-    (info / "entry_points.txt").write_text(f"[egoframe]\n{pkg} = {pkg}.plugin\n")
+def make_entry_point(root: Path, pkg: str, files: dict[str, str], version: str = "0.2.0") -> md.EntryPoint:
+    """The ``egoframe`` entry point of a distribution written by :func:`tests.plugin_dists.make_distribution`."""
+    make_distribution(root, pkg, files, version)
     (ep,) = [e for d in md.distributions(path=[str(root)]) for e in d.entry_points if e.group == "egoframe"]
     return ep
 
@@ -93,7 +86,7 @@ def rows_plugin(tmp_path, monkeypatch):
     """The outside ``rows`` stage's distribution, importable (and discoverable) in this process."""
     pkg = f"egoframe_rows_{tmp_path.name.replace('-', '_')}"
     site = tmp_path / "site"
-    ep = make_distribution(site, pkg, {"plugin.py": ROWS_PLUGIN, "stage.py": ROWS_STAGE})
+    ep = make_entry_point(site, pkg, {"plugin.py": ROWS_PLUGIN, "stage.py": ROWS_STAGE})
     monkeypatch.syspath_prepend(str(site))
     importlib.invalidate_caches()
     yield types.SimpleNamespace(ep=ep, pkg=pkg, site=site)

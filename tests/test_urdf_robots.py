@@ -15,7 +15,7 @@ from egoframe.sensors.ground_camera import checker  # noqa: E402
 from egoframe_dart.config import CameraConfig, DartConfig  # noqa: E402
 from egoframe_dart.simulator import DartSimulator, forward_rotation  # noqa: E402
 
-from tests.urdf_quad import JOINTS, OCTAHEDRON_OBJ, write_urdf  # noqa: E402
+from tests.urdf_quad import JOINTS, write_package_robot, write_urdf  # noqa: E402
 
 CAM = CameraConfig(width=48, height=48)
 
@@ -147,12 +147,8 @@ def test_a_collapse_is_a_fall(tmp_path):
 
 
 def test_package_mesh_paths_resolve_and_missing_ones_are_named(tmp_path, caplog):
+    urdf = write_package_robot(tmp_path)
     pkg = tmp_path / "quadpkg"
-    (pkg / "meshes").mkdir(parents=True)
-    (pkg / "urdf").mkdir()
-    (pkg / "meshes" / "foot.obj").write_text(OCTAHEDRON_OBJ)
-    urdf = pkg / "urdf" / "q.urdf"
-    write_urdf(urdf, mesh_foot="package://quadpkg/meshes/foot.obj")
     cfg = DartConfig(urdf=str(urdf), joint_map=JOINTS, camera=CameraConfig(enabled=False), collision_detector="fcl")
     assert cfg.scenario_checks() == []
     o = DartSimulator(cfg).reset(0)

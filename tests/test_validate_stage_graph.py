@@ -16,7 +16,7 @@ from egoframe.errors import ConfigError
 from egoframe.pipeline import stage_table
 from egoframe.registry import Registry
 from tests.conftest import REPO, cli_env, run_cli
-from tests.test_plugin_resolution import make_distribution
+from tests.plugin_dists import make_distribution
 
 PLUGIN_PY = '''
     import egoframe

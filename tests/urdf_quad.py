@@ -74,3 +74,15 @@ def write_urdf(path: Path, *, facing_x: bool = False, camera_offset=(0.0, 0.15, 
 </robot>"""
     path.write_text(text)
     return JOINTS
+
+
+def write_package_robot(root: Path) -> Path:
+    """The robot as a ROS-style package ``<root>/quadpkg`` (``urdf/q.urdf``, its feet the mesh
+    ``package://quadpkg/meshes/foot.obj``); returns the URDF's path."""
+    pkg = root / "quadpkg"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "urdf").mkdir()
+    (pkg / "meshes" / "foot.obj").write_text(OCTAHEDRON_OBJ)
+    urdf = pkg / "urdf" / "q.urdf"
+    write_urdf(urdf, mesh_foot="package://quadpkg/meshes/foot.obj")
+    return urdf
